@@ -1,0 +1,3 @@
+# Interaction mode: the normalised force scaling factor lambda in [0, 1] (paper §III-A).
+name: firmly
+lambda: 1.0

@@ -1,0 +1,2 @@
+# Parameters of stages/perceive.py
+{}

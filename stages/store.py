@@ -1,0 +1,196 @@
+"""The artifact store: one verified folder per (stage, key).
+
+Layout (DESIGN §2)::
+
+    ROOT/<stage>/<key>/            the stage's files + manifest.json
+    ROOT/<stage>/<key>.tmp-<id>/   a build in progress (never read)
+    ROOT/.locks/<stage>-<key>.lock one flock per key, so racing processes build once
+    ROOT/.refs/<run-config>.json   the keys the latest run of each configuration used (for `clean`)
+
+A folder is complete only once it holds a manifest whose file hashes match; it appears by one
+atomic ``rename`` of its temporary sibling, so a crash leaves nothing that reads as complete.
+This module knows nothing about grasps or cups.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import hashlib
+import json
+import logging
+import os
+import shutil
+import time
+import uuid
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Iterator
+
+log = logging.getLogger(__name__)
+
+MANIFEST = "manifest.json"
+_CHUNK = 1 << 20
+
+
+def sha256_file(path: Path) -> str:
+    """Hex sha256 of a file's bytes."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as handle:
+        for block in iter(lambda: handle.read(_CHUNK), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def sha256_json(value) -> str:
+    """Hex sha256 of the canonical JSON of a value (sorted keys, no whitespace)."""
+    text = json.dumps(value, sort_keys=True, separators=(",", ":"), default=str)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+@dataclass(frozen=True)
+class Artifact:
+    """A complete, verified artifact folder."""
+
+    stage: str
+    key: str
+    path: Path
+    manifest: dict
+
+    @property
+    def content_hash(self) -> str:
+        """Hash of the files' contents only: equal bytes give an equal hash (early cut-off)."""
+        return sha256_json(self.manifest["files"])
+
+    def file(self, name: str) -> Path:
+        return self.path / name
+
+
+class ArtifactStore:
+    """Versioned, verified, race-safe artifact folders under ``root``."""
+
+    def __init__(self, root: Path | str):
+        self.root = Path(root).resolve()
+
+    def folder(self, stage: str, key: str) -> Path:
+        return self.root / stage / key
+
+    # -- reading ---------------------------------------------------------------------------
+    def lookup(self, stage: str, key: str) -> Artifact | None:
+        """The verified artifact for (stage, key), or None. A damaged one is discarded, with a warning."""
+        path = self.folder(stage, key)
+        if not path.is_dir():
+            return None
+        problem = _verify(path)
+        if problem is None:
+            return Artifact(stage, key, path, json.loads((path / MANIFEST).read_text()))
+        log.warning("artifact %s/%s is stale (%s): recomputing", stage, key, problem)
+        self._discard(path)
+        return None
+
+    # -- writing ---------------------------------------------------------------------------
+    def build(self, stage: str, key: str, write: Callable[[Path], dict]) -> tuple[Artifact, bool]:
+        """Return (artifact, computed). ``write(tmp_dir)`` fills a temporary folder and returns the
+        manifest fields it adds; the folder is hashed, given its manifest and renamed into place.
+
+        Holding the key's lock, a process that finds the artifact already built reuses it, so
+        several processes racing for one key compute it once and all succeed.
+        """
+        with self._lock(stage, key):
+            existing = self.lookup(stage, key)
+            if existing is not None:
+                return existing, False
+            final = self.folder(stage, key)
+            tmp = final.parent / f"{key}.tmp-{os.getpid()}-{uuid.uuid4().hex[:8]}"
+            tmp.mkdir(parents=True)
+            try:
+                extra = write(tmp)
+                files = {
+                    p.relative_to(tmp).as_posix(): sha256_file(p)
+                    for p in sorted(tmp.rglob("*"))
+                    if p.is_file()
+                }
+                manifest = {"stage": stage, "key": key, "files": files, "created": time.time(), **extra}
+                _write_json_durably(tmp / MANIFEST, manifest)
+                _rename_into_place(tmp, final)
+            except BaseException:
+                shutil.rmtree(tmp, ignore_errors=True)
+                raise
+            return Artifact(stage, key, final, manifest), True
+
+    @contextlib.contextmanager
+    def _lock(self, stage: str, key: str) -> Iterator[None]:
+        locks = self.root / ".locks"
+        locks.mkdir(parents=True, exist_ok=True)
+        with open(locks / f"{stage}-{key}.lock", "a+") as handle:
+            fcntl.flock(handle, fcntl.LOCK_EX)  # released by the kernel even on SIGKILL
+            try:
+                yield
+            finally:
+                fcntl.flock(handle, fcntl.LOCK_UN)
+
+    def _discard(self, path: Path) -> None:
+        trash = self.root / ".trash" / f"{path.parent.name}-{path.name}-{uuid.uuid4().hex[:8]}"
+        trash.parent.mkdir(parents=True, exist_ok=True)
+        with contextlib.suppress(OSError):
+            path.rename(trash)
+        shutil.rmtree(trash, ignore_errors=True)
+
+    # -- references, for clean-up -------------------------------------------------------------
+    def record_refs(self, run_config_hash: str, keys: dict[str, str]) -> None:
+        """Remember which keys the latest run of one configuration used."""
+        refs = self.root / ".refs"
+        refs.mkdir(parents=True, exist_ok=True)
+        tmp = refs / f".{run_config_hash}.{uuid.uuid4().hex[:8]}"
+        tmp.write_text(json.dumps({"keys": keys, "time": time.time()}, sort_keys=True))
+        os.replace(tmp, refs / f"{run_config_hash}.json")
+
+    def reachable(self, max_age_s: float | None = None) -> set[tuple[str, str]]:
+        """(stage, key) pairs named by a configuration's latest run (younger than max_age_s)."""
+        now, keep = time.time(), set()
+        for ref in (self.root / ".refs").glob("*.json"):
+            with contextlib.suppress(OSError, ValueError):
+                data = json.loads(ref.read_text())
+                if max_age_s is None or now - data["time"] <= max_age_s:
+                    keep.update(data["keys"].items())
+        return keep
+
+    def artifact_folders(self) -> Iterator[tuple[str, str, Path]]:
+        """Every (stage, key, folder) on disk, complete or not, bookkeeping folders excluded."""
+        if not self.root.is_dir():
+            return
+        for stage_dir in sorted(self.root.iterdir()):
+            if stage_dir.is_dir() and not stage_dir.name.startswith("."):
+                for folder in sorted(stage_dir.iterdir()):
+                    if folder.is_dir():
+                        yield stage_dir.name, folder.name, folder
+
+
+def _verify(path: Path) -> str | None:
+    """None when every file listed in the manifest is present and unaltered, else the reason."""
+    try:
+        manifest = json.loads((path / MANIFEST).read_text())
+        files = manifest["files"]
+    except (OSError, ValueError, KeyError):
+        return "no readable manifest"
+    for name, digest in files.items():
+        target = path / name
+        if not target.is_file():
+            return f"{name} is missing"
+        if sha256_file(target) != digest:
+            return f"{name} was altered"
+    return None
+
+
+def _write_json_durably(path: Path, value: dict) -> None:
+    with open(path, "w") as handle:
+        json.dump(value, handle, indent=2, sort_keys=True)
+        handle.flush()
+        os.fsync(handle.fileno())
+
+
+def _rename_into_place(tmp: Path, final: Path) -> None:
+    """Atomically publish ``tmp`` as ``final``; a leftover incomplete ``final`` is replaced."""
+    if final.exists():  # only an unverifiable leftover reaches here: lookup() already ran
+        shutil.rmtree(final, ignore_errors=True)
+    os.rename(tmp, final)

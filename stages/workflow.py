@@ -1,0 +1,235 @@
+"""The workflow core: stage declarations, cache keys and the cached runner.
+
+A stage is a module in ``stages/`` with a ``STAGE = Stage(...)`` declaration and a
+``run(ctx) -> dict`` function. Its cache key is the hash of exactly what it declares (DESIGN §1):
+
+    sha256(name, code_version, canonical JSON of the config values it reads,
+           content hashes of the upstream artifacts it reads, content hashes of the user's files)
+
+A user file (a mesh, an image, a mask) is keyed by its bytes, not its path, and an upstream stage
+that reruns but writes identical bytes leaves the keys downstream unchanged (early cut-off).
+This module knows nothing about grasps or cups; the pipeline order lives in ``stages/pipeline.py``.
+"""
+
+from __future__ import annotations
+
+import importlib
+import logging
+import time
+from dataclasses import dataclass, field
+from importlib import metadata
+from pathlib import Path
+from types import ModuleType
+from typing import Any
+
+from omegaconf import DictConfig, OmegaConf
+
+from .errors import UserError
+from .store import Artifact, ArtifactStore, sha256_file, sha256_json
+
+log = logging.getLogger(__name__)
+
+_MISSING = object()
+# Packages whose versions each manifest records.
+RECORDED_PACKAGES = ("numpy", "trimesh", "usd-core", "mujoco", "torch", "pytorch-kinematics",
+                     "hydra-core", "omegaconf", "mcap", "pandas")
+
+
+@dataclass(frozen=True)
+class Stage:
+    """What a stage reads and writes; the cache key is built from exactly these.
+
+    name:          the artifact folder's name, ``ROOT/<name>/<key>/``
+    reads:         upstream stages whose artifacts it opens
+    config:        dotted config keys it reads (a node includes everything under it)
+    code_version:  bumped when the stage's semantics change
+    writes:        files it promises (checked after ``run``)
+    user_files:    dotted config keys holding paths of user files; keyed by their bytes, and left
+                   out of the config hash (a path is not content)
+    """
+
+    name: str
+    reads: tuple[str, ...]
+    config: tuple[str, ...]
+    code_version: int
+    writes: tuple[str, ...] = ()
+    user_files: tuple[str, ...] = ()
+
+
+@dataclass
+class Context:
+    """What a stage's ``run`` gets: its own config view, its upstream folders and an output folder."""
+
+    stage: Stage
+    cfg: DictConfig
+    out: Path
+    upstream: dict[str, Path]
+    user_paths: dict[str, Path]
+    log: logging.Logger = field(default_factory=lambda: logging.getLogger("graspsense"))
+
+    def input(self, stage: str, name: str) -> Path:
+        """Path of file ``name`` in upstream artifact ``stage``."""
+        if stage not in self.upstream:
+            raise KeyError(f"stage {self.stage.name!r} does not declare that it reads {stage!r}")
+        return self.upstream[stage] / name
+
+    def user_file(self, key: str) -> Path | None:
+        return self.user_paths.get(key)
+
+
+def load_stage(module: str | ModuleType) -> tuple[Stage, ModuleType]:
+    """(STAGE, module) for a stage module or its name in stages/."""
+    if isinstance(module, str):
+        module = importlib.import_module(f"stages.{module}")
+    return module.STAGE, module
+
+
+def select_config(cfg: DictConfig, keys: tuple[str, ...]) -> dict:
+    """The nested dict holding only ``keys`` (dotted) of cfg; absent keys are recorded as None."""
+    view: dict = {}
+    for dotted in keys:
+        value = OmegaConf.select(cfg, dotted, default=_MISSING)
+        plain = None if value is _MISSING else (
+            OmegaConf.to_container(value, resolve=True) if OmegaConf.is_config(value) else value)
+        node = view
+        *parents, leaf = dotted.split(".")
+        for part in parents:
+            node = node.setdefault(part, {})
+        node[leaf] = plain
+    return view
+
+
+def _drop_path(view: dict, dotted: str) -> None:
+    *parents, leaf = dotted.split(".")
+    node = view
+    for part in parents:
+        node = node.get(part) if isinstance(node, dict) else None
+        if node is None:
+            return
+    if isinstance(node, dict):
+        node.pop(leaf, None)
+
+
+def user_file_paths(stage: Stage, cfg: DictConfig) -> dict[str, Path]:
+    """The user files a stage reads, resolved and checked to exist."""
+    paths = {}
+    for dotted in stage.user_files:
+        value = OmegaConf.select(cfg, dotted, default=None)
+        if value in (None, ""):
+            continue
+        path = Path(str(value)).expanduser().resolve()
+        if not path.is_file():
+            raise UserError(f"{dotted}={value}: no such file (expected a readable file)")
+        paths[dotted] = path
+    return paths
+
+
+def stage_key(stage: Stage, cfg: DictConfig, upstream: dict[str, Artifact],
+              user_paths: dict[str, Path]) -> tuple[str, dict, dict]:
+    """(key, config view, inputs) for a stage given its resolved upstream artifacts."""
+    view = select_config(cfg, stage.config)
+    for dotted in stage.user_files:
+        _drop_path(view, dotted)
+    inputs = {name: art.content_hash for name, art in upstream.items()}
+    inputs.update({f"file:{k}": sha256_file(p) for k, p in user_paths.items()})
+    key = sha256_json({"stage": stage.name, "code_version": stage.code_version,
+                       "config": view, "inputs": inputs})[:16]
+    return key, view, inputs
+
+
+def package_versions() -> dict[str, str]:
+    versions = {}
+    for name in RECORDED_PACKAGES:
+        try:
+            versions[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            continue
+    return versions
+
+
+@dataclass
+class StageRecord:
+    """One stage's line in run.json."""
+
+    name: str
+    key: str | None
+    status: str  # computed | reused | would-compute | would-reuse | pending
+    seconds: float
+    compute_seconds: float | None
+    dir: str | None
+    result: Any = None
+
+    def as_json(self) -> dict:
+        return {"name": self.name, "key": self.key, "status": self.status,
+                "seconds": round(self.seconds, 4),
+                "compute_seconds": None if self.compute_seconds is None else round(self.compute_seconds, 4),
+                "dir": self.dir}
+
+
+def run_pipeline(cfg: DictConfig, stage_modules: list[str | ModuleType], store: ArtifactStore,
+                 until: str | None = None, dry_run: bool = False) -> list[StageRecord]:
+    """Run (or, with dry_run, only report) the stages in order, reusing every valid artifact."""
+    names = [load_stage(m)[0].name for m in stage_modules]
+    if until is not None and until not in names:
+        raise UserError(f"until={until}: unknown stage (expected one of: {', '.join(names)})")
+    done: dict[str, Artifact] = {}
+    records: list[StageRecord] = []
+    for module_name in stage_modules:
+        stage, module = load_stage(module_name)
+        started = time.perf_counter()
+        if any(r not in done for r in stage.reads):
+            records.append(StageRecord(stage.name, None, "pending", 0.0, None, None))
+        else:
+            upstream = {r: done[r] for r in stage.reads}
+            user_paths = user_file_paths(stage, cfg)
+            key, view, inputs = stage_key(stage, cfg, upstream, user_paths)
+            if dry_run:
+                found = store.lookup(stage.name, key)
+                if found is not None:
+                    done[stage.name] = found
+                status = "would-reuse" if found else "would-compute"
+                records.append(StageRecord(stage.name, key, status, 0.0, None,
+                                           str(store.folder(stage.name, key))))
+            else:
+                artifact, computed = store.build(
+                    stage.name, key,
+                    lambda tmp: _compute(stage, module, cfg, view, inputs, tmp, upstream, user_paths))
+                done[stage.name] = artifact
+                result = _read_result(artifact)
+                records.append(StageRecord(
+                    stage.name, key, "computed" if computed else "reused",
+                    time.perf_counter() - started, artifact.manifest.get("seconds"),
+                    str(artifact.path), result))
+                log.info("%-10s %-8s %s (%.2f s)", stage.name, records[-1].status, key,
+                         records[-1].seconds)
+        if stage.name == until:
+            break
+    return records
+
+
+RESULT_FILE = "result.json"
+
+
+def _compute(stage: Stage, module: ModuleType, cfg: DictConfig, view: dict, inputs: dict,
+             tmp: Path, upstream: dict[str, Artifact], user_paths: dict[str, Path]) -> dict:
+    import json
+
+    started = time.perf_counter()
+    ctx = Context(stage=stage, cfg=OmegaConf.create(select_config(cfg, stage.config)), out=tmp,
+                  upstream={n: a.path for n, a in upstream.items()}, user_paths=user_paths)
+    OmegaConf.set_readonly(ctx.cfg, True)
+    result = module.run(ctx)
+    missing = [name for name in stage.writes if not (tmp / name).exists()]
+    if missing:
+        raise RuntimeError(f"stage {stage.name} did not write {', '.join(missing)}")
+    (tmp / RESULT_FILE).write_text(json.dumps(result if result is not None else {}, indent=2,
+                                              sort_keys=True, default=float))
+    return {"code_version": stage.code_version, "config": view, "inputs": inputs,
+            "seconds": time.perf_counter() - started, "versions": package_versions()}
+
+
+def _read_result(artifact: Artifact):
+    import json
+
+    path = artifact.file(RESULT_FILE)
+    return json.loads(path.read_text()) if path.is_file() else None

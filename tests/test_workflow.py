@@ -1,0 +1,218 @@
+"""The cached stage workflow: invalidation, early cut-off, atomicity, races, damage (issue 2).
+
+Stand-in stages carry the dependency declarations of DESIGN §1 and write files derived only from
+what they read, so the tests check the mechanism, not the physics.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+import types
+from pathlib import Path
+
+import pytest
+
+from stages.store import ArtifactStore, sha256_file
+from stages.workflow import Stage, run_pipeline
+
+REPO = Path(__file__).resolve().parents[1]
+
+# name: (reads, config keys) — the table of DESIGN §1
+DECLARED = {
+    "perceive": ((), ("object", "perceive")),
+    "asset": (("perceive",), ("material", "asset")),
+    "forcemap": (("perceive", "asset"), ("forcemap", "material")),
+    "candidates": (("perceive", "asset"), ("hand", "candidates", "material.friction_static")),
+    "select": (("candidates", "forcemap"), ("select", "task.action", "task.lambda")),
+    "grip": (("select", "forcemap", "asset"), ("grip", "hand", "task.lambda")),
+}
+
+
+def standin(name: str, reads, config, ignore_key: str | None = None):
+    """A stage module writing ``out.json`` = its config view + its upstream files' hashes.
+
+    ``ignore_key`` is read (so it is in the key) but does not change the bytes written, to
+    exercise early cut-off.
+    """
+    module = types.ModuleType(f"standin_{name}")
+    module.STAGE = Stage(name=name, reads=reads, config=config, code_version=1, writes=("out.json",))
+
+    def run(ctx):
+        from omegaconf import OmegaConf
+
+        view = OmegaConf.to_container(ctx.cfg)
+        if ignore_key:
+            node = view
+            *parents, leaf = ignore_key.split(".")
+            for part in parents:
+                node = node[part]
+            node.pop(leaf, None)
+        upstream = {r: sha256_file(ctx.input(r, "out.json")) for r in reads}
+        (ctx.out / "out.json").write_text(json.dumps({"cfg": view, "up": upstream}, sort_keys=True))
+        return {"stage": name}
+
+    module.run = run
+    return module
+
+
+def pipeline(ignore: dict[str, str] | None = None):
+    ignore = ignore or {}
+    return [standin(n, r, c, ignore.get(n)) for n, (r, c) in DECLARED.items()]
+
+
+def statuses(records) -> dict[str, str]:
+    return {r.name: r.status for r in records}
+
+
+def computed(records) -> set[str]:
+    return {r.name for r in records if r.status == "computed"}
+
+
+BASE = ["object=paper_cup", "mode=default", "++forcemap.probe_param=1"]
+
+
+@pytest.mark.parametrize(
+    "change, expected",
+    [
+        ([], set()),
+        (["mode=firmly"], {"select", "grip"}),
+        (["mode.lambda=0.4"], {"select", "grip"}),
+        (["action=hand_over"], {"select", "grip"}),  # grip reads the selection
+        (["material=pet"], {"asset", "forcemap", "candidates", "select", "grip"}),
+        (["object=glass_goblet"], set(DECLARED)),
+        (["++forcemap.probe_param=2"], {"forcemap", "select", "grip"}),
+    ],
+)
+def test_invalidation_matrix(tmp_path, compose, change, expected):
+    store = ArtifactStore(tmp_path / "art")
+    first = run_pipeline(compose(BASE), pipeline(), store)
+    assert computed(first) == set(DECLARED)
+    again = run_pipeline(compose(BASE + change), pipeline(), store)
+    assert computed(again) == expected
+    assert all(s == "reused" for n, s in statuses(again).items() if n not in expected)
+
+
+def test_identical_bytes_upstream_leaves_downstream_reused(tmp_path, compose):
+    """Early cut-off: perceive reruns for a parameter that does not change its output bytes."""
+    store = ArtifactStore(tmp_path / "art")
+    stages = pipeline(ignore={"perceive": "perceive.unused"})
+    run_pipeline(compose(BASE + ["++perceive.unused=1"]), stages, store)
+    records = run_pipeline(compose(BASE + ["++perceive.unused=2"]), stages, store)
+    assert statuses(records)["perceive"] == "computed"
+    assert computed(records) == {"perceive"}
+
+
+def test_material_never_recomputes_geometry(tmp_path, compose):
+    store = ArtifactStore(tmp_path / "art")
+    run_pipeline(compose(BASE), pipeline(), store)
+    for material in ("pet", "pp", "soda_lime_glass"):
+        records = run_pipeline(compose(BASE + [f"material={material}"]), pipeline(), store)
+        assert statuses(records)["perceive"] == "reused"
+
+
+def test_user_file_keyed_by_bytes_not_path(tmp_path, compose):
+    module = standin("perceive", (), ("object",))
+    module.STAGE = Stage("perceive", (), ("object",), 1, ("out.json",), user_files=("object.path",))
+    store = ArtifactStore(tmp_path / "art")
+    a, b = tmp_path / "a.obj", tmp_path / "b.obj"
+    a.write_text("v 0 0 0\n")
+    b.write_text("v 0 0 0\n")
+    first = run_pipeline(compose(BASE + [f"++object.path={a}"]), [module], store)
+    same_bytes = run_pipeline(compose(BASE + [f"++object.path={b}"]), [module], store)
+    assert statuses(first)["perceive"] == "computed"
+    assert statuses(same_bytes)["perceive"] == "reused"
+    b.write_text("v 1 0 0\n")
+    edited = run_pipeline(compose(BASE + [f"++object.path={b}"]), [module], store)
+    assert statuses(edited)["perceive"] == "computed"
+
+
+def test_damaged_artifact_is_detected_and_recomputed(tmp_path, compose, caplog):
+    store = ArtifactStore(tmp_path / "art")
+    first = run_pipeline(compose(BASE), pipeline(), store)
+    victim = Path(next(r.dir for r in first if r.name == "forcemap")) / "out.json"
+    victim.write_text("tampered")
+    records = run_pipeline(compose(BASE), pipeline(), store)
+    assert statuses(records)["forcemap"] == "computed"
+    assert "forcemap" in caplog.text and "altered" in caplog.text
+    assert json.loads(victim.read_text())["cfg"]  # the rebuilt file, verified again
+    # a missing file is caught the same way
+    victim.unlink()
+    assert statuses(run_pipeline(compose(BASE), pipeline(), store))["forcemap"] == "computed"
+
+
+def test_dry_run_reports_without_running(tmp_path, compose):
+    store = ArtifactStore(tmp_path / "art")
+    dry = run_pipeline(compose(BASE), pipeline(), store, dry_run=True)
+    assert statuses(dry)["perceive"] == "would-compute"
+    assert not any(store.root.glob("perceive/*/manifest.json"))
+    run_pipeline(compose(BASE), pipeline(), store)
+    dry = run_pipeline(compose(BASE + ["mode=gently"]), pipeline(), store, dry_run=True)
+    assert statuses(dry) == {"perceive": "would-reuse", "asset": "would-reuse",
+                             "forcemap": "would-reuse", "candidates": "would-reuse",
+                             "select": "would-compute", "grip": "pending"}
+
+
+def test_until_stops_after_the_named_stage(tmp_path, compose):
+    records = run_pipeline(compose(BASE), pipeline(), ArtifactStore(tmp_path / "art"), until="forcemap")
+    assert [r.name for r in records] == ["perceive", "asset", "forcemap"]
+
+
+# -- processes ----------------------------------------------------------------------------------
+BUILD_SCRIPT = textwrap.dedent("""
+    import os, sys, time
+    sys.path.insert(0, {repo!r})
+    from pathlib import Path
+    from stages.store import ArtifactStore
+    root, marker, sleep_s = sys.argv[1], Path(sys.argv[2]), float(sys.argv[3])
+    def write(tmp):
+        with open(marker, "a") as f:
+            f.write(f"{{os.getpid()}}\\n")
+        (tmp / "a.bin").write_bytes(b"x" * 1000)
+        time.sleep(sleep_s)
+        (tmp / "b.bin").write_bytes(b"y" * 1000)
+        return {{}}
+    art, computed = ArtifactStore(root).build("stage", "k1", write)
+    print("computed" if computed else "reused", art.path)
+""")
+
+
+def _spawn(tmp_path, sleep_s: float) -> subprocess.Popen:
+    script = tmp_path / "build.py"
+    script.write_text(BUILD_SCRIPT.format(repo=str(REPO)))
+    return subprocess.Popen([sys.executable, str(script), str(tmp_path / "art"),
+                             str(tmp_path / "marker"), str(sleep_s)],
+                            stdout=subprocess.PIPE, text=True)
+
+
+def test_sigkill_mid_write_leaves_nothing_complete(tmp_path):
+    proc = _spawn(tmp_path, sleep_s=30)
+    deadline = time.time() + 20
+    while not (tmp_path / "marker").exists() and time.time() < deadline:
+        time.sleep(0.05)
+    time.sleep(0.2)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    store = ArtifactStore(tmp_path / "art")
+    assert store.lookup("stage", "k1") is None
+    assert not (tmp_path / "art" / "stage" / "k1").exists()
+    assert list((tmp_path / "art" / "stage").glob("k1.tmp-*"))  # the half-written build, never read
+    rerun = _spawn(tmp_path, sleep_s=0)
+    out, _ = rerun.communicate(timeout=60)
+    assert rerun.returncode == 0 and out.startswith("computed")
+    assert store.lookup("stage", "k1") is not None
+
+
+def test_two_processes_racing_for_one_key_build_once(tmp_path):
+    procs = [_spawn(tmp_path, sleep_s=1.0) for _ in range(2)]
+    outs = [p.communicate(timeout=60)[0] for p in procs]
+    assert [p.returncode for p in procs] == [0, 0]
+    assert sorted(o.split()[0] for o in outs) == ["computed", "reused"]
+    assert len((tmp_path / "marker").read_text().split()) == 1
+    art = ArtifactStore(tmp_path / "art").lookup("stage", "k1")
+    assert art is not None and set(art.manifest["files"]) == {"a.bin", "b.bin"}
