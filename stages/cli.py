@@ -41,6 +41,11 @@ def register_resolvers() -> None:
         OmegaConf.register_new_resolver("gs_uid", lambda: os.environ[_UID_ENV])
 
 
+def launch_id() -> str | None:
+    """The id of this launch (``${gs_uid:}``), shared by every job of one multirun."""
+    return os.environ.get(_UID_ENV)
+
+
 # -- 1. argument checks ------------------------------------------------------------------------
 def check_overrides(argv: list[str], conf_dir: Path) -> str | None:
     """The one-line error for the first override naming an unknown group option or key, else None."""
@@ -77,17 +82,22 @@ def exit_on_bad_overrides(argv: list[str], conf_dir: Path) -> None:
 
 # -- 2. one job -----------------------------------------------------------------------------------
 def run_job(cfg: DictConfig) -> dict | None:
-    """Hydra's task function: resolve, run, record. Bad input → one line on stderr, exit 2."""
+    """Hydra's task function: resolve, run, record. Bad input → one line on stderr, exit 2.
+
+    In a multirun a failing job does not stop the sweep: its error goes into its run.json and one
+    line naming its overrides is printed, the other jobs finish, and stages.multirun.SweepFailures
+    (a Hydra callback) lists the failures at the end and exits non-zero.
+    """
     _configure_logging()
     try:
         return _run(cfg)
-    except UserError as err:
-        if cfg.get("debug"):
-            raise
-        print(f"error: {err}", file=sys.stderr)
+    except Exception as err:  # noqa: BLE001 - a multirun records every kind of failure
         if _is_multirun():
-            raise  # let the launcher report this job's failure with its overrides
-        sys.exit(2)
+            return _record_failure(cfg, err)
+        if isinstance(err, UserError) and not cfg.get("debug"):
+            print(f"error: {err}", file=sys.stderr)
+            sys.exit(2)
+        raise
 
 
 def _run(cfg: DictConfig) -> dict:
@@ -108,18 +118,65 @@ def _run(cfg: DictConfig) -> dict:
     record = {
         "task": OmegaConf.to_container(cfg.task),
         "overrides": list(hydra_cfg.overrides.task),
+        "launch": launch_id(),
         "artifacts_root": str(store.root),
         "stages": [r.as_json() for r in records],
         "result": {r.name: r.result for r in records if r.result is not None},
         "seconds": round(time.perf_counter() - started, 4),
     }
-    out_dir = Path(hydra_cfg.runtime.output_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    (out_dir / "run.json").write_text(json.dumps(record, indent=2, default=float))
+    out_dir = _write_record(record)
     for r in records:
         print(f"{r.name:<11} {r.status:<9} {r.seconds:7.2f} s  {r.dir}")
     print(f"run record: {out_dir / 'run.json'}")
     return record
+
+
+def _write_record(record: dict) -> Path:
+    """Write run.json into this job's Hydra output folder (atomically: a sweep summary may be
+    reading the folder meanwhile) and return the folder."""
+    from hydra.core.hydra_config import HydraConfig
+
+    out_dir = Path(HydraConfig.get().runtime.output_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    tmp = out_dir / f".run.json.{uuid.uuid4().hex[:8]}"
+    tmp.write_text(json.dumps(record, indent=2, default=float))
+    os.replace(tmp, out_dir / "run.json")
+    return out_dir
+
+
+def _record_failure(cfg: DictConfig, err: Exception) -> dict:
+    """A failed multirun job: run.json with an ``error`` field, one line naming the job's overrides."""
+    from hydra.core.hydra_config import HydraConfig
+
+    hydra_cfg = HydraConfig.get()
+    overrides = list(hydra_cfg.overrides.task)
+    message = str(err) if isinstance(err, UserError) else f"{type(err).__name__}: {err}"
+    record = {
+        "task": _task_or_none(cfg),
+        "overrides": overrides,
+        "launch": launch_id(),
+        "artifacts_root": str(cfg.get("artifacts", {}).get("root", "")),
+        "stages": [],
+        "result": {},
+        "error": {"type": type(err).__name__, "message": message,
+                  "user_error": isinstance(err, UserError)},
+    }
+    out_dir = _write_record(record)
+    print(f"error: job {hydra_cfg.job.num} ({' '.join(overrides) or 'no overrides'}): {message}"
+          f" [{out_dir / 'run.json'}]", file=sys.stderr)
+    if cfg.get("debug"):
+        import traceback
+
+        traceback.print_exception(err, file=sys.stderr)
+    return record
+
+
+def _task_or_none(cfg: DictConfig) -> dict | None:
+    """The job's task tuple as far as it can be resolved (None when that is what failed)."""
+    try:
+        return task_mod.task_tuple(cfg)
+    except Exception:  # noqa: BLE001 - the failure itself is recorded by the caller
+        return None
 
 
 def resolve_config(cfg: DictConfig, explicit_overrides: list[str]) -> DictConfig:

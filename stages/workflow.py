@@ -169,7 +169,7 @@ class StageRecord:
 def run_pipeline(cfg: DictConfig, stage_modules: list[str | ModuleType], store: ArtifactStore,
                  until: str | None = None, dry_run: bool = False) -> list[StageRecord]:
     """Run (or, with dry_run, only report) the stages in order, reusing every valid artifact."""
-    names = [load_stage(m)[0].name for m in stage_modules]
+    names = [m if isinstance(m, str) else m.STAGE.name for m in stage_modules]  # module name = stage name
     if until is not None and until not in names:
         raise UserError(f"until={until}: unknown stage (expected one of: {', '.join(names)})")
     done: dict[str, Artifact] = {}

@@ -1,2 +1,89 @@
-# Parameters of stages/candidates.py
-{}
+# Parameters of stages/candidates.py: K Shadow Hand grasps by annealed force-closure energy
+# minimisation (DexGraspNet's method) and their validation in MuJoCo.
+num_candidates: 50          # K, the paper's setting
+seed: 0                     # seeds initialisation, contact switching and Metropolis acceptance
+device: cpu                 # cpu | cuda (cuda falls back to cpu, with a warning, without a GPU)
+progress: true              # tqdm bar with the current energies
+
+object:
+  n_points: 6000            # surface samples for distances and normals (~1.5 mm apart on a cup)
+  n_pen_points: 3000        # of those, probed against the hand's geoms for penetration
+  pen_bound_m: 0.002        # slack of the bounding-sphere pre-filter on penetration pairs
+
+contacts:
+  # Contact slots: each slot takes one candidate point on one of the listed fingers; slots with one
+  # finger each force that finger into contact. Thumb + three distinct fingers (DESIGN §5: failing
+  # grasps used fewer distinct fingers and rarely the thumb).
+  slots: [["th"], ["ff"], ["mf"], ["rf", "lf"]]
+
+energy:
+  # Weights of E = w_fc E_fc + w_dis E_dis + w_pen E_pen + w_self E_self + w_joint E_joint
+  # + w_table E_table (DexGraspNet: w_dis 100, w_pen 100, w_spen 10, w_joints 1; distances in m).
+  w_fc: 1.0
+  w_dis: 100.0
+  w_pen: 100.0
+  w_self: 10.0
+  w_joint: 1.0
+  w_table: 100.0             # hand keypoints below the table plane z = 0 (the object's base)
+
+init:
+  # Hand placed on the object's convex hull inflated by a gap, palm facing the hull.
+  gap_m: [0.01, 0.03]        # distance of the grasp centre from the hull, uniform
+  min_normal_z: -0.3         # hull points whose outward normal points further down are skipped
+  # point between thumb and fingers in the hand root frame, put at the sampled hull point + gap
+  grasp_centre_m: [0.015, -0.05, 0.13]
+  jitter_tilt_deg: 20.0      # approach direction tilted by up to this (uniform cone)
+  # roll about the approach direction is uniform in [0, 360) degrees
+  theta_mu_rad:              # canonical open pre-grasp, JOINT_NAMES order (J0 = ratio*J1 anyway)
+    [0.0, 0.0,
+     0.0, 0.3, 0.3, 0.34,
+     0.0, 0.3, 0.3, 0.34,
+     0.0, 0.3, 0.3, 0.34,
+     0.0, 0.0, 0.3, 0.3, 0.34,
+     0.9, 0.9, 0.0, 0.2, -0.2]
+  theta_sigma_rad: 0.15      # Gaussian joint jitter, truncated to the limits
+  wrist_sigma_rad: 0.05      # smaller jitter for WRJ1, WRJ0
+
+optimiser:
+  # DexGraspNet's annealing (MALA-like): RMSProp-normalised gradient steps, contact switching and a
+  # Metropolis test at a falling temperature. DexGraspNet: 6000 iterations, step 0.005,
+  # T0 18, decay 0.95 every 30 steps (step every 50), switch 0.5, mu 0.98.
+  iterations: 800
+  step_size: 0.005
+  stepsize_period: 50
+  starting_temperature: 18.0
+  temperature_decay: 0.95
+  annealing_period: 30
+  switch_possibility: 0.5
+  mu: 0.98
+  eps: 1.0e-6
+
+validation:
+  # MuJoCo protocol (issue 5), written to protocol.json.
+  sim:
+    timestep_s: 0.002
+    cone: elliptic
+    impratio: 10.0
+    speculative: true
+    table: false             # the object is held by the hand alone
+    torsional_friction: 0.005
+    rolling_friction: 0.0
+    table_friction: 0.5
+    solref: [0.004, 1.0]     # time constant >= 2x the timestep (DESIGN §5)
+    solimp: [0.95, 0.99, 0.001, 0.5, 2.0]
+  squeeze_m: 0.01            # contact points' targets moved this far into the object along -n
+  squeeze_ramp_s: 0.1        # targets ramp from the grasp to the squeeze over this time
+  settle_s: 0.2              # squeeze held (gravity off) before the disturbances
+  squeeze_iterations: 10     # damped least-squares steps solving the squeeze targets
+  squeeze_damping: 0.001     # Levenberg-Marquardt damping, m^2
+  # then gravity on and a force = the object's weight along each direction in turn
+  disturbance_directions: [[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]]
+  disturbance_s: 1.0
+  gravity_m_s2: 9.81
+  max_displacement_m: 0.02
+  max_rotation_deg: 15.0
+  max_penetration_m: 0.002   # initial hand-object penetration
+  threads: 2
+
+report:
+  best_count: 4              # grasps drawn in best.png

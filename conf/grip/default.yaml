@@ -1,2 +1,85 @@
-# Parameters of stages/grip.py
-{}
+# Parameters of stages/grip.py: pre-grasp, approach, adaptive impedance grip, lift and hold
+# (paper §III-E, Exp. 2, Tables III-IV; DESIGN §3 and §6). Every condition uses all of these
+# unchanged: only grip.condition (and the task's lambda) differs between the paper's conditions.
+
+grasp: ours                # which pick of selection.json to execute: ours | baseline
+condition: adaptive        # adaptive | nominal | under | over (DESIGN §6)
+
+targets:
+  nominal_force_n: 0.5     # nominal: the force-map-blind setpoint of every finger through K_base (DESIGN §6)
+  under_factor: 0.3        # under-stiffness = 0.3 K_base, blind to the map (paper Exp. 2)
+  over_factor: 2.0         # over-stiffness = 2.0 K_base, blind to the map (paper Exp. 2)
+  adaptive_fraction: 0.95  # adaptive target = fraction * lambda * F*_k: a little under the bound so
+                           # that "firmly" (lambda = 1) still never crosses it (DESIGN §6)
+  force_limit_fraction: 0.8  # share of the finger's own force limit (joint torque limits through its
+                             # Jacobian) a normal-force target may use; the rest is left for
+                             # tangential holding. A target above it is clipped: saturated = true
+
+impedance:                 # M dx'' + D dx' + K dx = f - f_des per finger (paper eq. 8-10)
+  gamma: 1.0               # gamma_n in k = gamma * F_tar / delta_max
+  delta_max_m: 0.005       # delta_n,max: the normal set-point depth at which k produces F_tar
+  zeta: 1.0                # zeta_n in d = 2 zeta sqrt(m k) (m = the finger's own apparent mass along n)
+  tangential_stiffness_n_per_m: 100.0  # holds the fingertip on its contact point tangentially
+  tangential_zeta: 1.0     # damping ratio of the tangential axes
+  integral_time_s: 0.15    # closed-loop force correction: the set-point depth integrates
+                           # (f_ref - f) / (K * integral_time_s); slower than the impedance transient
+  depth_limit_factor: 3.0  # |set-point depth| <= factor * delta_max / gamma (anti-windup)
+  ramp_s: 0.25             # after first contact the force reference ramps to F_tar (smoothstep)
+  closing_speed_m_s: 0.015 # before contact the reference moves towards the planned contact at this speed
+  closing_travel_m: 0.02   # how far past the planned contact the reference may go looking for contact
+  posture_kp_nm_per_rad: 0.02   # weak joint servos towards the least-squares IK of the Cartesian target
+  posture_kv_nms_per_rad: 0.002
+  ik_damping_m: 0.005      # damped least squares: J^T (J J^T + mu^2 I)^-1 dx
+
+approach:                  # pre-grasp s_0 -> s_T (paper §III-E.1)
+  planner: straight-line-with-retreat   # collision-checked with MuJoCo mj_collision
+  retreat_m: [0.06, 0.10, 0.15]   # pre-grasp distances along the palm approach axis, tried in order
+  open_fractions: [1.0, 0.6, 0.3, 0.0]  # finger opening of theta_open (1 = flat fingers), tried first
+  samples: 25              # configurations checked along each straight line
+  clearance_m: 0.006       # grip fingertips stop this far before their planned contact (along -n)
+  collision_tolerance_m: 0.0005   # a hand-object/table contact deeper than this is a collision
+  ik_iterations: 30        # damped least-squares iterations for the pre-contact finger posture
+  duration_s: 0.6          # s_0 -> s_T, minimum-jerk time scaling
+  pd_rate_hz: 60           # joint-space PD target rate during the approach (paper: 60 Hz)
+  kp_nm_per_rad: 1.0       # the MJCF's own servo gain (robot.xml: kp = 1)
+  kv_nms_per_rad: 0.02     # servo damping (implicit)
+  settle_s: 0.1            # physics before the approach starts (object settles on the table)
+
+control_rate_hz: 100       # grip controller, contact state and logging rate (one MCAP message per tick)
+squeeze_s: 1.0             # closing + squeezing before the lift
+lift:
+  height_m: 0.05           # hand root raised this much (minimum jerk)
+  duration_s: 0.8
+hold_s: 3.0                # hold after the lift (paper: 3 s)
+
+contact:
+  min_force_n: 1.0e-4      # a finger-object contact counts from this normal force
+  planned_tolerance_m: 0.012  # a finger is a grip finger when its planned tip site lies within
+                              # this of its planned contact point (selection.json)
+
+held:
+  slip_threshold_m: 0.01   # object displacement in the hand frame from lift start to end of hold
+  min_lift_fraction: 0.5   # and the object rose at least this fraction of lift.height_m
+  safety_factor: 2.0       # SF in f_hold = m (g + a_lift) SF / (n mu)
+
+violation_window_s: 0.02   # a finger violates when its force averaged over this window exceeds F*
+near_limit_ratio: 0.8      # picture: green below, yellow up to 1, red above (paper Fig. 4)
+
+sim:                       # MuJoCo settings (shadow_hand.grasp_scene_spec; DESIGN §5)
+  timestep_s: 0.002        # 2 ms with elliptic cones + impratio 10 is what held cups here
+  cone: elliptic
+  impratio: 10.0
+  integrator: implicitfast # implicit actuator damping: stiff impedance gains stay stable at 2 ms
+  speculative: true        # against tunnelling through thin collision walls
+  gravity: true
+  table: true
+  torsional_friction: 0.005  # finger pads (condim 4)
+  rolling_friction: 0.0
+  table_friction: 0.5
+  solref: [0.004, 1.0]     # hand-object contacts: time constant >= 2x the timestep, critical damping
+  solimp: [0.95, 0.99, 0.001, 0.5, 2.0]
+
+picture:
+  dpi: 110
+  object_points: 3000      # surface points drawn (subsampled deterministically)
+  arrow_length_m: 0.03     # the largest force arrow

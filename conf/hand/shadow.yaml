@@ -1,1 +1,52 @@
+# The Shadow Dexterous Hand (stages/shadow_hand.py). The model itself (links, joints, limits,
+# actuators, force ranges, collision geoms) comes unchanged from gymnasium-robotics' MJCF; this file
+# holds only what the MJCF does not say: the floating base, the J0-J1 coupling as the optimiser
+# uses it, where contacts may form and where the hand is probed for penetration.
 name: shadow
+
+base:
+  # The fixed mount is replaced by a mocap body `hand_root` whose origin is the wrist joint centre
+  # (robot0:wrist) and whose axes are the forearm's: +z from wrist to fingers, the palm faces -y.
+  root_body: hand_root
+  # Bodies whose contacts with the world (the table plane) are excluded: the forearm reaches
+  # 0.3 m behind the wrist and would otherwise rest on the table in low side grasps.
+  no_world_contact: ["robot0:forearm"]
+
+coupling:
+  # The MJCF's tendon T_*J1c keeps 0.00705*J0 - 0.00805*J1 within +-1 mm: J0 = ratio * J1
+  # (ratio = 0.00805/0.00705). The optimiser sets J0 from J1; tests check the ratio against the
+  # model's tendon coefficients.
+  ratio: 1.1418439716
+  pairs:            # [J0, J1] joint names
+    - ["robot0:FFJ0", "robot0:FFJ1"]
+    - ["robot0:MFJ0", "robot0:MFJ1"]
+    - ["robot0:RFJ0", "robot0:RFJ1"]
+    - ["robot0:LFJ0", "robot0:LFJ1"]
+
+contacts:
+  # Contact candidate points: on the pad side of finger capsules (capsule radius and length are
+  # read from the model's geoms). Each finger's pad faces pad_axis in its link frames (-y for the
+  # four fingers, which flex about +x; -x for the thumb, which flexes about +y: cf. the MJCF's touch
+  # sites). Points lie on the capsule surface at `fractions` of the capsule's axial extent
+  # (0 = proximal end of the cylinder, 1 = distal end) and `angles_deg` around the pad axis.
+  links:
+    th: ["robot0:C_thdistal", "robot0:C_thmiddle"]
+    ff: ["robot0:C_ffdistal", "robot0:C_ffmiddle"]
+    mf: ["robot0:C_mfdistal", "robot0:C_mfmiddle"]
+    rf: ["robot0:C_rfdistal", "robot0:C_rfmiddle"]
+    lf: ["robot0:C_lfdistal", "robot0:C_lfmiddle"]
+  pad_axis:
+    th: [-1.0, 0.0, 0.0]
+    ff: [0.0, -1.0, 0.0]
+    mf: [0.0, -1.0, 0.0]
+    rf: [0.0, -1.0, 0.0]
+    lf: [0.0, -1.0, 0.0]
+  fractions: [0.0, 0.5, 1.0]
+  angles_deg: [-45.0, 0.0, 45.0]
+
+keypoints:
+  # Penetration keypoints for self- and table-penetration: spheres along each capsule's axis
+  # (radius = the capsule's) and on a grid inside each box (radius = the box's half thickness),
+  # spaced at most spacing_m apart. Geoms listed in skip get none.
+  spacing_m: 0.012
+  skip: ["robot0:C_forearm"]

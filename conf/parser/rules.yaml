@@ -1,2 +1,7 @@
-# Deterministic offline command parser (stages/task.py); vocabulary in conf/parser/vocabulary.
+# Deterministic offline command parser (stages/command_parser.py): phrase matching on the shared
+# vocabulary in conf/parser/vocabulary/default.yaml.
+defaults:
+  - vocabulary: default
+  - _self_
+
 name: rules

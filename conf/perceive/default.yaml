@@ -1,2 +1,44 @@
-# Parameters of stages/perceive.py
-{}
+# Parameters of stages/perceive.py: the object model in the object frame (paper §III-B).
+revolve:                     # built-in models and image reconstructions (stages/objects.py)
+  segments: 192              # angular divisions: chord sag r(1-cos(pi/192)) = 5 µm at r = 40 mm, smooth to a ray caster
+  meridian_step_m: 0.001     # largest spacing of meridian points along walls (a ring of vertices per step)
+  arc_segments: 24           # points on a rim bead, curl or fillet arc
+  profile_step_m: 0.001      # height spacing of object.json's radius profile
+
+mesh:                        # user meshes (object=mesh)
+  merge_tolerance: 1.0e-6    # vertices closer than this × the bounding-box diagonal are one vertex
+  min_component_area: 0.02   # components with less area than this × the largest one's are slivers / debris: dropped
+  max_hole_size: 0.25        # boundary loops whose box diagonal is below this × the mesh's are filled (scan holes);
+                             # larger openings (a single-sheet cup's rim) stay open: object.wall_thickness_m solidifies them
+  min_thickness: 1.0e-3      # smallest / largest principal spread below this: a flat mesh, no volume
+  min_volume: 1.0e-6         # enclosed volume below this × the bounding box's: no volume
+  # Unit rule (object.scale unset): the unit below that brings the largest extent closest, on a log
+  # scale, to typical_size_m. A cup 16 units tall -> cm (0.16 m); 95 units -> mm (0.095 m); 0.12 -> m.
+  # Ambiguous sizes (about 30 units: 30 cm or 30 mm) resolve to the nearer; pass object.scale to be sure.
+  units: {m: 1.0, cm: 0.01, mm: 0.001}
+  typical_size_m: 0.1        # a hand-held object
+  roundness_max: 0.02        # axisymmetric: true when the side walls' out-of-roundness (max-min)/mean outer radius over sectors is below this
+  isotropic_spread: 0.05     # in-plane spread anisotropy below this: round, x from the file's axes
+  axis:                      # symmetry axis through the body (circle fits in height slices)
+    iterations: 3            # refits of the axis line
+    layers: 24               # height slices
+    min_points: 12           # faces a slice needs for a circle fit
+    lateral_max_cos: 0.5     # faces with |normal · axis| >= this (within 60°) are caps, not side walls
+    outlier_radius_fraction: 0.15   # points farther than this × radius off the circle (a handle) are refit without
+    trim_iterations: 3       # refits without outliers per slice
+    sectors: 16              # angular sectors for the out-of-roundness of a slice
+    rounder_factor: 0.5      # another principal axis wins over the apart one only when its roundness is below this ×
+  open_end:                  # which end of the axis is up: the open one
+    rays: 64                 # rays parallel to the axis from each end
+    probe_radius: 0.3        # within this × the largest radius of the axis
+    start_margin: 0.01       # rays start this × the height outside the object
+    min_depth: 0.1           # the two ends' first-hit depths must differ by this × the height, else keep the file's sense
+
+image:                       # image + mask / prompt point (object=image)
+  median_rows: 5             # median filter over rows of the radius profile (removes ragged mask rows)
+  smoothing_sigma_rows: 1.5  # then a Gaussian over rows (removes the 1-px staircase of a binary mask)
+  grabcut_iterations: 5      # cv2.grabCut iterations with a prompt point
+  prompt_radius_px: 5        # foreground seed disc around the prompt point
+  flood_tolerance: 40       # colour distance (per channel, 0-255) of the flood fill that seeds GrabCut's object model
+  border_px: 2               # image border seeded as background
+  seed: 0                    # OpenCV RNG seed: GrabCut's GMM initialisation is random

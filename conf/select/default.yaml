@@ -1,2 +1,50 @@
-# Parameters of stages/select.py
-{}
+# Parameters of stages/select.py: functional filter, baseline utility (GRaCE-like) and the
+# force-map-aware re-ranking (paper §III-D.3-4, DESIGN §3 result.select, §6).
+
+top_m: 5                    # M: candidates by U handed to the force-map re-ranking (paper Exp. 1)
+delicate_lambda: 0.5        # "small lambda" (DESIGN §6): lambda <= this turns the interaction-mode filter on
+alpha_per_n: 0.001          # alpha in S_F = min_k F_k - alpha * Var_k(F_k), 1/N (1 N of penalty at a 31.6 N spread)
+
+contacts:
+  # A fingertip touches the object when its tip site lies within this distance of the surface. The
+  # Shadow Hand tip sites sit 5-7 mm inside the finger capsules (thumb 7-9 mm): 9.2 mm thumb radius
+  # plus ~3 mm for contacts on the pad a little behind the site.
+  tolerance_m: 0.012
+  min_count: 1              # fewer fingertips on the surface than this: no S_F, discarded
+
+functional:
+  tau: 0.5                  # tau_F: keep a grasp when P(c_F | o, y) >= tau_F (paper eq. 3)
+  # Geometric cues each action requires; P(c_F) is the product of their probabilities (none = 1).
+  cues:
+    pick_up: []                         # weakest: any validated grasp lifts the object
+    pick_and_place: [opening_clear]     # keep the opening clear: no fingertip over or inside it
+    hand_over: [free_band]              # leave a band of the body free for the receiver's hand
+  opening:
+    min_depth_m: 0.01       # a cavity this deep under the top (axis ray) makes the object open-topped
+    top_band_m: 0.003       # vertices this far below the top (about a rolled rim bead) give the opening radius
+    edge_m: 0.0035          # a tip site this far inside the opening's edge reaches into it (half a fingertip radius)
+    scale_m: 0.001          # logistic width of "inside the opening cylinder", radially and vertically
+  free_band:
+    width_m: 0.045          # height the receiver's hand needs: about three adult finger widths
+    scale_m: 0.005          # logistic width of the free-band test
+
+utility:
+  # U = 1 + sum_i 2^(N-i) prod_{c in level i} sigma(c); sigma(x) = logistic((x - offset) / scale).
+  # Level 1 = stability, reachability, collision margin; level 2 = the functional criterion P(c_F).
+  stability:
+    friction: 0.5           # nominal friction coefficient of the ranking's cone (a planner prior)
+    cone_edges: 8           # friction-cone edges per contact in the grasp wrench space
+    offset: 0.02            # Ferrari-Canny epsilon (torque / max object radius) at sigma = 0.5
+    scale: 0.02
+  reachability:
+    # The hand root frame's axis that points from the wrist toward the fingers (the Shadow Hand
+    # MJCF: forearm -> wrist -> palm -> fingers along +z). The arm comes from the opposite side.
+    approach_axis: [0.0, 0.0, 1.0]
+    max_approach_up: 0.26   # approach from the table side or above: axis z-component <= sin(15 deg)
+    approach_scale: 0.1
+    min_root_height_m: 0.02 # the wrist (hand root) must stay this far above the table (z = 0)
+    root_height_scale_m: 0.01
+  collision:
+    fingertip_radius_m: 0.0092   # largest distal capsule radius (thumb): tip site to finger surface
+    offset_m: -0.002        # clearance at sigma = 0.5: up to 2 mm of hand-object penetration tolerated
+    scale_m: 0.001

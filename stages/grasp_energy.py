@@ -1,0 +1,152 @@
+"""Grasp energy terms for the candidates stage (paper §III-D.2, in the manner of DexGraspNet).
+
+E = w_fc E_fc + w_dis E_dis + w_pen E_pen + w_self E_self + w_joint E_joint + w_table E_table,
+every term (B,) for a batch of B grasps, all in torch so the sum is differentiable in
+(t, r6d, θ). Geometry comes from :class:`ObjectCloud`, a dense sample of the object's surface with
+outward normals: distances to it are *unsigned* and normals are turned to face the query point, so a
+wall 0.1 mm thin is as correct as a thick one (no inside/outside test that a thin shell would break);
+hand-object penetration is measured the other way round -- object points inside the hand's
+capsules and boxes (analytic distances) -- which is exact for thin walls too.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+
+@dataclass
+class ObjectCloud:
+    """Surface samples of the object, object frame: points (N,3) m, normals (N,3) unit outward;
+    pen_points (M,3) m, a sparser subset probed against the hand's geoms; scale_m = max radius
+    (torques in E_fc are divided by it, so forces and torques weigh alike)."""
+
+    points: Any
+    normals: Any
+    pen_points: Any
+    scale_m: float
+
+
+def object_cloud(mesh, n_points: int, n_pen_points: int, scale_m: float, seed: int,
+                 dtype=None, device="cpu") -> ObjectCloud:
+    """Sample the mesh surface evenly (area-weighted, seeded); normals are the faces' normals."""
+    import torch
+    import trimesh
+
+    rng = np.random.default_rng(seed)
+    points, faces = trimesh.sample.sample_surface(mesh, n_points, seed=rng)
+    normals = mesh.face_normals[faces]
+    pen = points[rng.choice(len(points), size=min(n_pen_points, len(points)), replace=False)]
+    t = lambda a: torch.as_tensor(np.asarray(a), dtype=dtype or torch.float32, device=device)
+    return ObjectCloud(points=t(points), normals=t(normals), pen_points=t(pen), scale_m=float(scale_m))
+
+
+def nearest_surface(cloud: ObjectCloud, x):
+    """Nearest surface sample to each query point.
+
+    x (B,S,3) m -> distance (B,S) m (unsigned), point (B,S,3), normal (B,S,3) unit, turned to face x
+    (the direction a finger at x pushes against, negated).
+    """
+    import torch
+
+    flat = x.reshape(-1, 3)
+    with torch.no_grad():
+        index = torch.cdist(flat, cloud.points).argmin(dim=1)
+    p = cloud.points[index].reshape(x.shape)
+    n = cloud.normals[index].reshape(x.shape)
+    offset = x - p
+    side = torch.sign((offset * n).sum(-1, keepdim=True).detach())
+    side = torch.where(side == 0, torch.ones_like(side), side)
+    return offset.norm(dim=-1), p, n * side
+
+
+def force_closure_energy(x, n, scale_m: float):
+    """DexGraspNet's differentiable force closure: the net wrench of unit forces along the contact
+    normals, ||Σ n_i||² + ||Σ (x_i × n_i)||² / scale², (B,).
+
+    x (B,S,3) m contact points, n (B,S,3) unit normals. Zero exactly when the unit normal forces
+    and their torques balance (the grasp can squeeze without pushing the object away).
+    """
+    import torch
+
+    force = n.sum(dim=1)
+    torque = torch.cross(x, n, dim=-1).sum(dim=1) / scale_m
+    return (force ** 2).sum(-1) + (torque ** 2).sum(-1)
+
+
+def distance_energy(distance):
+    """Σ_i |d_i| over the contacts, (B,) m: contacts on the surface."""
+    return distance.sum(dim=-1)
+
+
+def geom_signed_distance(q_local, kind, size):
+    """Signed distance of points to capsules/boxes given in their own frames.
+
+    q_local (P,3) m, kind (P,) 0 capsule (axis z) / 1 box, size (P,3): capsule (radius, half-length,
+    -), box half-sizes -> (P,) m, negative inside.
+    """
+    import torch
+
+    # capsule: distance to the axis segment minus the radius
+    z = q_local[:, 2].clamp(-size[:, 1], size[:, 1])
+    axis_point = torch.stack([torch.zeros_like(z), torch.zeros_like(z), z], dim=-1)
+    capsule = (q_local - axis_point).norm(dim=-1) - size[:, 0]
+    # box: the exact box SDF
+    d = q_local.abs() - size
+    box = d.clamp(min=0).norm(dim=-1) + d.max(dim=-1).values.clamp(max=0)
+    return torch.where(kind == 0, capsule, box)
+
+
+def penetration_energy(cloud: ObjectCloud, geoms, frames, bound_m):
+    """Object surface points inside the hand: Σ over (point, geom) of max(0, -sd), (B,) m.
+
+    Only point-geom pairs within the geom's bounding sphere (+ bound_m) are evaluated (a pre-filter
+    without gradient; the distance itself is differentiable), which keeps it ~10x cheaper than all
+    points against all geoms. geoms: shadow_hand.HandGeoms; frames: HandKinematics.forward output.
+    Returns (energy (B,), deepest penetration (B,) m).
+    """
+    import torch
+
+    rots, poss = frames
+    g_rot = rots[:, geoms.body] @ geoms.rot                                   # (B,G,3,3)
+    g_pos = poss[:, geoms.body] + (rots[:, geoms.body] @ geoms.pos.unsqueeze(-1)).squeeze(-1)
+    radius = torch.where(geoms.kind == 0, geoms.size[:, 0] + geoms.size[:, 1], geoms.size.norm(dim=-1))
+    with torch.no_grad():
+        near = torch.cdist(g_pos.reshape(-1, 3), cloud.pen_points).reshape(
+            g_pos.shape[0], g_pos.shape[1], -1) < (radius[None, :, None] + bound_m)
+        b, g, p = near.nonzero(as_tuple=True)
+    batch = g_pos.shape[0]
+    if b.numel() == 0:
+        zero = g_pos.sum(dim=(1, 2)) * 0.0
+        return zero, zero.detach()
+    q = cloud.pen_points[p] - g_pos[b, g]
+    q_local = (g_rot[b, g].transpose(-1, -2) @ q.unsqueeze(-1)).squeeze(-1)
+    depth = (-geom_signed_distance(q_local, geoms.kind[g], geoms.size[g])).clamp(min=0)
+    energy = torch.zeros(batch, dtype=depth.dtype, device=depth.device).index_add(0, b, depth)
+    deepest = torch.zeros(batch, dtype=depth.dtype, device=depth.device).scatter_reduce(
+        0, b, depth.detach(), reduce="amax")
+    return energy, deepest
+
+
+def self_penetration_energy(spheres_world, radius, pair_mask):
+    """Σ over sphere pairs on different fingers of max(0, r_i + r_j - d_ij), (B,) m.
+
+    spheres_world (B,P,3) m, radius (P,) m, pair_mask (P,P) bool (upper triangle, pairs that may
+    not overlap).
+    """
+    d = (spheres_world.unsqueeze(2) - spheres_world.unsqueeze(1)).norm(dim=-1)
+    overlap = (radius[:, None] + radius[None, :] - d).clamp(min=0)
+    return (overlap * pair_mask).sum(dim=(1, 2))
+
+
+def table_energy(spheres_world, radius, table_z_m: float):
+    """Σ over the hand's keypoint spheres of max(0, r - (z - table_z)), (B,) m: the hand stays
+    above the table the object stands on."""
+    return (radius - (spheres_world[..., 2] - table_z_m)).clamp(min=0).sum(dim=-1)
+
+
+def joint_limit_energy(theta, lower, upper):
+    """Σ_j max(0, θ_j - upper_j) + max(0, lower_j - θ_j), (B,) rad."""
+    return (theta - upper).clamp(min=0).sum(-1) + (lower - theta).clamp(min=0).sum(-1)

@@ -1,0 +1,720 @@
+"""Perceive: the object's watertight surface in the object frame (paper §III-B, DESIGN §1, §6).
+
+Three sources, chosen by ``object.kind``:
+
+- ``parametric``: a built-in model at real dimensions (paper cup, plastic cup, glass goblet),
+  revolved from its meridian section (stages/objects.py), outer and inner walls;
+- ``mesh``: a user's mesh file (anything trimesh reads) cleaned like a scan, its units detected
+  when ``object.scale`` is not given, turned so that its symmetry axis is z (``object.up``
+  overrides the direction) through the body's axis, base at z = 0, open end up;
+- ``image``: a side view + mask (or a prompt point segmented with GrabCut): an axisymmetric vessel
+  revolved from the silhouette, scaled by ``object.height_m``, walls from the prior
+  ``object.wall_thickness_m``. (The paper's YOLO-World/SAM/SAM3D front end needs weights that
+  cannot ship here: a user who has them passes its mask or mesh in.)
+
+Reads   user files: object.path (mesh) · object.image, object.mask (image)
+Writes  object.glb (metres, object frame) · object.json (stages/README.md) · mask.png (images)
+Config  object.* · perceive.*   (never material: mass = density × volume_m3 is the asset stage's)
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import objects
+from .errors import UserError
+from .workflow import Context, Stage
+
+STAGE = Stage(name="perceive", reads=(), config=("object", "perceive"), code_version=1,
+              writes=("object.glb", "object.json"),
+              user_files=("object.path", "object.image", "object.mask"))
+
+
+@dataclass
+class ObjectModel:
+    """A perceived object: its surface in the object frame and what object.json says about it."""
+
+    name: str
+    source: str                      # parametric | mesh | image
+    vertices: np.ndarray             # (V, 3) float64, metres, object frame
+    faces: np.ndarray                # (F, 3) int64
+    zones: dict = field(default_factory=dict)          # {label: [z_min_m, z_max_m]}
+    dimensions: dict = field(default_factory=dict)
+    wall_thickness_m: float | None = None
+    axisymmetric: bool = True
+    profile: list | None = None      # [[z_m, r_outer_m, r_inner_m | None], ...]
+    extra: dict = field(default_factory=dict)           # source-specific facts (units, frame, ...)
+    mask: np.ndarray | None = None   # (H, W) uint8 0/255, images only
+
+
+def run(ctx: Context) -> dict:
+    obj, params = ctx.cfg.object, ctx.cfg.perceive
+    kind = str(obj.get("kind", "parametric"))
+    if kind == "parametric":
+        model = parametric_model(obj, params.revolve)
+    elif kind == "mesh":
+        model = mesh_model(obj, params, ctx.user_file("object.path"))
+    elif kind == "image":
+        model = image_model(obj, params, ctx.user_file("object.image"), ctx.user_file("object.mask"))
+    else:
+        raise UserError(f"object.kind={kind}: expected parametric, mesh or image")
+    return write_model(model, ctx.out)
+
+
+# --------------------------------------------------------------------------------------------
+# Built-in parametric models
+# --------------------------------------------------------------------------------------------
+
+def parametric_model(obj, res) -> ObjectModel:
+    """A built-in model revolved from its meridian (dimensions: conf/object/<name>.yaml)."""
+    if str(obj.model) not in objects.PARAMETRIC_MODELS:
+        raise UserError(f"object.model={obj.model}: expected one of "
+                        f"{', '.join(sorted(objects.PARAMETRIC_MODELS))}")
+    meridian = objects.PARAMETRIC_MODELS[str(obj.model)](obj, float(res.meridian_step_m),
+                                                         int(res.arc_segments))
+    return revolved_model(str(obj.name), "parametric", meridian, res,
+                          zones=_plain(obj.get("zones", {})),
+                          wall_thickness_m=mid_wall_thickness_m(obj),
+                          dimensions={k: _plain(v) for k, v in obj.items()
+                                      if k.endswith("_m") or k in ("bowl_profile",)})
+
+
+def mid_wall_thickness_m(obj) -> float:
+    """The model's true wall thickness (along the normal) half-way up its thin wall, metres."""
+    if "bowl_wall_thickness_m" in obj:
+        return float(obj.bowl_wall_thickness_m)
+    return (float(obj.wall_thickness_bottom_m) + float(obj.wall_thickness_top_m)) / 2
+
+
+def revolved_model(name: str, source: str, meridian: np.ndarray, res, **fields) -> ObjectModel:
+    """Revolve a meridian (N, 2) [r, z] m into a model, with its radius profile."""
+    vertices, faces = objects.revolve(meridian, int(res.segments))
+    top = float(meridian[:, 1].max())
+    heights = np.arange(0.0, top, float(res.profile_step_m)) + float(res.profile_step_m) / 2
+    return ObjectModel(name=name, source=source, vertices=vertices, faces=faces,
+                       profile=objects.radius_profile(meridian, heights[heights < top]), **fields)
+
+
+# --------------------------------------------------------------------------------------------
+# User meshes: load, clean up like a scan, find the object frame, detect units
+# --------------------------------------------------------------------------------------------
+
+def mesh_model(obj, params, path: Path | None) -> ObjectModel:
+    """A user's mesh file in the object frame, metres (DESIGN §6)."""
+    import trimesh
+
+    if path is None:
+        raise UserError("object.path=null: expected a mesh file (glb, obj, stl, ply, ...) "
+                        "with object=mesh")
+    vertices, faces = load_mesh(path)
+    cfg = params.mesh
+    mesh, cleanup = clean_mesh(trimesh.Trimesh(vertices, faces, process=False), cfg, path)
+    frame = object_frame(mesh, cfg, up=obj.get("up"))
+    transform = frame["transform"]
+    mesh.apply_transform(transform)
+    scale, units = mesh_units(mesh, cfg, obj.get("scale"))
+    base = np.eye(4)
+    base[2, 3] = -mesh.bounds[0, 2]                                     # base at z = 0
+    mesh.apply_transform(np.diag([scale, scale, scale, 1.0]) @ base)
+    transform = np.diag([scale, scale, scale, 1.0]) @ base @ transform  # file → object frame
+    wall = obj.get("wall_thickness_m")
+    if not mesh.is_watertight:
+        if wall is None:
+            raise UserError(f"object.path={path}: the mesh is open ({cleanup['open_edges']} "
+                            "boundary edges after hole filling) and encloses no volume "
+                            "(expected a closed surface, or object.wall_thickness_m=... to give "
+                            "its surface a wall)")
+        mesh = solidify(mesh, float(wall))
+    check_volume(mesh, cfg, path)
+    radial = np.linalg.norm(mesh.vertices[:, :2], axis=1)
+    height = float(mesh.bounds[1, 2])
+    return ObjectModel(
+        name=str(obj.name), source="mesh", vertices=np.asarray(mesh.vertices),
+        faces=np.asarray(mesh.faces), zones=_plain(obj.get("zones", {})),
+        dimensions={"height_m": height, "max_diameter_m": 2 * float(radial.max())},
+        wall_thickness_m=None if wall is None else float(wall),
+        axisymmetric=bool(frame["roundness"] <= float(cfg.roundness_max)),
+        extra={"units": units, "scale": scale, "up": frame["up"],
+               "transform": [[float(x) for x in row] for row in transform],
+               "roundness": frame["roundness"], "cleanup": cleanup})
+
+
+def load_mesh(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """Vertices (V, 3) float64 and faces (F, 3) int64 of any mesh file trimesh reads (scenes are
+    flattened with their transforms). Unreadable, empty or non-finite files: UserError."""
+    import trimesh
+
+    if path.stat().st_size == 0:
+        raise UserError(f"object.path={path}: the file is empty (expected a mesh)")
+    try:
+        loaded = trimesh.load(str(path), force="mesh", process=False)
+    except Exception as error:  # trimesh raises many types for foreign or broken files
+        reason = (str(error).strip().splitlines() or [type(error).__name__])[0]
+        raise UserError(f"object.path={path}: cannot read a mesh ({reason}; expected a file "
+                        "trimesh reads: glb, gltf, obj, stl, ply, off)") from None
+    faces = np.asarray(getattr(loaded, "faces", np.empty((0, 3))), dtype=np.int64)
+    vertices = np.asarray(getattr(loaded, "vertices", np.empty((0, 3))), dtype=np.float64)
+    if len(faces) == 0 or len(vertices) == 0:
+        raise UserError(f"object.path={path}: the file holds no triangles (expected a mesh "
+                        "with faces, not an empty scene or a point cloud)")
+    if not np.all(np.isfinite(vertices)):
+        bad = int(np.sum(~np.all(np.isfinite(vertices), axis=1)))
+        raise UserError(f"object.path={path}: {bad} vertices are NaN or infinite "
+                        "(expected finite coordinates)")
+    return vertices, faces
+
+
+def clean_mesh(mesh, cfg, path: Path):
+    """Scan clean-up: merge vertices, drop degenerate and duplicate faces, keep the main body
+    (components with at least ``min_component_area`` of the largest one's area), fill small
+    holes, make winding consistent and normals outward.
+
+    Returns (mesh, facts): facts counts what was removed and filled.
+    """
+    import trimesh
+
+    diagonal = float(np.linalg.norm(mesh.extents))
+    if diagonal <= 0:
+        raise UserError(f"object.path={path}: all vertices coincide (expected a mesh with volume)")
+    digits = max(0, int(np.floor(-np.log10(float(cfg.merge_tolerance) * diagonal))))
+    mesh.merge_vertices(digits_vertex=digits)
+    mesh.update_faces(mesh.nondegenerate_faces(height=float(cfg.merge_tolerance) * diagonal))
+    mesh.update_faces(mesh.unique_faces())
+    mesh.remove_unreferenced_vertices()
+    if len(mesh.faces) == 0:
+        raise UserError(f"object.path={path}: every face is degenerate (expected a mesh with volume)")
+
+    parts = mesh.split(only_watertight=False)
+    areas = np.array([p.area for p in parts])
+    keep = [p for p, a in zip(parts, areas) if a >= float(cfg.min_component_area) * areas.max()]
+    mesh = trimesh.util.concatenate(keep) if len(keep) > 1 else keep[0]
+    filled = fill_holes(mesh, float(cfg.max_hole_size) * diagonal)
+    trimesh.repair.fix_normals(mesh, multibody=True)
+    open_edges = len(trimesh.grouping.group_rows(mesh.edges_sorted, require_count=1))
+    return mesh, {"components_dropped": len(parts) - len(keep), "holes_filled": filled,
+                  "open_edges": open_edges}
+
+
+def boundary_loops(mesh) -> list[np.ndarray]:
+    """Closed loops of boundary edges, each (n,) vertex indices in the faces' winding order."""
+    import trimesh
+
+    single = trimesh.grouping.group_rows(mesh.edges_sorted, require_count=1)
+    following = {}
+    for a, b in mesh.edges[single]:
+        following.setdefault(int(a), []).append(int(b))
+    loops = []
+    while following:
+        start = min(following)
+        loop, vertex = [start], start
+        while True:
+            nexts = following.get(vertex)
+            if not nexts:
+                break
+            nxt = nexts.pop()
+            if not nexts:
+                del following[vertex]
+            if nxt == start:
+                loops.append(np.array(loop))
+                break
+            loop.append(nxt)
+            vertex = nxt
+    return loops
+
+
+def fill_holes(mesh, max_size_m: float) -> int:
+    """Close every boundary loop smaller than ``max_size_m`` (its bounding-box diagonal) with a
+    fan around its centroid, wound against the loop so the patch faces the same way as its
+    neighbours. Larger openings (a cup scanned as a single sheet) stay open. Returns the count."""
+    vertices, faces = list(mesh.vertices), [mesh.faces]
+    filled = 0
+    for loop in boundary_loops(mesh):
+        points = mesh.vertices[loop]
+        if len(loop) < 3 or np.linalg.norm(np.ptp(points, axis=0)) > max_size_m:
+            continue
+        center = len(vertices)
+        vertices.append(points.mean(axis=0))
+        faces.append(np.stack([np.roll(loop, -1), loop, np.full(len(loop), center)], axis=1))
+        filled += 1
+    if filled:
+        mesh.vertices = np.asarray(vertices)
+        mesh.faces = np.concatenate(faces)
+    return filled
+
+
+def surface_moments(mesh) -> tuple[np.ndarray, np.ndarray]:
+    """Area centroid (3,) and exact second central moments (3, 3) of the triangle surface, m⁴.
+
+    Per triangle ∫ x xᵀ dA = A/12 (Σᵢ vᵢvᵢᵀ + 9 c cᵀ); the surface, not the solid, so that open
+    meshes get a frame too (for thin walls the two coincide).
+    """
+    tri = mesh.triangles
+    area = mesh.area_faces
+    center = tri.mean(axis=1)
+    mean = (area[:, None] * center).sum(axis=0) / area.sum()
+    rel, c = tri - mean, center - mean
+    second = np.einsum("f,fij->ij", area / 12,
+                       np.einsum("fki,fkj->fij", rel, rel) + 9 * np.einsum("fi,fj->fij", c, c))
+    return mean, second
+
+
+def apart_axis(second: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The principal axis whose moment stands apart from the other two (DESIGN §6).
+
+    Returns the axes (3, 3) as rows, the apart one first: for a cup it is the largest spread
+    (tall), for a bowl the smallest (wide); the other two are nearly equal either way.
+    """
+    values, vectors = np.linalg.eigh(second)          # ascending
+    if values[1] - values[0] < values[2] - values[1]:
+        order = [2, 0, 1]
+    else:
+        order = [0, 1, 2]
+    return vectors[:, order].T, values[order]
+
+
+def fit_axis(mesh, direction: np.ndarray, origin: np.ndarray, cfg, fit_direction: bool):
+    """Refine the symmetry axis by circle fits to the side walls in height slices.
+
+    Faces whose normal is within acos(lateral_max_cos) of the axis are caps and skipped; in each
+    of ``layers`` slices an area-weighted algebraic circle fit is repeated without the points
+    farther than ``outlier_radius_fraction`` × radius from the circle (a handle, scan debris).
+    The line through the slice centres is the axis (only its position when not fit_direction).
+
+    Returns (direction (3,), origin (3,), roundness): the area-weighted median over slices of
+    their ``sector_roundness`` (0 for a perfect body of revolution).
+    """
+    centers_all = mesh.triangles_center
+    normals, areas = mesh.face_normals, mesh.area_faces
+    roundness = np.inf
+    for _ in range(int(cfg.iterations)):
+        u, v = plane_basis(direction)
+        lateral = np.abs(normals @ direction) < float(cfg.lateral_max_cos)
+        rel = centers_all[lateral] - origin
+        h, xy = rel @ direction, np.stack([rel @ u, rel @ v], axis=1)
+        w = areas[lateral]
+        if len(h) < int(cfg.min_points):
+            break
+        edges = np.linspace(h.min(), h.max(), int(cfg.layers) + 1)
+        slice_of = np.clip(np.searchsorted(edges, h, side="right") - 1, 0, int(cfg.layers) - 1)
+        centers, weights, residuals, residual_w = [], [], [], []
+        for layer in range(int(cfg.layers)):
+            pick = slice_of == layer
+            if pick.sum() < int(cfg.min_points):
+                continue
+            fit = robust_circle(xy[pick], w[pick], cfg)
+            if fit is None:
+                continue
+            center, radius, inliers = fit
+            centers.append(origin + center[0] * u + center[1] * v
+                           + (edges[layer] + edges[layer + 1]) / 2 * direction)
+            weights.append(w[pick][inliers].sum())
+            residuals.append(sector_roundness(xy[pick][inliers] - center, int(cfg.sectors)))
+            residual_w.append(weights[-1])
+        if len(centers) < 2:
+            break
+        centers, weights = np.array(centers), np.array(weights)
+        new_origin = (weights[:, None] * centers).sum(axis=0) / weights.sum()
+        if fit_direction and len(centers) >= 3:
+            spread = (weights[:, None] * (centers - new_origin)).T @ (centers - new_origin)
+            new_direction = np.linalg.eigh(spread)[1][:, -1]
+            direction = new_direction * np.sign(new_direction @ direction)
+        origin = new_origin
+        roundness = weighted_median(np.array(residuals), np.array(residual_w))
+    return direction, origin, float(roundness)
+
+
+def sector_roundness(xy: np.ndarray, sectors: int) -> float:
+    """Out-of-roundness of one slice: (max − min) / mean of the outermost radius per angular
+    sector, over the sectors holding points (inf when fewer than 3/4 of them do). Inner walls and
+    sloped walls do not count, only variation with angle. xy: (n, 2) metres about the centre."""
+    angle = np.arctan2(xy[:, 1], xy[:, 0])
+    sector = np.minimum(((angle + np.pi) / (2 * np.pi) * sectors).astype(int), sectors - 1)
+    outer = np.full(sectors, -np.inf)
+    np.maximum.at(outer, sector, np.linalg.norm(xy, axis=1))
+    outer = outer[np.isfinite(outer)]
+    if len(outer) < 0.75 * sectors:
+        return float("inf")
+    return float((outer.max() - outer.min()) / outer.mean())
+
+
+def robust_circle(xy: np.ndarray, w: np.ndarray, cfg):
+    """Area-weighted algebraic (Kåsa) circle fit to (n, 2) points, refit without outliers.
+
+    Returns (center (2,), radius, inlier mask (n,)) or None when the points are degenerate.
+    """
+    inliers = np.ones(len(xy), bool)
+    center, radius = None, None
+    for _ in range(int(cfg.trim_iterations) + 1):
+        p, q = xy[inliers], w[inliers]
+        if len(p) < 3:
+            return None
+        a = np.column_stack([p, np.ones(len(p))]) * np.sqrt(q)[:, None]
+        b = -(p ** 2).sum(axis=1) * np.sqrt(q)
+        (d, e, f), *_ = np.linalg.lstsq(a, b, rcond=None)
+        center = np.array([-d / 2, -e / 2])
+        r2 = center @ center - f
+        if not np.isfinite(r2) or r2 <= 0:
+            return None
+        radius = float(np.sqrt(r2))
+        inliers = np.abs(np.linalg.norm(xy - center, axis=1) - radius) \
+            <= float(cfg.outlier_radius_fraction) * radius
+    return center, radius, inliers
+
+
+def weighted_median(values: np.ndarray, weights: np.ndarray) -> float:
+    order = np.argsort(values)
+    cum = np.cumsum(weights[order])
+    return float(values[order][np.searchsorted(cum, cum[-1] / 2)])
+
+
+def plane_basis(axis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Two unit vectors completing ``axis`` to a right-handed orthonormal frame (u, v, axis)."""
+    helper = np.eye(3)[int(np.argmin(np.abs(axis)))]
+    u = np.cross(helper, axis)
+    u /= np.linalg.norm(u)
+    return u, np.cross(axis, u)
+
+
+UP_AXES = {"x": 0, "y": 1, "z": 2}
+
+
+def parse_up(up) -> np.ndarray | None:
+    """object.up ('x', '-y', '+z', ...) as a unit vector of the file's frame; None: detect."""
+    if up is None:
+        return None
+    text = str(up).strip().lower()
+    sign = -1.0 if text.startswith("-") else 1.0
+    axis = text.lstrip("+-")
+    if axis not in UP_AXES:
+        raise UserError(f"object.up={up}: expected the file's up axis: x, y, z, -x, -y or -z")
+    return sign * np.eye(3)[UP_AXES[axis]]
+
+
+def object_frame(mesh, cfg, up=None) -> dict:
+    """The rigid transform taking the file's frame to the object frame (DESIGN §6).
+
+    z: the symmetry axis (the apart principal axis, or a clearly rounder principal axis, or the
+    file's ``up`` axis when given), refined to pass through the body's axis (circle fits, so an
+    off-centre file or a handle does not shift it), pointing towards the open end; x: the
+    in-plane direction of largest spread (a handle on +x), else the file's axis nearest the plane.
+
+    Returns {"transform": (4, 4), "up": [3 floats, file frame], "roundness": float}.
+    """
+    mean, second = surface_moments(mesh)
+    extent = np.sqrt(np.clip(np.linalg.eigvalsh(second), 0, None))
+    if extent[0] < float(cfg.min_thickness) * extent[-1]:
+        raise UserError("object.path: the mesh is flat (no volume; expected a solid object)")
+    axis_cfg = cfg.axis
+    given = parse_up(up)
+    if given is not None:
+        direction, origin, roundness = fit_axis(mesh, given, mean, axis_cfg, fit_direction=False)
+    else:
+        axes, _ = apart_axis(second)
+        fits = [fit_axis(mesh, a, mean, axis_cfg, fit_direction=True) for a in axes]
+        best = 0
+        for i in (1, 2):   # another principal axis only when it is clearly rounder (cfg)
+            if fits[i][2] < float(axis_cfg.rounder_factor) * fits[best][2]:
+                best = i
+        direction, origin, roundness = fits[best]
+        direction = direction * open_end_sign(mesh, direction, origin, cfg.open_end)
+    u = in_plane_x(mesh, direction, mean, cfg)
+    rotation = np.stack([u, np.cross(direction, u), direction])
+    transform = np.eye(4)
+    transform[:3, :3] = rotation
+    transform[:3, 3] = -rotation @ origin
+    return {"transform": transform, "up": [float(x) for x in direction], "roundness": roundness}
+
+
+def open_end_sign(mesh, direction: np.ndarray, origin: np.ndarray, cfg) -> float:
+    """+1 if the open end lies along +direction, -1 if along -direction (DESIGN: open end up).
+
+    Rays parallel to the axis, near it, enter from each end: from an open end they travel deep
+    before the first hit (the cavity), from the closed end they hit at once. When the two depths
+    differ by less than ``min_depth`` of the height, the sign keeps the file's own up sense.
+    """
+    rel = mesh.vertices - origin
+    h = rel @ direction
+    radius = np.linalg.norm(rel - np.outer(h, direction), axis=1).max()
+    u, v = plane_basis(direction)
+    n = int(cfg.rays)
+    golden = np.pi * (3 - np.sqrt(5))                 # a sunflower of probe points near the axis
+    rho = float(cfg.probe_radius) * radius * np.sqrt((np.arange(n) + 0.5) / n)
+    phi = golden * np.arange(n)
+    disk = origin + np.outer(rho * np.cos(phi), u) + np.outer(rho * np.sin(phi), v)
+    height = h.max() - h.min()
+    margin = float(cfg.start_margin) * height
+    depths = []
+    for sign, end in ((1.0, h.max()), (-1.0, h.min())):
+        starts = disk + (end + sign * margin) * direction
+        rays = np.tile(-sign * direction, (n, 1))
+        locations, index_ray, _ = mesh.ray.intersects_location(starts, rays, multiple_hits=False)
+        depth = np.full(n, height)
+        depth[index_ray] = np.linalg.norm(locations - starts[index_ray], axis=1) - margin
+        depths.append(float(np.median(depth)))
+    if abs(depths[0] - depths[1]) >= float(cfg.min_depth) * height:
+        return 1.0 if depths[0] > depths[1] else -1.0
+    file_axis = np.eye(3)[int(np.argmax(np.abs(direction)))]
+    return 1.0 if direction @ file_axis >= 0 else -1.0
+
+
+def in_plane_x(mesh, direction: np.ndarray, mean: np.ndarray, cfg) -> np.ndarray:
+    """The object frame's x: in-plane direction of largest surface spread, its skew (a handle)
+    on +x; for a round body (anisotropy below ``isotropic_spread``), the file axis nearest the
+    plane, projected into it. (3,) unit vector ⟂ direction."""
+    u, v = plane_basis(direction)
+    rel = mesh.triangles_center - mean
+    xy = np.stack([rel @ u, rel @ v], axis=1)
+    w = mesh.area_faces
+    cov = (w[:, None] * xy).T @ xy / w.sum()
+    values, vectors = np.linalg.eigh(cov)
+    if (values[1] - values[0]) > float(cfg.isotropic_spread) * values.sum():
+        x2 = vectors[:, 1]
+        skew = np.sum(w * (xy @ x2) ** 3)
+        x2 = x2 if skew >= 0 else -x2
+        x = x2[0] * u + x2[1] * v
+    else:
+        file_axis = np.eye(3)[int(np.argmin(np.abs(direction)))]
+        x = file_axis - (file_axis @ direction) * direction
+    return x / np.linalg.norm(x)
+
+
+def mesh_units(mesh, cfg, scale) -> tuple[float, str]:
+    """File units → metres: ``object.scale`` when given, else the unit of ``cfg.units`` that makes
+    the largest extent closest (in log) to ``cfg.typical_size_m`` (16 → cm, 95 → mm)."""
+    if scale is not None:
+        value = float(scale)
+        if not np.isfinite(value) or value <= 0:
+            raise UserError(f"object.scale={scale}: expected a positive number (file units → m)")
+        return value, "given"
+    size = float(mesh.extents.max())
+    units = {str(k): float(v) for k, v in cfg.units.items()}
+    name = min(units, key=lambda k: abs(np.log(size * units[k] / float(cfg.typical_size_m))))
+    return units[name], name
+
+
+def solidify(mesh, thickness_m: float):
+    """Give an open single-surface mesh a wall: an inner copy moved ``thickness_m`` against the
+    (outward, away from the axis) vertex normals, reversed, stitched to it along the boundary."""
+    import trimesh
+
+    if not np.isfinite(thickness_m) or thickness_m <= 0:
+        raise UserError(f"object.wall_thickness_m={thickness_m}: expected a positive thickness (m)")
+    radial = mesh.vertices.copy()
+    radial[:, 2] = 0
+    if np.sum(mesh.vertex_normals * radial) < 0:        # normals away from the axis
+        mesh.invert()
+    n = len(mesh.vertices)
+    inner = mesh.vertices - thickness_m * mesh.vertex_normals
+    faces = [mesh.faces, mesh.faces[:, ::-1] + n]
+    for loop in boundary_loops(mesh):
+        a, b = loop, np.roll(loop, -1)
+        faces += [np.stack([b, a, a + n], axis=1), np.stack([b, a + n, b + n], axis=1)]
+    solid = trimesh.Trimesh(np.concatenate([mesh.vertices, inner]), np.concatenate(faces),
+                            process=False)
+    trimesh.repair.fix_normals(solid)
+    return solid
+
+
+def check_volume(mesh, cfg, path: Path) -> None:
+    """UserError unless the mesh encloses a volume (a fraction ``min_volume`` of its box)."""
+    box = float(np.prod(mesh.extents))
+    if not mesh.is_watertight or box <= 0 or mesh.volume < float(cfg.min_volume) * box:
+        raise UserError(f"object.path={path}: the mesh encloses no volume (volume "
+                        f"{mesh.volume:.3g} m³ in a {box:.3g} m³ box; expected a closed solid)")
+
+
+# --------------------------------------------------------------------------------------------
+# Images: a side-view silhouette revolved into a vessel
+# --------------------------------------------------------------------------------------------
+
+def image_model(obj, params, image_path: Path | None, mask_path: Path | None) -> ObjectModel:
+    """An axisymmetric object from a side view: mask → radius per row → revolved shell."""
+    if image_path is None:
+        raise UserError("object.image=null: expected an RGB side view of the object with object=image")
+    image = read_image(image_path)
+    if mask_path is not None:
+        mask = read_mask(mask_path, image.shape[:2])
+    elif obj.get("prompt_point") is not None:
+        mask = grabcut_mask(image, obj.prompt_point, params.image)
+    else:
+        raise UserError("object.mask=null: expected a mask file or object.prompt_point=[u,v] "
+                        "(a pixel inside the object) with object=image")
+    mask = main_region(mask, obj.get("prompt_point"))
+    height_m = float(obj.height_m)
+    if not np.isfinite(height_m) or height_m <= 0:
+        raise UserError(f"object.height_m={obj.height_m}: expected the object's height in metres")
+    z, radius = silhouette_profile(mask, height_m, params.image)
+    outer = objects.resample_polyline(np.stack([radius, z], axis=1),
+                                      float(params.revolve.meridian_step_m))
+    wall = float(obj.wall_thickness_m)
+    if bool(obj.hollow):
+        meridian = objects.vessel_meridian(outer, wall, cavity_floor_m(z, radius, obj))
+    else:
+        meridian = objects.solid_meridian(outer)
+    model = revolved_model(str(obj.name), "image", meridian, params.revolve,
+                           zones=_plain(obj.get("zones", {})),
+                           wall_thickness_m=wall if bool(obj.hollow) else None,
+                           dimensions={"height_m": height_m,
+                                       "max_diameter_m": 2 * float(radius.max()),
+                                       "pixel_m": height_m / int(mask.any(axis=1).sum())})
+    model.mask = mask
+    return model
+
+
+def read_image(path: Path) -> np.ndarray:
+    """(H, W, 3) uint8 BGR, or UserError."""
+    import cv2
+
+    image = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if image is None:
+        raise UserError(f"object.image={path}: cannot read an image (expected png, jpg, ...)")
+    return image
+
+
+def read_mask(path: Path, shape: tuple[int, int]) -> np.ndarray:
+    """(H, W) bool: pixels of the mask above half its range, same size as the image or UserError."""
+    import cv2
+
+    mask = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+    if mask is None:
+        raise UserError(f"object.mask={path}: cannot read an image (expected a binary png)")
+    if mask.shape != tuple(shape):
+        raise UserError(f"object.mask={path}: the mask is {mask.shape[1]}×{mask.shape[0]} px, "
+                        f"the image {shape[1]}×{shape[0]} px (expected the same size)")
+    if not (mask > 127).any():
+        raise UserError(f"object.mask={path}: the mask is empty (expected white object pixels)")
+    return mask > 127
+
+
+def grabcut_mask(image: np.ndarray, point, cfg) -> np.ndarray:
+    """(H, W) bool: GrabCut segmentation seeded by a pixel inside the object (u = column, v = row).
+
+    Seeds: a disc of ``prompt_radius_px`` around the point is foreground; the region flood-filled
+    from it within ``flood_tolerance`` (per channel, of the smoothed image) probable foreground, so
+    that GrabCut's colour model of the object starts from the object; an image border of
+    ``border_px`` background; the rest probable background. OpenCV's RNG is seeded
+    (deterministic output).
+    """
+    import cv2
+
+    h, w = image.shape[:2]
+    try:
+        u, v = (int(round(float(c))) for c in point)
+    except (TypeError, ValueError):
+        raise UserError(f"object.prompt_point={point}: expected [u, v] pixel coordinates") from None
+    if not (0 <= u < w and 0 <= v < h):
+        raise UserError(f"object.prompt_point={point}: outside the {w}×{h} px image")
+    seeds = np.full((h, w), cv2.GC_PR_BGD, np.uint8)
+    flood = np.zeros((h + 2, w + 2), np.uint8)
+    tolerance = (float(cfg.flood_tolerance),) * 3
+    cv2.floodFill(cv2.GaussianBlur(image, (5, 5), 0), flood, (u, v), (0, 0, 0), tolerance,
+                  tolerance, 4 | cv2.FLOODFILL_MASK_ONLY | cv2.FLOODFILL_FIXED_RANGE | (1 << 8))
+    seeds[flood[1:-1, 1:-1] > 0] = cv2.GC_PR_FGD
+    b = int(cfg.border_px)
+    seeds[:b, :], seeds[-b:, :], seeds[:, :b], seeds[:, -b:] = (cv2.GC_BGD,) * 4
+    cv2.circle(seeds, (u, v), int(cfg.prompt_radius_px), int(cv2.GC_FGD), -1)
+    cv2.setRNGSeed(int(cfg.seed))
+    background, foreground = np.zeros((1, 65)), np.zeros((1, 65))
+    cv2.grabCut(image, seeds, None, background, foreground, int(cfg.grabcut_iterations),
+                cv2.GC_INIT_WITH_MASK)
+    return (seeds == cv2.GC_FGD) | (seeds == cv2.GC_PR_FGD)
+
+
+def main_region(mask: np.ndarray, point=None) -> np.ndarray:
+    """The connected region holding the prompt point (else the largest), its holes filled."""
+    import cv2
+    from scipy import ndimage
+
+    count, labels = cv2.connectedComponents(mask.astype(np.uint8), connectivity=8)
+    if count <= 1:
+        raise UserError("object.mask: no object pixels found (expected a white object region)")
+    if point is not None and labels[int(round(float(point[1]))), int(round(float(point[0])))] > 0:
+        label = labels[int(round(float(point[1]))), int(round(float(point[0])))]
+    else:
+        label = 1 + int(np.argmax(np.bincount(labels.ravel())[1:]))
+    return ndimage.binary_fill_holes(labels == label)
+
+
+def silhouette_profile(mask: np.ndarray, height_m: float, cfg) -> tuple[np.ndarray, np.ndarray]:
+    """Outer radius per image row of an upright side view (orthographic, square pixels).
+
+    The axis column is the median of the rows' mid-points; each row's radius is its nearer edge's
+    distance from it (a handle on one side does not widen it), median- then Gauss-smoothed over
+    ``median_rows`` / ``smoothing_sigma_rows`` rows. The rows span ``height_m``.
+
+    Returns z (n,) and r (n,) float64 metres, from z = 0 (the bottom row's lower edge) to
+    z = height_m (the top row's upper edge).
+    """
+    from scipy import ndimage
+
+    rows = np.flatnonzero(mask.any(axis=1))
+    top, bottom = rows.min(), rows.max()
+    band = mask[top:bottom + 1]
+    filled = band.any(axis=1)
+    left = np.where(filled, np.argmax(band, axis=1), 0).astype(float)
+    right = np.where(filled, mask.shape[1] - 1 - np.argmax(band[:, ::-1], axis=1), 0).astype(float)
+    axis_col = float(np.median((left + right)[filled] / 2))
+    half_px = np.minimum(axis_col - left + 0.5, right + 0.5 - axis_col)
+    half_px = np.where(filled, np.clip(half_px, 0, None), 0.0)
+    half_px = ndimage.median_filter(half_px, size=int(cfg.median_rows), mode="nearest")
+    half_px = ndimage.gaussian_filter1d(half_px, float(cfg.smoothing_sigma_rows), mode="nearest")
+    pixel_m = height_m / len(band)
+    z_rows = (len(band) - 0.5 - np.arange(len(band))) * pixel_m       # row centres, bottom = 0
+    z = np.concatenate([[0.0], z_rows[::-1], [height_m]])
+    r = np.concatenate([[half_px[-1]], half_px[::-1], [half_px[0]]]) * pixel_m
+    return z, np.clip(r, pixel_m / 2, None)
+
+
+def cavity_floor_m(z: np.ndarray, radius: np.ndarray, obj) -> float:
+    """Height of a vessel's inner floor, metres: the cavity is the run of heights, down from the
+    rim, whose outer radius is at least ``cavity_min_radius`` of the largest; its floor lies at
+    the run's lower end, at least ``bottom_thickness_m`` above the base."""
+    wide = radius >= float(obj.cavity_min_radius) * radius.max()
+    lowest = len(wide) - 1
+    while lowest > 0 and wide[lowest - 1]:
+        lowest -= 1
+    return max(float(z[lowest]), float(obj.bottom_thickness_m))
+
+
+# --------------------------------------------------------------------------------------------
+# Output
+# --------------------------------------------------------------------------------------------
+
+def write_model(model: ObjectModel, out: Path) -> dict:
+    """Write object.glb, object.json (and mask.png); return the stage's result dict."""
+    import trimesh
+
+    mesh = trimesh.Trimesh(model.vertices, model.faces, process=False)
+    watertight = bool(mesh.is_watertight)
+    volume = float(mesh.volume) if watertight else None
+    radial = np.linalg.norm(model.vertices[:, :2], axis=1)
+    height = float(model.vertices[:, 2].max() - model.vertices[:, 2].min())
+    (out / "object.glb").write_bytes(mesh.export(file_type="glb"))
+    info = {
+        "name": model.name, "source": model.source, "height_m": height,
+        "max_radius_m": float(radial.max()), "volume_m3": volume, "watertight": watertight,
+        "axisymmetric": model.axisymmetric, "zones": model.zones, "dimensions": model.dimensions,
+        "wall_thickness_m": model.wall_thickness_m, "faces": int(len(model.faces)),
+        "vertices": int(len(model.vertices)), **model.extra,
+    }
+    if model.profile is not None:
+        info["profile"] = model.profile
+    (out / "object.json").write_text(json.dumps(info, indent=1, sort_keys=True) + "\n")
+    if model.mask is not None:
+        import cv2
+
+        ok, png = cv2.imencode(".png", model.mask.astype(np.uint8) * 255)
+        (out / "mask.png").write_bytes(png.tobytes())
+    return {"name": model.name, "source": model.source, "height_m": height, "volume_m3": volume,
+            "faces": int(len(model.faces)), "watertight": watertight}
+
+
+def _plain(value):
+    """A config node as plain Python (lists, dicts, floats)."""
+    from omegaconf import OmegaConf
+
+    return OmegaConf.to_container(value, resolve=True) if OmegaConf.is_config(value) else value

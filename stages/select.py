@@ -1,0 +1,592 @@
+"""Grasp selection: functional filter, baseline utility, force-map-aware re-ranking (§III-D.3-4).
+
+Reads   candidates: candidates.npz (t_m, r6d, theta_rad, tip_pos_m, penetration_m, passed, ...)
+        forcemap:   forcemap.usda (through ``forcemap.read_vertex_forces``: the one source of
+                    admissible force), zones.json (zone z extents, only to name zones)
+Writes  rankings.csv   every candidate, every score, the reason it was discarded
+        selection.json {"ok", "error", "baseline": pick, "ours": pick, "f_max_n", "lambda",
+                       "action", "top_m", "counts"}; a pick carries the full grasp (t_m, r6d,
+                       theta_rad, tip_pos_m) so the grip stage needs nothing else
+Config  select.* · task.action · task.lambda
+
+Steps, for the K candidates (only validated ones can be picked):
+1. contacts: fingertips within ``select.contacts.tolerance_m`` of the surface, each projected to its
+   closest triangle; F_k by barycentric interpolation of the vertex forces (paper eq. 5);
+2. S_F = min_k F_k - alpha Var_k F_k (eq. 6) over the contacts;
+3. functional filter: P(c_F | o, a) >= tau_F (eq. 3) from a geometric task-affordance evaluator
+   (``TaskAffordanceEvaluator``; a learned one can replace it);
+4. baseline utility U = 1 + sum_i 2^(N-i) prod_{c in level i} sigma(c) (GRaCE): level 1 stability
+   (Ferrari-Canny epsilon), reachability, collision margin; level 2 the functional criterion;
+5. interaction-mode filter: for lambda <= select.delicate_lambda, discard grasps with any
+   F_k < lambda F_max (F_max = the largest force of the map);
+6. baseline = argmax U over the functionally filtered set (no force-map information);
+   ours = argmax S_F among the top M by U of the set that also passes the interaction-mode filter.
+
+The zone of a grasp is the zone of its weakest contact. When nothing survives, selection.json says
+so (``ok: false``, ``error``, the missing pick null) instead of the stage failing: the grip stage
+then reports it for the grasp it was asked to run.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from .errors import UserError
+from .shadow_hand import FINGERS, rotation_from_r6d
+from .task import check_lambda
+from .workflow import Context, Stage
+
+STAGE = Stage(name="select", reads=("candidates", "forcemap"),
+              config=("select", "task.action", "task.lambda"), code_version=1,
+              writes=("rankings.csv", "selection.json"))
+
+FLOAT_FORMAT = "{:.6g}"  # rankings.csv: fixed formatting keeps the bytes deterministic
+
+
+# -- data ----------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Surface:
+    """The object's surface and its admissible force field (object frame, metres, newtons)."""
+
+    points_m: np.ndarray   # (V, 3)
+    faces: np.ndarray      # (F, 3) int
+    force_n: np.ndarray    # (V,)
+    mesh: object           # trimesh.Trimesh over points/faces, unprocessed (vertex order kept)
+
+
+@dataclass(frozen=True)
+class Contacts:
+    """Fingertip contacts of K grasps, five fingers each (FINGERS order)."""
+
+    point_m: np.ndarray       # (K, 5, 3) closest surface point to each fingertip
+    distance_m: np.ndarray    # (K, 5) fingertip site to surface
+    triangle: np.ndarray      # (K, 5) int, index of the closest triangle
+    barycentric: np.ndarray   # (K, 5, 3) of point_m in that triangle
+    normal_out: np.ndarray    # (K, 5, 3) unit surface normal at point_m, pointing to the fingertip
+    in_contact: np.ndarray    # (K, 5) bool
+
+
+@dataclass(frozen=True)
+class ObjectInfo:
+    """What the task-affordance evaluator knows of the object (object frame: axis +z, base z=0)."""
+
+    height_m: float
+    max_radius_m: float                 # largest vertex distance from the axis
+    center_m: np.ndarray                # (3,) centre of mass (shell centroid if not watertight)
+    torque_scale_m: float               # largest vertex distance from center_m
+    opening_radius_m: float | None      # radius of the top opening; None = closed top
+    opening_floor_z_m: float | None     # the cavity's floor under the opening
+
+
+@dataclass(frozen=True)
+class GraspFeatures:
+    """One grasp, as the task-affordance evaluator sees it."""
+
+    tip_pos_m: np.ndarray       # (5, 3) fingertip sites
+    contact_pos_m: np.ndarray   # (5, 3) their closest surface points
+    in_contact: np.ndarray      # (5,) bool
+    root_pos_m: np.ndarray      # (3,) hand root
+    approach_axis: np.ndarray   # (3,) unit, wrist -> fingers
+    open_above: np.ndarray      # (5,) bool, no surface straight above the fingertip (+z ray)
+
+
+class TaskAffordanceEvaluator(Protocol):
+    """P(c_F | o, y): the probability that a grasp serves the task's functional goal (paper eq. 3).
+
+    The geometric evaluator below implements it; a learned one (TaskGrasp-like) can replace it.
+    """
+
+    def probability(self, grasp_features: GraspFeatures, object_info: ObjectInfo,
+                    action: str) -> float: ...
+
+
+# -- stage ---------------------------------------------------------------------------------
+def run(ctx: Context) -> dict:
+    cfg = ctx.cfg.select
+    action, lam = str(ctx.cfg.task.action), check_lambda(ctx.cfg.task.get("lambda"))
+    evaluator = GeometricTaskAffordance(cfg.functional)
+    evaluator.check_action(action)
+
+    cand = load_candidates(ctx.input("candidates", "candidates.npz"))
+    surface = load_surface(ctx.input("forcemap", "forcemap.usda"))
+    zones = json.loads(ctx.input("forcemap", "zones.json").read_text()).get("zones", {})
+    obj = object_info(surface.mesh, cfg.functional.opening)
+    f_max_n = float(surface.force_n.max())
+
+    contacts = locate_contacts(surface.mesh, cand["tip_pos_m"], float(cfg.contacts.tolerance_m))
+    force_n = contact_forces(surface.faces, surface.force_n, contacts.triangle,
+                             contacts.barycentric)
+    f_min_n, f_var_n2, s_f = force_score(force_n, contacts.in_contact, float(cfg.alpha_per_n))
+    finger_zones = contact_zone_labels(contacts.point_m[..., 2], contacts.in_contact, zones)
+    weakest = weakest_finger(force_n, contacts.in_contact)
+
+    approach = approach_axes(cand["r6d"], np.asarray(cfg.utility.reachability.approach_axis, float))
+    open_above = nothing_above(surface.mesh, cand["tip_pos_m"])
+    features = [GraspFeatures(cand["tip_pos_m"][i], contacts.point_m[i], contacts.in_contact[i],
+                              cand["t_m"][i], approach[i], open_above[i])
+                for i in range(len(approach))]
+    p_func = np.array([evaluator.probability(g, obj, action) for g in features])
+    cues = [evaluator.cues(g, obj, action) for g in features]  # the reasons, for rankings.csv
+    levels = utility_criteria(cand, contacts, approach, obj, p_func, cfg.utility)
+    utility = grace_utility(levels)
+
+    delicate_ok = interaction_mode_keep(force_n, contacts.in_contact, lam, f_max_n,
+                                        float(cfg.delicate_lambda))
+    table = decide(cand["passed"], contacts.in_contact.sum(axis=1) >= int(cfg.contacts.min_count),
+                   p_func, float(cfg.functional.tau), delicate_ok, utility, s_f, int(cfg.top_m))
+
+    rows = ranking_rows(cand, contacts, force_n, f_min_n, f_var_n2, s_f, finger_zones, weakest,
+                        cues, p_func, levels, utility, table, lam, f_max_n, cfg)
+    write_rankings(ctx.out / "rankings.csv", rows)
+    picks = {name: None if table[name] is None else
+             pick_record(table[name], cand, contacts, force_n, f_min_n, s_f, utility,
+                         finger_zones, weakest)
+             for name in ("baseline", "ours")}
+    selection = selection_record(picks, table, f_max_n, lam, action, int(cfg.top_m),
+                                 cfg.delicate_lambda)
+    (ctx.out / "selection.json").write_text(json.dumps(selection, indent=2, sort_keys=True) + "\n")
+    if not selection["ok"]:
+        ctx.log.warning("select: %s", selection["error"])
+    return result_record(selection)
+
+
+# -- inputs --------------------------------------------------------------------------------
+CANDIDATE_KEYS = ("t_m", "r6d", "theta_rad", "tip_pos_m", "penetration_m", "passed")
+
+
+def load_candidates(path) -> dict[str, np.ndarray]:
+    """The arrays of candidates.npz this stage uses: t_m (K,3), r6d (K,6), theta_rad (K,24),
+    tip_pos_m (K,5,3) metres in FINGERS order, penetration_m (K,), passed (K,) bool."""
+    with np.load(path) as data:
+        missing = [k for k in CANDIDATE_KEYS if k not in data]
+        if missing:
+            raise ValueError(f"{path}: candidates.npz lacks {', '.join(missing)}")
+        cand = {k: np.asarray(data[k]) for k in CANDIDATE_KEYS}
+    cand["passed"] = cand["passed"].astype(bool)
+    cand["tip_pos_m"] = cand["tip_pos_m"].astype(float).reshape(-1, len(FINGERS), 3)
+    return cand
+
+
+def load_surface(usda_path) -> Surface:
+    """The mesh and its vertex force primvar, read through forcemap.read_vertex_forces."""
+    import trimesh
+
+    from .forcemap import read_vertex_forces
+
+    points, faces, force = read_vertex_forces(usda_path)
+    points = np.asarray(points, float)
+    faces = np.asarray(faces, np.int64)
+    mesh = trimesh.Trimesh(points, faces, process=False)
+    return Surface(points, faces, np.asarray(force, float), mesh)
+
+
+def object_info(mesh, opening_cfg) -> ObjectInfo:
+    """Height, radii, centre and the top opening (if any) of an upright object (axis +z, base z=0).
+
+    The opening: a ray down the axis from above the top whose first hit lies more than
+    ``min_depth_m`` below the top (or no hit: a tube) means an open top; its radius is the least
+    axis distance of the vertices within ``top_band_m`` of the top.
+    """
+    v = np.asarray(mesh.vertices, float)
+    z_lo, z_hi = float(v[:, 2].min()), float(v[:, 2].max())
+    radial = np.linalg.norm(v[:, :2], axis=1)
+    center = np.asarray(mesh.center_mass if mesh.is_volume else
+                        mesh.triangles_center.T @ mesh.area_faces / mesh.area, float)
+    height = z_hi - z_lo
+    origin = np.array([[0.0, 0.0, z_hi + height]])
+    hits, _, _ = mesh.ray.intersects_location(origin, np.array([[0.0, 0.0, -1.0]]),
+                                              multiple_hits=False)
+    floor_z = float(hits[:, 2].max()) if len(hits) else z_lo
+    is_open = z_hi - floor_z > float(opening_cfg.min_depth_m)
+    top = v[:, 2] >= z_hi - float(opening_cfg.top_band_m)
+    return ObjectInfo(
+        height_m=height, max_radius_m=float(radial.max()), center_m=center,
+        torque_scale_m=float(np.linalg.norm(v - center, axis=1).max()),
+        opening_radius_m=float(radial[top].min()) if is_open else None,
+        opening_floor_z_m=floor_z if is_open else None)
+
+
+# -- 1. contacts and the admissible force there ----------------------------------------------
+def locate_contacts(mesh, tip_pos_m: np.ndarray, tolerance_m: float) -> Contacts:
+    """Project every fingertip (K, 5, 3) onto the surface; those within tolerance_m are contacts.
+
+    The normal is the closest triangle's, turned toward the fingertip (robust to winding).
+    """
+    import trimesh
+
+    k, n = tip_pos_m.shape[:2]
+    tips = tip_pos_m.reshape(-1, 3)
+    if len(tips) == 0:  # no candidates: empty arrays of the right shapes
+        return Contacts(np.zeros((k, n, 3)), np.zeros((k, n)), np.zeros((k, n), np.int64),
+                        np.zeros((k, n, 3)), np.zeros((k, n, 3)), np.zeros((k, n), bool))
+    closest, distance, tri = trimesh.proximity.closest_point(mesh, tips)
+    corners = mesh.triangles[tri]
+    bary = np.clip(trimesh.triangles.points_to_barycentric(corners, closest), 0.0, None)
+    bary /= bary.sum(axis=1, keepdims=True)
+    normal = np.asarray(mesh.face_normals[tri], float)
+    flip = np.einsum("ij,ij->i", normal, tips - closest) < 0.0
+    normal[flip] *= -1.0
+    shape = (k, n)
+    return Contacts(point_m=closest.reshape(k, n, 3), distance_m=distance.reshape(shape),
+                    triangle=np.asarray(tri).reshape(shape), barycentric=bary.reshape(k, n, 3),
+                    normal_out=normal.reshape(k, n, 3),
+                    in_contact=(distance <= tolerance_m).reshape(shape))
+
+
+def contact_forces(faces: np.ndarray, vertex_force_n: np.ndarray, triangle: np.ndarray,
+                   barycentric: np.ndarray) -> np.ndarray:
+    """F_{i,k} = sum_j lambda^(j) F(v^(j)) (paper eq. 5).
+
+    faces (F, 3) int, vertex_force_n (V,) newtons, triangle (...) int, barycentric (..., 3)
+    -> (...) newtons
+    """
+    return np.einsum("...j,...j->...", barycentric, vertex_force_n[faces[triangle]])
+
+
+def force_score(force_n: np.ndarray, in_contact: np.ndarray, alpha_per_n: float):
+    """(f_min_n, f_var_n2, S_F), each (K,): S_F = min_k F_k - alpha Var_k F_k over the contacts
+    (population variance); NaN for a grasp without contacts."""
+    masked = np.where(in_contact, force_n, np.nan)
+    has = in_contact.any(axis=1)
+    f_min = np.full(len(force_n), np.nan)
+    f_var = np.full(len(force_n), np.nan)
+    f_min[has] = np.nanmin(masked[has], axis=1)
+    f_var[has] = np.nanvar(masked[has], axis=1)
+    return f_min, f_var, f_min - alpha_per_n * f_var
+
+
+def weakest_finger(force_n: np.ndarray, in_contact: np.ndarray) -> np.ndarray:
+    """(K,) int: the finger index of the least admissible contact; -1 without contacts."""
+    masked = np.where(in_contact, force_n, np.inf)
+    return np.where(in_contact.any(axis=1), masked.argmin(axis=1), -1)
+
+
+def zone_of(z_m: float, zones: dict) -> str | None:
+    """The label of the zone whose [z_min_m, z_max_m] holds z (the nearest one if none does)."""
+    if not zones:
+        return None
+    gaps = {label: max(float(z["z_min_m"]) - z_m, z_m - float(z["z_max_m"]), 0.0)
+            for label, z in zones.items()}
+    return min(gaps, key=lambda label: (gaps[label], float(zones[label]["z_max_m"])
+                                        - float(zones[label]["z_min_m"])))
+
+
+def contact_zone_labels(z_m: np.ndarray, in_contact: np.ndarray, zones: dict) -> list[list]:
+    """(K, 5) zone labels of the contacts (None for fingers not in contact)."""
+    return [[zone_of(float(z), zones) if touch else None for z, touch in zip(zs, touches)]
+            for zs, touches in zip(z_m, in_contact)]
+
+
+# -- 3. functional-goal filter ---------------------------------------------------------------
+def nothing_above(mesh, points_m: np.ndarray) -> np.ndarray:
+    """(..., ) bool for points (..., 3): a ray straight up (+z) from the point meets no surface.
+
+    Inside an open vessel's cavity or over its opening this holds; beside a wall that flares
+    outward above the point, or under a goblet's bowl, it does not.
+    """
+    flat = points_m.reshape(-1, 3)
+    up = np.tile([0.0, 0.0, 1.0], (len(flat), 1))
+    return ~np.asarray(mesh.ray.intersects_any(flat, up), bool).reshape(points_m.shape[:-1])
+
+
+def logistic(x):
+    """sigma(x) = 1 / (1 + e^-x), overflow-free."""
+    return 0.5 * (1.0 + np.tanh(0.5 * np.asarray(x, float)))
+
+
+class GeometricTaskAffordance:
+    """P(c_F | o, a) from interpretable geometric cues, one product of cue probabilities per action.
+
+    opening_clear  no fingertip over or inside the top opening (pick_and_place of a cup):
+                   prod_k [1 - sigma((r_open - edge - r_k)/s) sigma((z_k - z_floor)/s) open_above_k]
+                   (the tip within the opening's cylinder, with nothing above it); 1 for closed tops
+    free_band      the receiver's hand needs a free band of the body (hand_over): the longest
+                   height interval of the object outside the fingertips' z-span, against width_m
+    """
+
+    def __init__(self, cfg):
+        self.cfg = cfg
+        self.by_action = {str(a): tuple(str(c) for c in cues) for a, cues in cfg.cues.items()}
+        unknown = {c for cues in self.by_action.values() for c in cues} - set(self.CUES)
+        if unknown:
+            raise UserError(f"select.functional.cues={sorted(unknown)}: unknown cue "
+                            f"(expected some of: {', '.join(self.CUES)})")
+
+    def check_action(self, action: str) -> None:
+        if action not in self.by_action:
+            raise UserError(f"task.action={action}: expected one of: {', '.join(self.by_action)}")
+
+    def cues(self, grasp_features: GraspFeatures, object_info: ObjectInfo,
+             action: str) -> dict[str, float]:
+        """{cue: probability} of the cues the action requires."""
+        return {c: float(getattr(self, c)(grasp_features, object_info))
+                for c in self.by_action[action]}
+
+    def probability(self, grasp_features: GraspFeatures, object_info: ObjectInfo,
+                    action: str) -> float:
+        return float(np.prod(list(self.cues(grasp_features, object_info, action).values())))
+
+    def opening_clear(self, g: GraspFeatures, obj: ObjectInfo) -> float:
+        if obj.opening_radius_m is None:
+            return 1.0
+        s = float(self.cfg.opening.scale_m)
+        radial = np.linalg.norm(g.tip_pos_m[:, :2], axis=1)
+        edge = float(self.cfg.opening.edge_m)
+        inside = (logistic((obj.opening_radius_m - edge - radial) / s)
+                  * logistic((g.tip_pos_m[:, 2] - obj.opening_floor_z_m) / s) * g.open_above)
+        return float(np.prod(1.0 - inside))
+
+    def free_band(self, g: GraspFeatures, obj: ObjectInfo) -> float:
+        z = np.clip(g.tip_pos_m[:, 2], 0.0, obj.height_m)
+        band = max(z.min(), obj.height_m - z.max())
+        return float(logistic((band - float(self.cfg.free_band.width_m))
+                              / float(self.cfg.free_band.scale_m)))
+
+    CUES = ("opening_clear", "free_band")
+
+
+# -- 4. baseline utility (GRaCE) -------------------------------------------------------------
+def ferrari_canny_epsilon(points_m: np.ndarray, normals_in: np.ndarray, center_m: np.ndarray,
+                          torque_scale_m: float, friction: float, cone_edges: int) -> float:
+    """Ferrari-Canny epsilon (L1 grasp wrench space) of point contacts with Coulomb friction.
+
+    points_m (n, 3), normals_in (n, 3) unit, pointing into the object; each contact's friction cone
+    is approximated by ``cone_edges`` unit-normal-force edges; torques are about center_m divided by
+    torque_scale_m. Returns the radius of the largest origin-centred ball inside the convex hull of
+    all edge wrenches, 0 when the origin is not strictly inside (no force closure).
+    """
+    from scipy.spatial import ConvexHull, QhullError
+
+    if len(points_m) == 0:
+        return 0.0
+    helper = np.where(np.abs(normals_in[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
+    t1 = np.cross(normals_in, helper)
+    t1 /= np.linalg.norm(t1, axis=1, keepdims=True)
+    t2 = np.cross(normals_in, t1)
+    phi = 2.0 * np.pi * np.arange(cone_edges) / cone_edges
+    forces = normals_in[:, None, :] + friction * (np.cos(phi)[None, :, None] * t1[:, None, :]
+                                                  + np.sin(phi)[None, :, None] * t2[:, None, :])
+    torques = np.cross((points_m - center_m)[:, None, :], forces) / torque_scale_m
+    wrenches = np.concatenate([forces, torques], axis=2).reshape(-1, 6)
+    try:
+        hull = ConvexHull(wrenches)
+    except (QhullError, ValueError):  # degenerate (flat) wrench set: no 6-D closure
+        return 0.0
+    return max(0.0, float(-hull.equations[:, -1].max()))
+
+
+def approach_axes(r6d: np.ndarray, axis_local: np.ndarray) -> np.ndarray:
+    """(K, 3) unit approach axes in the object frame: R(r6d) @ axis_local (shadow_hand's 6D)."""
+    return rotation_from_r6d(np.asarray(r6d, float)) @ axis_local
+
+
+def utility_criteria(cand: dict, contacts: Contacts, approach: np.ndarray, obj: ObjectInfo,
+                     p_functional: np.ndarray, cfg) -> dict[str, dict[str, np.ndarray]]:
+    """The criteria of U: {"values": {name: (K,)}, "sigma": {criterion: (K,)},
+    "levels": [[level-1 criteria], [level-2 criteria]]}.
+
+    stability     sigma(Ferrari-Canny epsilon of the contacts, friction cone of the ranking)
+    reachability  sigma(approach from the table side or above) * sigma(wrist above the table)
+    collision     sigma(clearance): the least of the fingertips' and wrist's height above the
+                  table (less the finger radius) and minus the hand-object penetration
+    functional    P(c_F | o, a) itself (already a probability)
+    """
+    st, re, co = cfg.stability, cfg.reachability, cfg.collision
+    eps = np.array([ferrari_canny_epsilon(points[touch], -normals[touch], obj.center_m,
+                                          obj.torque_scale_m, float(st.friction),
+                                          int(st.cone_edges))
+                    for points, normals, touch in zip(contacts.point_m, contacts.normal_out,
+                                                      contacts.in_contact)])
+    root_z = cand["t_m"][:, 2]
+    table_clearance = np.minimum(cand["tip_pos_m"][:, :, 2].min(axis=1)
+                                 - float(co.fingertip_radius_m), root_z)
+    clearance = np.minimum(table_clearance, -np.asarray(cand["penetration_m"], float))
+    values = {"epsilon": eps, "approach_z": approach[:, 2], "root_z_m": root_z,
+              "clearance_m": clearance, "p_functional": p_functional}
+    reach = (logistic((float(re.max_approach_up) - approach[:, 2]) / float(re.approach_scale))
+             * logistic((root_z - float(re.min_root_height_m)) / float(re.root_height_scale_m)))
+    sigma = {"stability": logistic((eps - float(st.offset)) / float(st.scale)),
+             "reachability": reach,
+             "collision": logistic((clearance - float(co.offset_m)) / float(co.scale_m)),
+             "functional": p_functional}
+    return {"values": values, "sigma": sigma,
+            "levels": [["stability", "reachability", "collision"], ["functional"]]}
+
+
+def grace_utility(criteria: dict) -> np.ndarray:
+    """U = 1 + sum_{i=1..N} 2^(N-i) prod_{c in level i} sigma(c), (K,): a higher level dominates."""
+    levels = criteria["levels"]
+    n = len(levels)
+    return 1.0 + sum(2.0 ** (n - i) * np.prod([criteria["sigma"][c] for c in level], axis=0)
+                     for i, level in enumerate(levels, start=1))
+
+
+# -- 5.-6. filters and the two picks ---------------------------------------------------------
+def interaction_mode_keep(force_n: np.ndarray, in_contact: np.ndarray, lam: float, f_max_n: float,
+                          delicate_lambda: float) -> np.ndarray:
+    """(K,) bool: False where lambda <= delicate_lambda and some contact has F_k < lambda F_max."""
+    if lam > delicate_lambda:
+        return np.ones(len(force_n), bool)
+    return ~np.any(in_contact & (force_n < lam * f_max_n), axis=1)
+
+
+def decide(passed, has_contacts, p_functional, tau, delicate_ok, utility, s_f, top_m) -> dict:
+    """The filters in order, the baseline's and ours' picks (indices or None), and each candidate's
+    first failed filter ("stage": validated | contacts | functional | interaction_mode | top_m | ok).
+    Ties go to the lower index (stable sorts), so the choice is deterministic."""
+    k = len(utility)
+    functional_ok = p_functional >= tau
+    stage = np.full(k, "ok", dtype=object)
+    # assigned last filter first, so the first filter a candidate fails names it
+    for name, ok in (("interaction_mode", delicate_ok), ("functional", functional_ok),
+                     ("contacts", has_contacts), ("validated", passed)):
+        stage[~ok] = name
+    g_star = np.flatnonzero(passed & has_contacts & functional_ok)
+    by_u = g_star[np.argsort(-utility[g_star], kind="stable")]
+    baseline = int(by_u[0]) if len(by_u) else None
+    pool = [i for i in by_u if delicate_ok[i]][:top_m]
+    for i in by_u:
+        if delicate_ok[i] and i not in pool:
+            stage[i] = "top_m"
+    ours = int(max(pool, key=lambda i: (s_f[i], -i))) if pool else None
+    rank_u = np.full(k, -1)
+    rank_u[by_u] = np.arange(1, len(by_u) + 1)
+    return {"stage": stage, "rank_u": rank_u, "pool": pool, "baseline": baseline, "ours": ours,
+            "counts": {"candidates": k, "validated": int(passed.sum()),
+                       "with_contacts": int((passed & has_contacts).sum()),
+                       "functional": len(g_star),
+                       "interaction_mode": int(delicate_ok[g_star].sum()),
+                       "pool": len(pool)}}
+
+
+def discard_reason(i: int, table: dict, n_contacts, p_func, cues, weakest, force_n, lam, f_max_n,
+                   cfg) -> str:
+    """Why candidate i cannot be ours (empty when it is in the re-ranking pool)."""
+    stage = table["stage"][i]
+    if stage == "validated":
+        return "not validated (candidates: passed=false)"
+    if stage == "contacts":
+        return (f"{int(n_contacts[i])} fingertips within contacts.tolerance_m="
+                f"{float(cfg.contacts.tolerance_m):g} m of the surface "
+                f"(< contacts.min_count={int(cfg.contacts.min_count)})")
+    if stage == "functional":
+        detail = ", ".join(f"{c}={v:.3g}" for c, v in cues[i].items())
+        return (f"functional: P(c_F)={p_func[i]:.3g} < tau_F={float(cfg.functional.tau):g} "
+                f"({detail})")
+    if stage == "interaction_mode":
+        k = int(weakest[i])
+        return (f"interaction mode: F_{FINGERS[k]}={force_n[i, k]:.3g} N < "
+                f"lambda*F_max={lam * f_max_n:.3g} N (lambda={lam:g})")
+    if stage == "top_m":
+        return f"not in the top M={int(cfg.top_m)} by U"
+    return ""
+
+
+# -- outputs ---------------------------------------------------------------------------------
+def _num(x) -> float | None:
+    """A JSON number (None for NaN)."""
+    x = float(x)
+    return None if np.isnan(x) else x
+
+
+def ranking_rows(cand, contacts, force_n, f_min_n, f_var_n2, s_f, finger_zones, weakest, cues,
+                 p_func, criteria, utility, table, lam, f_max_n, cfg) -> list[dict]:
+    """One dict per candidate: every score, the filters' verdicts, the discard reason."""
+    rows = []
+    for i in range(len(utility)):
+        touch = contacts.in_contact[i]
+        row = {"index": i, "passed": bool(cand["passed"][i]), "n_contacts": int(touch.sum()),
+               "zone": finger_zones[i][weakest[i]] if weakest[i] >= 0 else None,
+               "f_min_n": f_min_n[i], "f_var_n2": f_var_n2[i], "S_F": s_f[i]}
+        for k, finger in enumerate(FINGERS):
+            row[f"F_{finger}_n"] = force_n[i, k] if touch[k] else None
+        for k, finger in enumerate(FINGERS):
+            row[f"zone_{finger}"] = finger_zones[i][k]
+        for k, finger in enumerate(FINGERS):
+            row[f"dist_{finger}_m"] = contacts.distance_m[i, k]
+        row.update({name: v[i] for name, v in criteria["values"].items()})
+        row.update({f"sigma_{name}": v[i] for name, v in criteria["sigma"].items()})
+        row["functional_cues"] = ";".join(f"{c}={v:.4g}" for c, v in cues[i].items())
+        row.update({"U": utility[i], "rank_U": int(table["rank_u"][i]),
+                    "in_pool": i in table["pool"], "baseline": i == table["baseline"],
+                    "ours": i == table["ours"],
+                    "discard_reason": discard_reason(i, table, contacts.in_contact.sum(axis=1),
+                                                     p_func, cues, weakest, force_n, lam, f_max_n,
+                                                     cfg)})
+        rows.append(row)
+    return rows
+
+
+def _cell(value) -> str:
+    if value is None:
+        return ""
+    if isinstance(value, (bool, np.bool_)):
+        return "true" if value else "false"
+    if isinstance(value, (float, np.floating)):
+        return "" if np.isnan(value) else FLOAT_FORMAT.format(float(value))
+    return str(value)
+
+
+def write_rankings(path, rows: list[dict]) -> None:
+    """rankings.csv: one row per candidate (blank = not applicable)."""
+    with open(path, "w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=list(rows[0]) if rows else ["index"],
+                                lineterminator="\n")
+        writer.writeheader()
+        for row in rows:
+            writer.writerow({k: _cell(v) for k, v in row.items()})
+
+
+def pick_record(i: int, cand, contacts, force_n, f_min_n, s_f, utility, finger_zones,
+                weakest) -> dict:
+    """A pick of selection.json: the full grasp and its per-finger contacts."""
+    touch = contacts.in_contact[i]
+    return {"index": i, "zone": finger_zones[i][weakest[i]], "f_min_n": _num(f_min_n[i]),
+            "weakest_finger": FINGERS[weakest[i]], "S_F": _num(s_f[i]), "U": _num(utility[i]),
+            "fingers": list(FINGERS),
+            "contact_force_n": [_num(f) if t else None for f, t in zip(force_n[i], touch)],
+            "contact_zones": finger_zones[i],
+            "contact_point_m": [p.tolist() if t else None
+                                for p, t in zip(contacts.point_m[i], touch)],
+            "t_m": cand["t_m"][i].astype(float).tolist(),
+            "r6d": cand["r6d"][i].astype(float).tolist(),
+            "theta_rad": cand["theta_rad"][i].astype(float).tolist(),
+            "tip_pos_m": cand["tip_pos_m"][i].astype(float).tolist()}
+
+
+def selection_record(picks: dict, table: dict, f_max_n: float, lam: float, action: str,
+                     top_m: int, delicate_lambda) -> dict:
+    """selection.json: both picks, the task, the counts; ok=false and an error if a pick is missing."""
+    counts = table["counts"]
+    error = None
+    if picks["baseline"] is None:
+        error = (f"no candidate passes validation, contacts and the functional filter "
+                 f"({counts['validated']} validated of {counts['candidates']}, "
+                 f"{counts['with_contacts']} with contacts, {counts['functional']} functional)")
+    elif picks["ours"] is None:
+        error = (f"no candidate survives the interaction-mode filter: lambda={lam:g} <= "
+                 f"select.delicate_lambda={float(delicate_lambda):g} and every functional "
+                 f"candidate has a contact below lambda*F_max={lam * f_max_n:.3g} N")
+    return {"ok": error is None, "error": error, "baseline": picks["baseline"],
+            "ours": picks["ours"], "f_max_n": f_max_n, "lambda": lam, "action": action,
+            "top_m": top_m, "pool": [int(i) for i in table["pool"]], "counts": counts}
+
+
+def result_record(selection: dict) -> dict:
+    """result.select for run.json (DESIGN §3)."""
+    def brief(pick):
+        return None if pick is None else {
+            k: pick[k] for k in ("index", "zone", "f_min_n", "S_F", "U", "contact_zones")}
+
+    base, ours = selection["baseline"], selection["ours"]
+    ratio = (ours["f_min_n"] / base["f_min_n"]
+             if base and ours and base["f_min_n"] else None)
+    return {"ok": selection["ok"], "error": selection["error"], "baseline": brief(base),
+            "ours": brief(ours), "ratio": ratio, "f_max_n": selection["f_max_n"],
+            "lambda": selection["lambda"], "action": selection["action"],
+            "counts": selection["counts"]}

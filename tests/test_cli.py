@@ -1,0 +1,102 @@
+"""The command line: bad input is one line and a non-zero exit, run.json and Hydra basics (issue 2)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from stages import cli
+from stages.errors import UserError
+from stages.task import check_lambda, command_overrides
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def run_cli(*args: str, cwd: Path) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, str(REPO / "run.py"), *args], cwd=cwd,
+                          capture_output=True, text=True, timeout=120)
+
+
+@pytest.mark.parametrize(
+    "args, names",
+    [
+        (["object=banana"], ["object=banana", "paper_cup", "glass_goblet"]),
+        (["mode.lambda=1.5"], ["mode.lambda=1.5", "[0, 1]"]),
+        (["until=bogus"], ["until=bogus", "perceive", "grip"]),
+        (["-m", "material=pet,unobtainium"], ["material=unobtainium", "soda_lime_glass"]),
+        (["objekt=paper_cup"], ["objekt"]),
+    ],
+)
+def test_bad_input_is_one_line_and_nonzero(tmp_path, args, names):
+    result = run_cli(*args, f"artifacts.root={tmp_path / 'art'}", f"hydra.run.dir={tmp_path / 'run'}",
+                     f"hydra.sweep.dir={tmp_path / 'sweep'}", cwd=tmp_path)
+    assert result.returncode != 0
+    lines = [line for line in result.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1, result.stderr
+    assert "Traceback" not in result.stderr
+    for name in names:
+        assert name in lines[0]
+    assert not list((tmp_path / "art").glob("*/*/manifest.json"))
+
+
+def test_check_overrides_accepts_valid_sweeps():
+    assert cli.check_overrides(["object=paper_cup,glass_goblet", "mode.lambda=0.2",
+                                "hydra/launcher=joblib", "+extra=1"], REPO / "conf") is None
+
+
+@pytest.mark.parametrize("value", [-0.1, 1.01, "abc", None, float("nan")])
+def test_lambda_outside_unit_interval_is_rejected(value):
+    with pytest.raises(UserError, match="mode.lambda"):
+        check_lambda(value)
+
+
+def test_command_contradicting_an_explicit_override_is_an_error():
+    parsed = {"object": "glass_goblet", "action": "hand_over", "mode": "gently"}
+    assert command_overrides(parsed, ["material=pet"]) == [
+        "object=glass_goblet", "action=hand_over", "mode=gently"]
+    with pytest.raises(UserError, match="object=paper_cup"):
+        command_overrides(parsed, ["object=paper_cup"])
+
+
+def test_task_tuple_from_groups(compose):
+    cfg = compose(["object=glass_goblet", "mode=firmly", "action=hand_over"])
+    assert dict(cfg.task) == {"object": "glass_goblet", "action": "hand_over", "mode": "firmly",
+                              "lambda": 1.0, "command": None, "parser": "rules"}
+    assert compose(["mode.lambda=0.45"]).task["lambda"] == pytest.approx(0.45)
+
+
+def test_command_recomposes_the_groups(compose):
+    cfg = compose(["command=gently hand over the wine glass"])
+    assert (cfg.task.object, cfg.task.action, cfg.task.mode) == ("glass_goblet", "hand_over", "gently")
+    assert cfg.material.name == "soda_lime_glass"  # the goblet's own material came with it
+    assert cfg.task["lambda"] == pytest.approx(0.3)
+
+
+def test_help_and_cfg_job_work(tmp_path):
+    help_out = run_cli("--help", cwd=tmp_path)
+    assert help_out.returncode == 0 and "object" in help_out.stdout
+    cfg_out = run_cli("--cfg", "job", "object=plastic_cup", cwd=tmp_path)
+    assert cfg_out.returncode == 0 and "plastic_cup" in cfg_out.stdout
+
+
+def test_run_record_of_a_dry_run_and_until(tmp_path):
+    """A dry run prints every stage; a real run up to perceive writes run.json (DESIGN §3)."""
+    dry = run_cli("dry_run=true", f"artifacts.root={tmp_path / 'art'}",
+                  f"hydra.run.dir={tmp_path / 'dry'}", cwd=tmp_path)
+    assert dry.returncode == 0, dry.stderr
+    assert "perceive" in dry.stdout and "would-compute" in dry.stdout
+    run = run_cli("until=perceive", f"artifacts.root={tmp_path / 'art'}",
+                  f"hydra.run.dir={tmp_path / 'run'}", cwd=tmp_path)
+    assert run.returncode == 0, run.stderr
+    record = json.loads((tmp_path / "run" / "run.json").read_text())
+    assert record["task"]["object"] == "paper_cup"
+    assert [s["name"] for s in record["stages"]] == ["perceive"]
+    assert record["stages"][0]["status"] == "computed"
+    assert Path(record["stages"][0]["dir"]).joinpath("manifest.json").is_file()
+    again = run_cli("until=perceive", f"artifacts.root={tmp_path / 'art'}",
+                    f"hydra.run.dir={tmp_path / 'run2'}", cwd=tmp_path)
+    assert json.loads((tmp_path / "run2" / "run.json").read_text())["stages"][0]["status"] == "reused"

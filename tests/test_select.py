@@ -1,0 +1,320 @@
+"""The select stage: contacts and barycentric force lookup, S_F, the functional filter per action,
+the GRaCE-like utility, the interaction-mode (lambda) filter, the two picks and the output files.
+
+Inputs are built here in the formats of stages/README.md: a thin-walled revolved cup whose vertex
+force primvar is strong at the rim (z > H - 10 mm) and the base (z < 10 mm) and weak on the wall,
+written as forcemap.usda; zones.json; a hand-built candidates.npz whose right answer is known.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from omegaconf import OmegaConf
+
+from stages import objects, select
+from stages.errors import UserError
+from stages.shadow_hand import FINGERS, r6d_from_rotation
+from stages.workflow import Context
+
+CONF = Path(__file__).resolve().parents[1] / "conf" / "select" / "default.yaml"
+R0, R1, H, WALL, FLOOR = 0.030, 0.040, 0.090, 0.001, 0.003   # cup: radii, height, wall, floor (m)
+F_RIM, F_WALL, F_BASE = 35.0, 5.0, 80.0                      # vertex forces per band (N)
+BAND = 0.010                                                 # rim / base band height (m)
+TIP_OFFSET = 0.007                                           # tip site outside the surface (m)
+
+
+# -- inputs ----------------------------------------------------------------------------------
+def cup_mesh():
+    outer = objects.resample_polyline(np.array([[R0, 0.0], [R1, H]]), 0.005)
+    vertices, faces = objects.revolve(objects.vessel_meridian(outer, WALL, FLOOR), 48)
+    return vertices, faces
+
+
+def band_forces(vertices):
+    z = vertices[:, 2]
+    return np.where(z >= H - BAND, F_RIM, np.where(z <= BAND, F_BASE, F_WALL))
+
+
+def write_forcemap_usda(path: Path, vertices, faces, force_n) -> None:
+    """/Object/Geom Mesh with the admissible-force vertex primvar (stages/README.md)."""
+    from pxr import Sdf, Usd, UsdGeom, Vt
+
+    stage = Usd.Stage.CreateNew(str(path))
+    UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.z)
+    UsdGeom.SetStageMetersPerUnit(stage, 1.0)
+    root = UsdGeom.Xform.Define(stage, "/Object")
+    stage.SetDefaultPrim(root.GetPrim())
+    mesh = UsdGeom.Mesh.Define(stage, "/Object/Geom")
+    mesh.CreatePointsAttr(Vt.Vec3fArray.FromNumpy(np.asarray(vertices, np.float32)))
+    mesh.CreateFaceVertexCountsAttr(Vt.IntArray([3] * len(faces)))
+    mesh.CreateFaceVertexIndicesAttr(Vt.IntArray([int(i) for i in np.ravel(faces)]))
+    primvar = UsdGeom.PrimvarsAPI(mesh).CreatePrimvar(
+        "graspsense:admissible_force_n", Sdf.ValueTypeNames.FloatArray, UsdGeom.Tokens.vertex)
+    primvar.Set(Vt.FloatArray([float(f) for f in force_n]))
+    stage.GetRootLayer().Save()
+
+
+def write_forcemap(folder: Path, vertices, faces, force_n) -> Path:
+    folder.mkdir(parents=True, exist_ok=True)
+    write_forcemap_usda(folder / "forcemap.usda", vertices, faces, force_n)
+    zones = {"base": (0.0, BAND, F_BASE), "wall": (BAND, H - BAND, F_WALL), "rim": (H - BAND, H, F_RIM)}
+    (folder / "zones.json").write_text(json.dumps({
+        "zones": {k: {"force_n": f, "min_n": f, "max_n": f, "z_min_m": lo, "z_max_m": hi}
+                  for k, (lo, hi, f) in zones.items()},
+        "f_max_n": float(np.max(force_n))}))
+    return folder
+
+
+def outer_radius(z):
+    return R0 + (R1 - R0) * z / H
+
+
+def grasp(tips_rz_phi, approach=(-1.0, 0.0, 0.0), root=None):
+    """(t_m, r6d, tip_pos_m) of a hand whose fingertip sites (th, ff, mf, rf, lf) sit at
+    (radius, z, azimuth); the root 0.12 m back along the approach axis from the tips' centroid."""
+    tips = np.array([[r * np.cos(p), r * np.sin(p), z] for r, z, p in tips_rz_phi])
+    a = np.asarray(approach, float) / np.linalg.norm(approach)
+    c1 = np.array([0.0, 1.0, 0.0])
+    c1 = c1 - c1 @ a * a
+    c1 /= np.linalg.norm(c1)
+    rotation = np.stack([np.cross(c1, a), c1, a], axis=1)  # columns; third = the approach axis
+    t = tips.mean(axis=0) - 0.12 * a if root is None else np.asarray(root, float)
+    return t, r6d_from_rotation(rotation), tips
+
+
+def side_grasp(z_th, z_fingers, approach=(-1.0, 0.0, 0.0)):
+    """Four fingers on the +x side at heights z_fingers, the thumb opposite at z_th, all outside."""
+    phis = (np.pi, -0.45, -0.15, 0.15, 0.45)
+    zs = (z_th, *z_fingers)
+    return grasp([(outer_radius(z) + TIP_OFFSET, z, p) for z, p in zip(zs, phis)], approach)
+
+
+def inside_grasp():
+    """Thumb outside the wall, four fingers inside the cup on the inner wall near the top."""
+    z = H - 0.02
+    r_in = outer_radius(z) - WALL - TIP_OFFSET
+    tips = [(outer_radius(z) + TIP_OFFSET, z, 0.0)] + [(r_in, z, p) for p in (-0.3, -0.1, 0.1, 0.3)]
+    return grasp(tips, approach=(0.0, 0.0, -1.0))
+
+
+def write_candidates(folder: Path, grasps, passed, penetration_m=0.0005) -> Path:
+    folder.mkdir(parents=True, exist_ok=True)
+    t, r6d, tips = (np.array(x) for x in zip(*grasps))
+    k = len(grasps)
+    rng = np.random.default_rng(0)
+    np.savez(folder / "candidates.npz", t_m=t, r6d=r6d, theta_rad=rng.uniform(0, 1, (k, 24)),
+             tip_pos_m=tips, contact_pos_m=tips[:, :, None, :], energy=np.zeros(k),
+             penetration_m=np.full(k, penetration_m), passed=np.asarray(passed, bool))
+    return folder
+
+
+# The known answer: a wall grasp with the best classical utility (side approach), a rim grasp as
+# good in every respect but its approach (tilted 31 deg from below the horizontal), a base grasp that
+# would be strongest but failed validation, and a hand that touches nothing.
+WALL_GRASP, RIM_GRASP, BASE_GRASP, NO_CONTACT = range(4)
+
+
+def known_grasps():
+    return [side_grasp(0.045, (0.04, 0.045, 0.045, 0.05)),
+            side_grasp(H - 0.004, (H - 0.004,) * 4, approach=(-1.0, 0.0, 0.6)),
+            side_grasp(0.004, (0.004,) * 4),
+            grasp([(0.12, 0.05, p) for p in (np.pi, -0.4, -0.1, 0.1, 0.4)])]
+
+
+def make_ctx(tmp: Path, grasps, passed, action="pick_up", lam=0.7):
+    vertices, faces = cup_mesh()
+    fm = write_forcemap(tmp / "forcemap", vertices, faces, band_forces(vertices))
+    cd = write_candidates(tmp / "candidates", grasps, passed)
+    cfg = OmegaConf.create({"select": OmegaConf.to_container(OmegaConf.load(CONF)),
+                            "task": {"action": action, "lambda": lam}})
+    OmegaConf.set_readonly(cfg, True)
+    out = tmp / "out"
+    out.mkdir(exist_ok=True)
+    return Context(stage=select.STAGE, cfg=cfg, out=out,
+                   upstream={"candidates": cd, "forcemap": fm}, user_paths={})
+
+
+def read_outputs(ctx):
+    rows = list(csv.DictReader(open(ctx.out / "rankings.csv")))
+    return rows, json.loads((ctx.out / "selection.json").read_text())
+
+
+# -- tests -----------------------------------------------------------------------------------
+def test_barycentric_lookup_matches_hand_computation():
+    import trimesh
+
+    vertices = np.array([[0.0, 0.0, 0.0], [0.04, 0.0, 0.0], [0.0, 0.03, 0.0], [0.0, 0.0, 0.05]])
+    faces = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
+    force = np.array([2.0, 10.0, 30.0, 7.0])
+    mesh = trimesh.Trimesh(vertices, faces, process=False)
+    weights = np.array([0.2, 0.3, 0.5])                     # on face 0: v0, v2, v1
+    surface_point = weights @ vertices[faces[0]]
+    tips = (surface_point + [0.0, 0.0, -0.006])[None, None, :]  # 6 mm below the base face
+    contacts = select.locate_contacts(mesh, tips, tolerance_m=0.012)
+    assert contacts.in_contact[0, 0] and contacts.triangle[0, 0] == 0
+    np.testing.assert_allclose(contacts.point_m[0, 0], surface_point, atol=1e-12)
+    np.testing.assert_allclose(contacts.normal_out[0, 0], [0.0, 0.0, -1.0], atol=1e-12)
+    f = select.contact_forces(faces, force, contacts.triangle, contacts.barycentric)
+    assert f[0, 0] == pytest.approx(0.2 * 2.0 + 0.3 * 30.0 + 0.5 * 10.0)
+    far = select.locate_contacts(mesh, tips - [0.0, 0.0, 0.02], tolerance_m=0.012)
+    assert not far.in_contact[0, 0]
+
+
+def test_force_score_is_min_minus_alpha_variance_over_contacts():
+    force = np.array([[4.0, 10.0, 6.0, 100.0, 8.0]])
+    touch = np.array([[True, True, True, False, True]])
+    f_min, f_var, s_f = select.force_score(force, touch, alpha_per_n=0.5)
+    assert f_min[0] == 4.0 and f_var[0] == pytest.approx(np.var([4.0, 10.0, 6.0, 8.0]))
+    assert s_f[0] == pytest.approx(4.0 - 0.5 * 5.0)
+    assert select.weakest_finger(force, touch)[0] == 0
+    f_min, _, s_f = select.force_score(force, np.zeros_like(touch), 0.5)
+    assert np.isnan(f_min[0]) and np.isnan(s_f[0])
+
+
+def test_ferrari_canny_epsilon_closure_and_friction():
+    directions = np.array([[1, 1, 1], [1, -1, -1], [-1, 1, -1], [-1, -1, 1]]) / np.sqrt(3)
+    points, normals_in = 0.04 * directions, -directions
+    eps = select.ferrari_canny_epsilon(points, normals_in, np.zeros(3), 0.04, 0.5, 8)
+    more = select.ferrari_canny_epsilon(points, normals_in, np.zeros(3), 0.04, 0.8, 8)
+    assert 0.0 < eps < more
+    one_side = select.ferrari_canny_epsilon(points[:2] * [1, 0, 0] + [0.04, 0, 0],
+                                            np.array([[-1.0, 0, 0]] * 2), np.zeros(3), 0.04, 0.5, 8)
+    assert one_side == 0.0
+    assert select.ferrari_canny_epsilon(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(3), 1, .5, 8) == 0
+
+
+def test_grace_utility_level_one_dominates_level_two():
+    crit = {"levels": [["a", "b"], ["c"]],
+            "sigma": {"a": np.array([1.0, 0.6, 0.0]), "b": np.array([1.0, 0.5, 1.0]),
+                      "c": np.array([0.0, 1.0, 1.0])}}
+    u = select.grace_utility(crit)
+    np.testing.assert_allclose(u, [1 + 2 * 1.0 + 0.0, 1 + 2 * 0.3 + 1.0, 1 + 0.0 + 1.0])
+    assert u[0] > u[2]  # a satisfied level 1 outranks any level 2
+
+
+def test_object_info_finds_the_opening_of_a_cup_and_none_on_a_solid():
+    import trimesh
+
+    vertices, faces = cup_mesh()
+    info = select.object_info(trimesh.Trimesh(vertices, faces, process=False),
+                              OmegaConf.load(CONF).functional.opening)
+    assert info.height_m == pytest.approx(H) and info.max_radius_m == pytest.approx(R1)
+    assert info.opening_radius_m == pytest.approx(R1 - WALL, abs=0.0005)
+    assert info.opening_floor_z_m == pytest.approx(FLOOR)
+    solid = trimesh.creation.cylinder(radius=0.03, height=0.1)
+    solid.apply_translation([0, 0, 0.05])
+    assert select.object_info(solid, OmegaConf.load(CONF).functional.opening).opening_radius_m is None
+
+
+def test_known_answer_baseline_on_the_wall_ours_on_the_rim(tmp_path):
+    ctx = make_ctx(tmp_path, known_grasps(), passed=[True, True, False, True])
+    result = select.run(ctx)
+    rows, sel = read_outputs(ctx)
+
+    assert sel["ok"] and sel["error"] is None
+    assert sel["baseline"]["index"] == WALL_GRASP and sel["baseline"]["zone"] == "wall"
+    assert sel["ours"]["index"] == RIM_GRASP and sel["ours"]["zone"] == "rim"
+    assert sel["ours"]["f_min_n"] == pytest.approx(F_RIM, rel=1e-6)
+    assert sel["baseline"]["f_min_n"] == pytest.approx(F_WALL, rel=1e-6)
+    assert result["ratio"] == pytest.approx(F_RIM / F_WALL) and result["ratio"] >= 5
+    assert result["baseline"]["zone"] == "wall" and result["ours"]["zone"] == "rim"
+    # the baseline really is the utility's argmax among the eligible, and knows no forces
+    u = {int(r["index"]): float(r["U"]) for r in rows}
+    assert u[WALL_GRASP] > u[RIM_GRASP]
+    assert sel["f_max_n"] == pytest.approx(F_BASE)
+    assert sel["counts"] == {"candidates": 4, "validated": 3, "with_contacts": 2, "functional": 2,
+                             "interaction_mode": 2, "pool": 2}
+    # every candidate in the table, with its discard reason
+    assert [int(r["index"]) for r in rows] == [0, 1, 2, 3]
+    assert rows[BASE_GRASP]["discard_reason"].startswith("not validated")
+    assert rows[NO_CONTACT]["discard_reason"].startswith("0 fingertips within")
+    assert rows[WALL_GRASP]["discard_reason"] == rows[RIM_GRASP]["discard_reason"] == ""
+    assert rows[BASE_GRASP]["zone"] == "base" and float(rows[BASE_GRASP]["f_min_n"]) == F_BASE
+    assert [rows[RIM_GRASP][f"zone_{f}"] for f in FINGERS] == ["rim"] * 5
+
+
+def test_pick_carries_the_full_grasp(tmp_path):
+    grasps = known_grasps()
+    ctx = make_ctx(tmp_path, grasps, passed=[True, True, False, True])
+    select.run(ctx)
+    _, sel = read_outputs(ctx)
+    ours = sel["ours"]
+    t, r6d, tips = grasps[RIM_GRASP]
+    np.testing.assert_allclose(ours["t_m"], t)
+    np.testing.assert_allclose(ours["r6d"], r6d)
+    np.testing.assert_allclose(ours["tip_pos_m"], tips)
+    assert len(ours["theta_rad"]) == 24 and ours["fingers"] == list(FINGERS)
+    assert len(ours["contact_force_n"]) == 5 and all(f is not None for f in ours["contact_force_n"])
+    assert ours["contact_zones"] == ["rim"] * 5
+    for point, tip in zip(ours["contact_point_m"], tips):
+        assert np.linalg.norm(np.subtract(tip, point)) == pytest.approx(TIP_OFFSET, abs=0.001)
+
+
+def test_lambda_filter_only_for_delicate_modes(tmp_path):
+    grasps, passed = known_grasps(), [True, True, False, True]
+    # gently: lambda * F_max = 0.3 * 80 = 24 N: the wall grasp (5 N) goes, the rim (35 N) stays;
+    # the baseline still knows no forces and keeps the wall grasp
+    ctx = make_ctx(tmp_path / "gently", grasps, passed, lam=0.3)
+    select.run(ctx)
+    rows, sel = read_outputs(ctx)
+    assert sel["ok"] and sel["baseline"]["index"] == WALL_GRASP and sel["ours"]["index"] == RIM_GRASP
+    assert rows[WALL_GRASP]["discard_reason"].startswith("interaction mode")
+    assert "< lambda*F_max=24 N" in rows[WALL_GRASP]["discard_reason"]
+    assert sel["counts"]["interaction_mode"] == 1
+    # above delicate_lambda nothing is discarded for its forces
+    ctx = make_ctx(tmp_path / "default", grasps, passed, lam=0.7)
+    select.run(ctx)
+    rows, _ = read_outputs(ctx)
+    assert not any(r["discard_reason"].startswith("interaction mode") for r in rows)
+    # lambda = 0.5 <= delicate_lambda: 40 N threshold removes the rim too: a flag, not a crash
+    ctx = make_ctx(tmp_path / "half", grasps, passed, lam=0.5)
+    result = select.run(ctx)
+    rows, sel = read_outputs(ctx)
+    assert not sel["ok"] and sel["ours"] is None and "interaction-mode" in sel["error"]
+    assert sel["baseline"]["index"] == WALL_GRASP and result["ratio"] is None
+    assert rows[RIM_GRASP]["discard_reason"].startswith("interaction mode")
+
+
+def test_functional_filter_per_action(tmp_path):
+    grasps = [side_grasp(0.03, (0.035, 0.045, 0.055, 0.065)),      # spans the body's middle
+              side_grasp(H - 0.004, (H - 0.004,) * 4),               # pinches the rim from outside
+              inside_grasp()]                                        # fingers inside the cup
+    mid, rim, inside = range(3)
+    verdicts = {}
+    for action in ("pick_up", "pick_and_place", "hand_over"):
+        ctx = make_ctx(tmp_path / action, grasps, [True] * 3, action=action)
+        select.run(ctx)
+        rows, sel = read_outputs(ctx)
+        assert sel["action"] == action
+        verdicts[action] = [r["discard_reason"] for r in rows]
+    assert verdicts["pick_up"] == ["", "", ""]                       # weakest: keeps all
+    pnp = verdicts["pick_and_place"]
+    assert pnp[mid] == pnp[rim] == "" and "opening_clear" in pnp[inside]
+    handover = verdicts["hand_over"]
+    assert "free_band" in handover[mid] and handover[rim] == "" and handover[inside] == ""
+
+
+def test_nothing_eligible_is_a_flag_and_outputs_are_deterministic(tmp_path):
+    grasps = known_grasps()
+    ctx = make_ctx(tmp_path, grasps, passed=[False] * 4)
+    result = select.run(ctx)
+    _, sel = read_outputs(ctx)
+    assert not sel["ok"] and sel["baseline"] is None and sel["ours"] is None
+    assert "no candidate" in sel["error"] and result["ok"] is False
+    # identical inputs give identical bytes
+    first = make_ctx(tmp_path / "a", grasps, [True, True, False, True])
+    second = make_ctx(tmp_path / "b", grasps, [True, True, False, True])
+    select.run(first), select.run(second)
+    for name in ("rankings.csv", "selection.json"):
+        assert (first.out / name).read_bytes() == (second.out / name).read_bytes()
+
+
+def test_unknown_action_is_a_user_error(tmp_path):
+    ctx = make_ctx(tmp_path, known_grasps(), [True] * 4, action="juggle")
+    with pytest.raises(UserError, match="task.action=juggle"):
+        select.run(ctx)

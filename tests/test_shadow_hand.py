@@ -1,0 +1,148 @@
+"""The shared Shadow Hand model: MJCF loading, floating base, scene, poses, batched kinematics."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from omegaconf import OmegaConf
+
+from stages import shadow_hand as sh
+
+from candidates_fixtures import cup_profile, write_cup_collision
+
+CONF = Path(__file__).resolve().parents[1] / "conf"
+SIM = dict(timestep_s=0.002, cone="elliptic", impratio=10.0, speculative=True, gravity=True,
+           table=True, torsional_friction=0.005, rolling_friction=0.0, table_friction=0.5,
+           solref=[0.004, 1.0], solimp=[0.95, 0.99, 0.001, 0.5, 2.0])
+
+
+@pytest.fixture(scope="module")
+def hand_cfg():
+    return OmegaConf.load(CONF / "hand" / "shadow.yaml")
+
+
+@pytest.fixture(scope="module")
+def hand_model(hand_cfg):
+    return sh.hand_spec(hand_cfg).compile()
+
+
+@pytest.fixture(scope="module")
+def scene(tmp_path_factory, hand_cfg):
+    folder = tmp_path_factory.mktemp("asset")
+    xml = write_cup_collision(folder)
+    physics = json.loads((folder / "physics.json").read_text())
+    return sh.grasp_scene_spec(xml, physics, hand_cfg, SIM).compile(), physics
+
+
+def test_hand_has_24_hinges_in_mjcf_order_and_a_mocap_root(hand_model):
+    import mujoco
+
+    names = [hand_model.joint(j).name for j in range(hand_model.njnt)]
+    assert names == list(sh.JOINT_NAMES)
+    assert all(hand_model.jnt_type[j] == mujoco.mjtJoint.mjJNT_HINGE for j in range(hand_model.njnt))
+    assert hand_model.nmocap == 1 and hand_model.body_mocapid[hand_model.body(sh.ROOT_BODY).id] == 0
+    assert hand_model.nu == 20
+    for finger in sh.FINGERS:
+        tip_body = hand_model.site(sh.TIP_SITES[finger]).bodyid[0]
+        root = hand_model.body(sh.FINGER_ROOT_BODIES[finger]).id
+        chain = [int(tip_body)]
+        while chain[-1] != 0:
+            chain.append(int(hand_model.body_parentid[chain[-1]]))
+        assert root in chain  # the tip lies in the finger root's subtree
+
+
+def test_coupling_ratio_matches_the_mjcf_tendons(hand_cfg, hand_model):
+    import mujoco
+
+    j0, j1, ratio = sh.coupled_indices(hand_cfg)
+    for a, b in zip(j0, j1):
+        tendon = hand_model.tendon(sh.JOINT_NAMES[b].replace("robot0:", "robot0:T_") + "c")
+        adr, num = hand_model.tendon_adr[tendon.id], hand_model.tendon_num[tendon.id]
+        assert all(hand_model.wrap_type[adr + k] == mujoco.mjtWrap.mjWRAP_JOINT for k in range(num))
+        coef = {hand_model.wrap_objid[adr + k]: hand_model.wrap_prm[adr + k] for k in range(num)}
+        # 0 = c0*J0 + c1*J1  =>  J0 = -c1/c0 * J1
+        ratio_model = -coef[hand_model.joint(sh.JOINT_NAMES[b]).id] / coef[hand_model.joint(sh.JOINT_NAMES[a]).id]
+        assert ratio == pytest.approx(ratio_model, rel=1e-6)
+
+
+def test_r6d_round_trip_and_gram_schmidt():
+    rng = np.random.default_rng(1)
+    raw = rng.normal(size=(20, 6))
+    rot = sh.rotation_from_r6d(raw)
+    assert np.allclose(rot @ np.swapaxes(rot, -1, -2), np.eye(3), atol=1e-12)
+    assert np.allclose(np.linalg.det(rot), 1.0)
+    assert np.allclose(sh.rotation_from_r6d(sh.r6d_from_rotation(rot)), rot)
+    pose = sh.pose_matrix([0.1, 0.2, 0.3], sh.r6d_from_rotation(rot[0]))
+    assert np.allclose(pose[:3, :3], rot[0]) and np.allclose(pose[:3, 3], [0.1, 0.2, 0.3])
+
+
+def test_batched_fk_matches_mujoco_sites_and_bodies(hand_cfg, scene):
+    import mujoco
+    import torch
+
+    model, _ = scene
+    data = mujoco.MjData(model)
+    fk = sh.HandKinematics(model, hand_cfg, dtype=torch.float64)
+    rng = np.random.default_rng(2)
+    limits = sh.joint_limits(model)
+    theta = rng.uniform(limits[:, 0], limits[:, 1], size=(5, 24))
+    t = rng.normal(scale=0.1, size=(5, 3))
+    r6d = rng.normal(size=(5, 6))
+    frames = fk.forward(torch.tensor(t), torch.tensor(sh.rotation_from_r6d(r6d)), torch.tensor(theta))
+    tips = fk.tip_positions(frames).numpy()
+    for b in range(5):
+        sh.set_grasp(model, data, t[b], r6d[b], theta[b])
+        for i, finger in enumerate(sh.FINGERS):
+            assert np.allclose(data.site(sh.TIP_SITES[finger]).xpos, tips[b, i], atol=1e-9)
+        for i, name in enumerate(fk.body_names):
+            assert np.allclose(data.body(name).xpos, frames[1][b, i].numpy(), atol=1e-9)
+            assert np.allclose(data.body(name).xmat.reshape(3, 3), frames[0][b, i].numpy(), atol=1e-9)
+
+
+def test_scene_has_contact_settings_sensors_and_material_friction(scene):
+    import mujoco
+
+    model, physics = scene
+    assert model.opt.cone == mujoco.mjtCone.mjCONE_ELLIPTIC and model.opt.impratio == 10.0
+    assert model.opt.enableflags & mujoco.mjtEnableBit.mjENBL_SPECULATIVE
+    for finger in sh.FINGERS:
+        sensor = model.sensor(sh.CONTACT_SENSORS[finger])
+        assert sensor.dim[0] == 4 and sensor.objid[0] == model.body(sh.FINGER_ROOT_BODIES[finger]).id
+    obj = model.body(sh.OBJECT_BODY).id
+    obj_geoms = np.flatnonzero(model.geom_bodyid == obj)
+    assert np.allclose(model.geom_friction[obj_geoms, 0], physics["friction_static"])
+    assert model.body_mass[obj] == pytest.approx(physics["mass_kg"])
+
+
+def test_cup_stands_on_the_table_and_a_pressing_finger_is_sensed(scene):
+    """With the hand away the cup rests on the table; a finger pushed into the wall is reported
+    by that finger's contact sensor and by no other."""
+    import mujoco
+
+    model, _ = scene
+    data = mujoco.MjData(model)
+    sh.set_grasp(model, data, [0.0, 0.5, 0.5], [1, 0, 0, 0, 1, 0], np.zeros(24))
+    for _ in range(250):
+        mujoco.mj_step(model, data)
+    assert abs(data.body(sh.OBJECT_BODY).xpos[2]) < 1e-3
+    assert np.linalg.norm(data.body(sh.OBJECT_BODY).xpos[:2]) < 1e-4
+    assert np.linalg.norm(data.body(sh.OBJECT_BODY).cvel) < 1e-3
+    assert all(data.sensor(sh.CONTACT_SENSORS[f]).data[0] == 0 for f in sh.FINGERS)
+
+    # hand above the cup, pointing down (root +z -> world -z), fingers straight: place it so the
+    # middle finger's distal capsule presses 1 mm into the cup's outer wall near the rim
+    rot = np.array([[1.0, 0, 0], [0, -1.0, 0], [0, 0, -1.0]])
+    mujoco.mj_resetData(model, data)
+    sh.set_grasp(model, data, [0.0, 0.0, 0.5], sh.r6d_from_rotation(rot), np.zeros(24))
+    tip = data.site(sh.TIP_SITES["mf"]).xpos.copy()
+    radius = model.geom_size[model.geom("robot0:C_mfdistal").id, 0]
+    target = np.array([-cup_profile()(0.08) - radius + 0.0015, 0.0, 0.08])
+    sh.set_grasp(model, data, np.array([0.0, 0.0, 0.5]) + target - tip,
+                 sh.r6d_from_rotation(rot), np.zeros(24))
+    mujoco.mj_step(model, data)
+    found = {f: data.sensor(sh.CONTACT_SENSORS[f]).data[0] for f in sh.FINGERS}
+    assert found["mf"] > 0 and found["th"] == 0
+    assert np.linalg.norm(data.sensor(sh.CONTACT_SENSORS["mf"]).data[1:]) > 0
