@@ -2,15 +2,18 @@
 (paper §III-B.3, DESIGN §5).
 
 Reads   perceive: object.glb (metres, object frame: symmetry axis on +z, base at z=0), object.json
-Writes  object.usda   defaultPrim /Object (Xform: RigidBodyAPI, MassAPI with mass = density x solid
-                      volume), /Object/Geom (Mesh in object.glb's vertex order: CollisionAPI,
-                      MeshCollisionAPI approximation "sdf", PhysxSDFMeshCollisionAPI + sdfResolution),
-                      a UsdPhysics material bound with purpose "physics"
-        scene.usda    a table plane (collider) and the asset referenced (./object.usda) resting on it
-        collision.xml MJCF <mujoco model="object">: body "object" with freejoint "object_free", explicit
-                      <inertial>, collision geoms: rings of boxes for revolved objects (wall grown inward
-                      to asset.collision_thickness_m, solid parts as cylinders), CoACD hulls otherwise
-        physics.json  mass_kg, density_kg_m3, friction_*, restitution, com_m, inertia_kg_m2, collision{}
+Writes  object.usda   defaultPrim /Object (Xform: RigidBodyAPI, MassAPI with mass = density x
+                      solid volume), /Object/Geom (Mesh in object.glb's vertex order:
+                      CollisionAPI, MeshCollisionAPI approximation "sdf",
+                      PhysxSDFMeshCollisionAPI + sdfResolution), a UsdPhysics material bound
+                      with purpose "physics"
+        scene.usda    a table plane (collider), the asset referenced (./object.usda) resting on it
+        collision.xml MJCF <mujoco model="object">: body "object" with freejoint "object_free",
+                      explicit <inertial>, collision geoms: rings of boxes for revolved objects
+                      (wall grown inward to asset.collision_thickness_m, solid parts as
+                      cylinders), CoACD hulls otherwise
+        physics.json  mass_kg, density_kg_m3, friction_*, restitution, com_m, inertia_kg_m2,
+                      collision {kind, thickness_m, n_geoms, ...}
 Config  material.* (density, friction, restitution) · asset.* (conf/asset/default.yaml)
 
 MuJoCo collides a mesh geom as its convex hull, so a cup's own mesh would be a solid frustum: the
@@ -57,7 +60,8 @@ def run(ctx) -> dict:
         object_usda(mesh, mass_kg, com_m, inertia_kg_m2, material, cfg))
     write_scene_usda(ctx.out / "scene.usda", mesh, cfg, "./object.usda")
     check_placement(ctx.out / "scene.usda", cfg)
-    errors = usd_validation_errors(ctx.out / "object.usda") + usd_validation_errors(ctx.out / "scene.usda")
+    errors = [message for name in ("object.usda", "scene.usda")
+              for message in usd_validation_errors(ctx.out / name)]
     for message in errors:
         ctx.log.warning("UsdValidation: %s", message)
     return {"mass_kg": mass_kg, "collision_geoms": len(collision.geoms),
@@ -82,7 +86,8 @@ def load_object_mesh(path: Path):
     except Exception as exc:  # trimesh raises many types on a bad file
         raise UserError(f"perceive object.glb={path}: unreadable mesh ({exc})") from exc
     if len(mesh.faces) == 0 or not np.isfinite(mesh.vertices).all():
-        raise UserError(f"perceive object.glb={path}: expected a non-empty mesh with finite vertices")
+        raise UserError(f"perceive object.glb={path}: expected a non-empty mesh with finite "
+                        "vertices")
     return mesh
 
 
@@ -95,7 +100,8 @@ def object_mass(info: dict, density_kg_m3: float) -> float:
     """
     volume_m3 = float(info.get("volume_m3") or 0.0)
     if not volume_m3 > 0.0:
-        raise UserError(f"object.json volume_m3={info.get('volume_m3')}: expected a positive solid volume")
+        raise UserError(f"object.json volume_m3={info.get('volume_m3')}: expected a positive "
+                        "solid volume")
     return float(density_kg_m3) * volume_m3
 
 
@@ -343,9 +349,10 @@ def wall_ring(z: np.ndarray, r_in: np.ndarray, r_out: np.ndarray, step: float, c
     geoms = []
     for theta in np.arange(segments) * (2 * math.pi / segments):
         c, s = math.cos(theta), math.sin(theta)
+        # columns: outward normal, tangent, slant (up the wall)
         rotation = np.array([[math.cos(tilt) * c, -s, math.sin(tilt) * c],
                              [math.cos(tilt) * s, c, math.sin(tilt) * s],
-                             [-math.sin(tilt), 0.0, math.cos(tilt)]])  # columns: normal, tangent, slant
+                             [-math.sin(tilt), 0.0, math.cos(tilt)]])
         geoms.append(Geom("box", (thickness_m / 2, half_width, slant_m / 2),
                           (centre_rz[0] * c, centre_rz[0] * s, centre_rz[1]),
                           rotation_to_quat(rotation)))
@@ -399,13 +406,15 @@ def collision_mjcf(collision: CollisionModel, mass_kg: float, com_m: np.ndarray,
     if meshes:
         lines.append("  <asset>")
         for i, g in enumerate(meshes):
-            lines.append(f'    <mesh name="object_hull_{i:03d}" vertex="{_fmt(g.vertices.ravel())}" '
-                         f'face="{" ".join(str(int(v)) for v in g.faces.ravel())}"/>')
+            faces = " ".join(str(int(v)) for v in g.faces.ravel())
+            lines.append(f'    <mesh name="object_hull_{i:03d}" '
+                         f'vertex="{_fmt(g.vertices.ravel())}" face="{faces}"/>')
         lines.append("  </asset>")
     full = [inertia_kg_m2[0, 0], inertia_kg_m2[1, 1], inertia_kg_m2[2, 2],
             inertia_kg_m2[0, 1], inertia_kg_m2[0, 2], inertia_kg_m2[1, 2]]
     lines += ["  <worldbody>", '    <body name="object">', '      <freejoint name="object_free"/>',
-              f'      <inertial pos="{_fmt(com_m)}" mass="{_fmt([mass_kg])}" fullinertia="{_fmt(full)}"/>']
+              f'      <inertial pos="{_fmt(com_m)}" mass="{_fmt([mass_kg])}" '
+              f'fullinertia="{_fmt(full)}"/>']
     hull = 0
     for i, g in enumerate(collision.geoms):
         common = (f'name="object_c{i:04d}" group="{int(cfg.geom_group)}" friction="{friction}" '
@@ -483,7 +492,8 @@ def object_usda(mesh, mass_kg: float, com_m: np.ndarray, inertia_kg_m2: np.ndarr
     points = Vt.Vec3fArray.FromNumpy(np.asarray(mesh.vertices, np.float32))
     geom.CreatePointsAttr(points)
     geom.CreateFaceVertexCountsAttr(Vt.IntArray.FromNumpy(np.full(len(mesh.faces), 3, np.int32)))
-    geom.CreateFaceVertexIndicesAttr(Vt.IntArray.FromNumpy(np.asarray(mesh.faces, np.int32).ravel()))
+    geom.CreateFaceVertexIndicesAttr(
+        Vt.IntArray.FromNumpy(np.asarray(mesh.faces, np.int32).ravel()))
     geom.CreateSubdivisionSchemeAttr(UsdGeom.Tokens.none)
     geom.CreateExtentAttr(UsdGeom.PointBased.ComputeExtent(points))
     prim = geom.GetPrim()
@@ -560,8 +570,10 @@ def check_placement(scene_path: Path, cfg) -> float:
     world = points @ to_world[:3, :3] + to_world[3, :3]  # USD matrices act on row vectors
     gap = float(world[:, 2].min() - cfg.table_height_m)
     half = float(cfg.table_size_m) / 2
-    if not (-cfg.placement_tolerance_m <= gap <= cfg.placement_clearance_m + cfg.placement_tolerance_m):
-        raise RuntimeError(f"scene placement failed: object's lowest point {gap:.3g} m from the table")
+    slack = float(cfg.placement_tolerance_m)
+    if not -slack <= gap <= float(cfg.placement_clearance_m) + slack:
+        raise RuntimeError(f"scene placement failed: object's lowest point {gap:.3g} m from the "
+                           "table")
     if np.abs(world[:, :2]).max() > half:
         raise RuntimeError("scene placement failed: the object overhangs the table plane")
     return gap

@@ -88,7 +88,8 @@ def find_phrase(tokens: list[str], phrase: str, max_gap: int) -> list[tuple[int,
             if part == GAP:
                 gap = max_gap
                 continue
-            hit = next((i for i in range(at, min(at + gap + 1, len(tokens))) if tokens[i] == part), None)
+            window = range(at, min(at + gap + 1, len(tokens)))
+            hit = next((i for i in window if tokens[i] == part), None)
             if hit is None:
                 break
             positions.append(hit)
@@ -127,9 +128,11 @@ def parse_rules(text: str, vocab) -> dict:
 
 
 def known_objects(vocab) -> str:
-    """"paper_cup ('paper cup', 'paper * cup'), ...": the objects and two phrases for each."""
-    return ", ".join(f"{name} ({', '.join(repr(str(p)) for p in list(phrases)[:2])})"
-                     for name, phrases in vocab.objects.items())
+    """"paper_cup ('paper cup', 'coffee cup'), ...": the objects and two phrases for each."""
+    def examples(phrases):
+        return ", ".join(repr(str(p)) for p in [p for p in phrases if GAP not in str(p)][:2])
+
+    return ", ".join(f"{name} ({examples(phrases)})" for name, phrases in vocab.objects.items())
 
 
 def resolve_object(text: str, tokens: list[str], vocab, gap: int) -> str:
@@ -138,7 +141,8 @@ def resolve_object(text: str, tokens: list[str], vocab, gap: int) -> str:
     matches = phrase_matches(tokens, table, gap)
     named = {m.label for m in matches if not m.label.startswith("?")}
     if len(named) > 1:
-        found = ", ".join(f'"{m.phrase}" ({m.label})' for m in matches if not m.label.startswith("?"))
+        found = ", ".join(f'"{m.phrase}" ({m.label})' for m in matches
+                          if not m.label.startswith("?"))
         raise UserError(f'command="{text}": names two different objects: {found} '
                         f"(expected one of: {known_objects(vocab)})")
     if named:
@@ -242,7 +246,8 @@ def validate_answer(text: str, content: str, vocab) -> dict:
         raise UserError(f'parser=llm: the model\'s answer to command="{text}" is not a JSON '
                         f"object ({content[:80]!r})")
     if answer.get("error"):
-        raise UserError(f'command="{text}": {answer["error"]} (known objects: {known_objects(vocab)})')
+        raise UserError(f'command="{text}": {answer["error"]} '
+                        f"(known objects: {known_objects(vocab)})")
     allowed = allowed_values(vocab)
     result = {}
     for field, values in allowed.items():

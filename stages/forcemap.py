@@ -53,7 +53,8 @@ def run(ctx: Context) -> dict:
     probes = probe_rays(frame, cfg)
     sections = measure_sections(mesh, frame, probes, cfg)
     raw_m, radius_m = cell_thickness(probes, sections, cfg)
-    if not np.isfinite(raw_m).any():
+    valid = np.isfinite(raw_m)
+    if not valid.any():
         raw_m = fallback_thickness(raw_m, info)
     thickness_m = thickness_field(raw_m, cfg)
     force = admissible_force(thickness_m, radius_m, frame.layer_heights_m(), material, cfg)
@@ -63,19 +64,19 @@ def run(ctx: Context) -> dict:
     zones = zone_table(force.force_n, frame.layer_heights_m(), info.get("zones") or {})
     f_max_n = float(vertex_force_n.max())
 
-    write_npz(ctx.out / "forcemap.npz", frame, raw_m, thickness_m, radius_m, force, vertex_force_n)
+    write_npz(ctx.out / "forcemap.npz", frame, raw_m, valid, thickness_m, radius_m, force,
+              vertex_force_n)
     (ctx.out / "zones.json").write_text(json.dumps({"zones": zones, "f_max_n": f_max_n}, indent=2,
                                                    sort_keys=True))
     write_force_usda(ctx.out / "forcemap.usda", ctx.input("asset", "object.usda"), ctx.out,
                      vertex_force_n, cfg)
-    write_pictures(ctx.out / "forcemap.png", mesh, frame, thickness_m, force.force_n,
-                   vertex_force_n, cfg)
+    write_pictures(ctx.out / "forcemap.png", mesh, frame, thickness_m, force.force_n, cfg)
     mid = mid_wall_thickness(thickness_m)
     ctx.log.info("forcemap: %d rays, mid-wall %.3f mm, F_max %.1f N", sections.rays, mid * 1e3,
                  f_max_n)
     return {"zones": {k: {n: z[n] for n in ("force_n", "min_n", "max_n")} for k, z in zones.items()},
             "f_max_n": f_max_n, "mid_wall_thickness_m": mid, "rays": int(sections.rays),
-            "valid_fraction": float(np.isfinite(raw_m).mean()),
+            "valid_fraction": float(valid.mean()),
             "reinforced_bands": force.bands}
 
 
@@ -191,9 +192,14 @@ def surface_moments(mesh) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 def principal_frame(mesh, cfg) -> Frame:
     """PCA frame (paper §III-C.1); e_h = the principal axis whose moment stands apart (DESIGN §6).
 
-    Oriented so the open (or top) end is +e_h: axial rays from each end go deeper into an open
-    end; where both ends look alike, the surface's skewness along the axis puts the heavier end
-    down. e_u is the larger of the two cross-sectional axes, signed by the third moment.
+    Where the moments do not single one out clearly (their two gaps alike within
+    ``axis_gap_contrast``), or another principal axis is far rounder (``axis_rounder_factor``: a
+    handle can make a mug's moments stand apart about the wrong axis), the roundest principal axis
+    is taken. The axis line is then refitted through robust slice centres (a handle pulls the
+    centroid and tilts the moments). Oriented so the open (or top) end is +e_h: axial rays from
+    each end go deeper into an open end; where both ends look alike, the surface's skewness along
+    the axis puts the heavier end down. e_u: the larger cross-sectional axis, signed by the
+    third moment.
     """
     centroid, cov, area = surface_moments(mesh)
     moments, vectors = np.linalg.eigh(cov)              # ascending
@@ -203,18 +209,105 @@ def principal_frame(mesh, cfg) -> Frame:
         axis_index = int(np.argmax(np.abs(vectors[2, :])))   # no distinct axis: the input's +z
     else:
         axis_index = 0 if gap_low > gap_high else 2
-    e_h = vectors[:, axis_index]
-    e_u = vectors[:, 1 if axis_index == 2 else 2]
-    e_h = e_h * _axial_orientation(mesh, centroid, area, e_h, cfg)
-    rel = np.asarray(mesh.vertices, float) - centroid
+    contrast = abs(gap_low - gap_high) / max(gap_low, gap_high, 1e-12)
+    samples = _surface_samples(mesh, cfg)
+    roundness = [_roundness(samples, centroid, vectors[:, k], cfg) for k in range(3)]
+    rounder = int(np.argmin(roundness))
+    origin, e_h = centroid, vectors[:, axis_index]
+    if (contrast < float(cfg.axis_gap_contrast)
+            or roundness[rounder] < float(cfg.axis_rounder_factor) * roundness[axis_index]):
+        axis_index = rounder            # the moments are not to be trusted: refit the line too
+        origin, e_h = _refine_axis(samples, centroid, vectors[:, axis_index], cfg)
+    e_h = e_h * _axial_orientation(mesh, origin, area, e_h, cfg)
+    others = [k for k in range(3) if k != axis_index]
+    e_u = vectors[:, others[1]] - (vectors[:, others[1]] @ e_h) * e_h
+    e_u /= np.linalg.norm(e_u)
+    rel = np.asarray(mesh.vertices, float) - origin
     if np.mean((rel @ e_u) ** 3) < 0:
         e_u = -e_u
     e_v = np.cross(e_h, e_u)
     axes = np.stack([e_u, e_v, e_h])
     w = rel @ e_h
     radius = np.linalg.norm(rel - np.outer(w, e_h), axis=1)
-    return Frame(center_m=centroid, axes=axes, w_min_m=float(w.min()), w_max_m=float(w.max()),
+    return Frame(center_m=origin, axes=axes, w_min_m=float(w.min()), w_max_m=float(w.max()),
                  r_max_m=float(radius.max()), layers=int(cfg.layers), angles=int(cfg.angles))
+
+
+def _plane_basis(axis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Two unit vectors completing ``axis`` to an orthonormal basis."""
+    helper = np.array([1.0, 0, 0]) if abs(axis[0]) < 0.9 else np.array([0, 1.0, 0])
+    a = np.cross(axis, helper)
+    a /= np.linalg.norm(a)
+    return a, np.cross(axis, a)
+
+
+def _refine_axis(samples: np.ndarray, origin: np.ndarray, axis: np.ndarray, cfg):
+    """Refit the axis line through circle centres fitted per height slice (algebraic fit, then
+    refit without the points farther than ``occluder_radius_tol`` × R off the circle: a handle).
+    Returns (a point on the axis (3,), unit direction (3,)), in the sense of ``axis``."""
+    slices = int(cfg.axis_roundness_slices)
+    for _ in range(int(cfg.axis_refine_iterations)):
+        a, b = _plane_basis(axis)
+        rel = samples - origin
+        w = rel @ axis
+        index = np.minimum(((w - w.min()) / max(np.ptp(w), 1e-12) * slices).astype(int), slices - 1)
+        centres = []
+        for k in range(slices):
+            xy = np.stack([rel[index == k] @ a, rel[index == k] @ b], axis=1)
+            centre = _robust_circle_centre(xy, float(cfg.occluder_radius_tol))
+            if centre is not None:
+                centres.append(origin + centre[0] * a + centre[1] * b + np.mean(w[index == k]) * axis)
+        if len(centres) < 3:
+            break
+        centres = np.array(centres)
+        mean = centres.mean(axis=0)
+        direction = np.linalg.svd(centres - mean)[2][0]
+        origin, axis = mean, direction * (1.0 if direction @ axis >= 0 else -1.0)
+    return origin, axis / np.linalg.norm(axis)
+
+
+def _robust_circle_centre(xy: np.ndarray, tol: float) -> np.ndarray | None:
+    """Centre (2,) of the circle through 2-D points (Kåsa least squares), refitted once without
+    the points off it by more than ``tol`` × R; None for fewer than 8 points."""
+    keep = np.ones(len(xy), bool)
+    centre = None
+    for _ in range(2):
+        if keep.sum() < 8:
+            return centre
+        p = xy[keep]
+        design = np.column_stack([2 * p, np.ones(len(p))])
+        sol = np.linalg.lstsq(design, (p ** 2).sum(axis=1), rcond=None)[0]
+        centre = sol[:2]
+        radius = np.sqrt(max(sol[2] + centre @ centre, 0.0))
+        keep = np.abs(np.linalg.norm(xy - centre, axis=1) - radius) <= tol * max(radius, 1e-12)
+    return centre
+
+
+def _surface_samples(mesh, cfg) -> np.ndarray:
+    """(N, 3) points spread evenly over the surface by area (seeded: the same barycentric samples
+    of the same faces for a moved copy, so the frame stays invariant)."""
+    import trimesh
+
+    points, _ = trimesh.sample.sample_surface(mesh, int(cfg.axis_roundness_samples),
+                                              seed=int(cfg.sample_seed))
+    return np.asarray(points, float)
+
+
+def _roundness(samples: np.ndarray, centroid: np.ndarray, axis: np.ndarray, cfg) -> float:
+    """How far the surface is from round about an axis through the centroid: the median over
+    ``axis_roundness_slices`` height slices of (median absolute deviation / median) of the
+    surface samples' distance from the axis. 0 for a surface of revolution; handles barely count."""
+    rel = samples - centroid
+    w = rel @ axis
+    radius = np.linalg.norm(rel - np.outer(w, axis), axis=1)
+    slices = int(cfg.axis_roundness_slices)
+    index = np.minimum(((w - w.min()) / max(np.ptp(w), 1e-12) * slices).astype(int), slices - 1)
+    spread = []
+    for k in range(slices):
+        r = radius[index == k]
+        if len(r) >= 3 and np.median(r) > 0:
+            spread.append(np.median(np.abs(r - np.median(r))) / np.median(r))
+    return float(np.median(spread)) if spread else np.inf
 
 
 def _axial_orientation(mesh, centroid: np.ndarray, area: np.ndarray, e_h: np.ndarray, cfg) -> float:
@@ -223,10 +316,7 @@ def _axial_orientation(mesh, centroid: np.ndarray, area: np.ndarray, e_h: np.nda
     w = rel @ e_h
     radius = np.linalg.norm(rel - np.outer(w, e_h), axis=1)
     height = float(w.max() - w.min())
-    helper = np.array([1.0, 0, 0]) if abs(e_h[0]) < 0.9 else np.array([0, 1.0, 0])
-    a = np.cross(e_h, helper)
-    a /= np.linalg.norm(a)
-    b = np.cross(e_h, a)
+    a, b = _plane_basis(e_h)
     angles = 2 * np.pi * np.arange(int(cfg.orient_probe_angles)) / int(cfg.orient_probe_angles)
     offsets = np.concatenate([
         [np.zeros(3)] if f == 0 else f * np.median(radius) * (
@@ -683,7 +773,7 @@ def mid_wall_thickness(thickness_m: np.ndarray) -> float:
 # Files
 # --------------------------------------------------------------------------------------------
 
-def write_npz(path: Path, frame: Frame, raw_m, thickness_m, radius_m, force: Force,
+def write_npz(path: Path, frame: Frame, raw_m, valid, thickness_m, radius_m, force: Force,
               vertex_force_n) -> None:
     """forcemap.npz with deterministic bytes (fixed zip timestamps; np.savez stamps the clock)."""
     import io
@@ -691,7 +781,7 @@ def write_npz(path: Path, frame: Frame, raw_m, thickness_m, radius_m, force: For
 
     arrays = {"thickness_m": thickness_m, "force_n": force.force_n,
               "height_m": frame.layer_heights_m(), "angle_rad": frame.bin_angles_rad(),
-              "raw_thickness_m": raw_m, "valid": np.isfinite(raw_m), "radius_m": radius_m,
+              "raw_thickness_m": raw_m, "valid": valid, "radius_m": radius_m,
               "base_force_n": force.base_force_n, "bonus_n": force.bonus_n,
               "vertex_force_n": vertex_force_n, "frame_center_m": frame.center_m,
               "frame_axes": frame.axes}
@@ -745,11 +835,13 @@ def _triangulate(counts: np.ndarray, indices: np.ndarray) -> np.ndarray:
     return np.asarray(tris, dtype=np.int64).reshape(-1, 3)
 
 
-def force_colors(force_n: np.ndarray, cfg) -> np.ndarray:
-    """Heat-map colours (N, 3) in [0, 1], log scale: red low, blue high (``colormap``)."""
+def force_colors(force_n: np.ndarray, cfg, log_range: tuple[float, float] | None = None) -> np.ndarray:
+    """Heat-map colours (N, 3) in [0, 1], log scale: red low, blue high (``colormap``).
+
+    log_range: (log10 low, log10 high) of the scale; default the values' own range."""
     import matplotlib
 
-    low, high = _log_range(force_n)
+    low, high = log_range or _log_range(force_n)
     unit = (np.log10(np.maximum(force_n, 10 ** low)) - low) / (high - low)
     return np.asarray(matplotlib.colormaps[str(cfg.colormap)](np.clip(unit, 0, 1)))[:, :3]
 
@@ -817,10 +909,11 @@ def read_vertex_forces(usda_path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return points, faces, force
 
 
-def render_view(mesh, frame: Frame, face_force_n: np.ndarray, cfg) -> np.ndarray:
-    """An orthographic ray-cast picture of the mesh coloured by force, Lambert-shaded.
+def render_view(mesh, frame: Frame, force_n: np.ndarray, cfg) -> np.ndarray:
+    """An orthographic ray-cast picture of the mesh coloured by the force map, Lambert-shaded.
 
-    One ray per pixel along a direction tilted ``view_elevation_deg`` down from e_u's side.
+    One ray per pixel along a direction tilted ``view_elevation_deg`` down from e_u's side; each
+    hit is coloured by the map at its own (height, angle), as the vertex primvar samples it.
     Returns (P, P, 3) float RGB in [0, 1] (white background).
     """
     n_px = int(cfg.picture.view_pixels)
@@ -835,18 +928,18 @@ def render_view(mesh, frame: Frame, face_force_n: np.ndarray, cfg) -> np.ndarray
     grid_up, grid_right = np.meshgrid(s, -s, indexing="ij")
     origins = (mid - view * 2 * (half + frame.r_max_m)
                + grid_up.reshape(-1, 1) * up + grid_right.reshape(-1, 1) * right)
-    face, _ = _first_hit(mesh, origins, np.tile(view, (len(origins), 1)))
+    face, dist = _first_hit(mesh, origins, np.tile(view, (len(origins), 1)))
     image = np.ones((n_px * n_px, 3))
     hit = face >= 0
     if hit.any():
-        colors = force_colors(face_force_n[face[hit]], cfg)
+        points = origins[hit] + view * dist[hit, None]
+        colors = force_colors(project_to_vertices(force_n, frame, points), cfg, _log_range(force_n))
         shade = 0.35 + 0.65 * np.abs(mesh.face_normals[face[hit]] @ view)
         image[hit] = colors * shade[:, None]
     return image.reshape(n_px, n_px, 3)
 
 
-def write_pictures(path: Path, mesh, frame: Frame, thickness_m, force_n, vertex_force_n,
-                   cfg) -> None:
+def write_pictures(path: Path, mesh, frame: Frame, thickness_m, force_n, cfg) -> None:
     """forcemap.png: thickness map, force map (L × A) and the coloured mesh (deterministic bytes)."""
     import matplotlib
 
@@ -858,19 +951,15 @@ def write_pictures(path: Path, mesh, frame: Frame, thickness_m, force_n, vertex_
     extent = (0, 360, 0, frame.height_m * 1e3)
     fig, axes = plt.subplots(1, 3, figsize=(15, 4.8), dpi=int(cfg.picture.dpi))
     im = axes[0].imshow(thickness_m * 1e3, origin="lower", aspect="auto", extent=extent,
-                        cmap="viridis")
+                        cmap="viridis", interpolation="nearest")
     fig.colorbar(im, ax=axes[0], label="wall thickness T [mm]")
     im = axes[1].imshow(np.maximum(force_n, 10 ** low), origin="lower", aspect="auto",
-                        extent=extent, cmap=str(cfg.colormap),
+                        extent=extent, cmap=str(cfg.colormap), interpolation="nearest",
                         norm=LogNorm(vmin=10 ** low, vmax=10 ** high))
     fig.colorbar(im, ax=axes[1], label="admissible force F [N]")
     for ax, title in zip(axes[:2], ("thickness field T(l, a)", "force map F(l, a)")):
         ax.set(xlabel="angle [deg]", ylabel="height [mm]", title=title)
-    # The rendering uses the glb mesh; its faces take the mean force of their vertices (same order).
-    same = len(mesh.vertices) == len(vertex_force_n)
-    face_force = vertex_force_n[np.asarray(mesh.faces)].mean(axis=1) if same else \
-        project_to_vertices(force_n, frame, mesh.triangles_center)
-    axes[2].imshow(render_view(mesh, frame, face_force, cfg))
+    axes[2].imshow(render_view(mesh, frame, force_n, cfg))
     axes[2].set(title="coloured mesh (red low, blue high)")
     axes[2].axis("off")
     fig.tight_layout()

@@ -39,8 +39,16 @@ def segment_points(p0, p1, step_m: float) -> np.ndarray:
 
 
 def arc_points(center, radius_m: float, angle0_rad: float, angle1_rad: float, n: int) -> np.ndarray:
-    """n points on a circular arc from angle0 (included) to angle1 (excluded). (n, 2), metres."""
-    a = angle0_rad + (angle1_rad - angle0_rad) * np.arange(n) / n
+    """About n points on a circular arc from angle0 (included) to angle1 (excluded), in that
+    direction, plus the arc's extreme points (angles 0, π/2, π, 3π/2 modulo 2π) that lie on it, so
+    that a bead's top and outer edge are exact. (m, 2), metres."""
+    step = (angle1_rad - angle0_rad) / n
+    a = angle0_rad + step * np.arange(n)
+    lo, hi = sorted((angle0_rad, angle1_rad))
+    extremes = np.pi / 2 * np.arange(np.ceil(lo / (np.pi / 2)), np.floor(hi / (np.pi / 2)) + 1)
+    extremes = extremes[(extremes != angle1_rad)]
+    a = np.unique(np.concatenate([a, extremes]))
+    a = a if step > 0 else a[::-1]
     return np.asarray(center, float) + radius_m * np.stack([np.cos(a), np.sin(a)], axis=1)
 
 

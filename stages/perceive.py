@@ -113,14 +113,9 @@ def mesh_model(obj, params, path: Path | None) -> ObjectModel:
     vertices, faces = load_mesh(path)
     cfg = params.mesh
     mesh, cleanup = clean_mesh(trimesh.Trimesh(vertices, faces, process=False), cfg, path)
+    check_not_flat(mesh, cfg, path)
     frame = object_frame(mesh, cfg, up=obj.get("up"))
-    transform = frame["transform"]
-    mesh.apply_transform(transform)
-    scale, units = mesh_units(mesh, cfg, obj.get("scale"))
-    base = np.eye(4)
-    base[2, 3] = -mesh.bounds[0, 2]                                     # base at z = 0
-    mesh.apply_transform(np.diag([scale, scale, scale, 1.0]) @ base)
-    transform = np.diag([scale, scale, scale, 1.0]) @ base @ transform  # file → object frame
+    transform, scale, units = to_object_frame(mesh, frame["transform"], cfg, obj.get("scale"))
     wall = obj.get("wall_thickness_m")
     if not mesh.is_watertight:
         if wall is None:
@@ -260,6 +255,15 @@ def surface_moments(mesh) -> tuple[np.ndarray, np.ndarray]:
     second = np.einsum("f,fij->ij", area / 12,
                        np.einsum("fki,fkj->fij", rel, rel) + 9 * np.einsum("fi,fj->fij", c, c))
     return mean, second
+
+
+def check_not_flat(mesh, cfg, path: Path) -> None:
+    """UserError when the surface has (nearly) no spread in one direction: no volume."""
+    _, second = surface_moments(mesh)
+    spread = np.sqrt(np.clip(np.linalg.eigvalsh(second), 0, None))
+    if spread[0] < float(cfg.min_thickness) * spread[-1]:
+        raise UserError(f"object.path={path}: the mesh is flat and encloses no volume "
+                        "(expected a solid object)")
 
 
 def apart_axis(second: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -405,9 +409,6 @@ def object_frame(mesh, cfg, up=None) -> dict:
     Returns {"transform": (4, 4), "up": [3 floats, file frame], "roundness": float}.
     """
     mean, second = surface_moments(mesh)
-    extent = np.sqrt(np.clip(np.linalg.eigvalsh(second), 0, None))
-    if extent[0] < float(cfg.min_thickness) * extent[-1]:
-        raise UserError("object.path: the mesh is flat (no volume; expected a solid object)")
     axis_cfg = cfg.axis
     given = parse_up(up)
     if given is not None:
@@ -480,6 +481,19 @@ def in_plane_x(mesh, direction: np.ndarray, mean: np.ndarray, cfg) -> np.ndarray
         file_axis = np.eye(3)[int(np.argmin(np.abs(direction)))]
         x = file_axis - (file_axis @ direction) * direction
     return x / np.linalg.norm(x)
+
+
+def to_object_frame(mesh, frame: np.ndarray, cfg, scale) -> tuple[np.ndarray, float, str]:
+    """Move the mesh (in place) by the rigid ``frame`` (4, 4), into metres, base at z = 0.
+
+    Returns (transform (4, 4): file → object frame, scale: file units → m, unit name).
+    """
+    mesh.apply_transform(frame)
+    scale, units = mesh_units(mesh, cfg, scale)
+    place = np.diag([scale, scale, scale, 1.0])
+    place[2, 3] = -scale * mesh.bounds[0, 2]                            # base at z = 0
+    mesh.apply_transform(place)
+    return place @ frame, scale, units
 
 
 def mesh_units(mesh, cfg, scale) -> tuple[float, str]:

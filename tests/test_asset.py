@@ -33,7 +33,7 @@ def shell_mesh():
 
 
 def goblet_mesh():
-    """A goblet-like revolved solid: foot disk, solid stem, sloped bowl wall 1.5 mm, solid bowl bottom."""
+    """A goblet-like revolved solid: foot, solid stem, sloped bowl wall 1.5 mm, solid bowl bottom."""
     import trimesh
 
     profile = np.array([
@@ -207,7 +207,8 @@ def test_physics_json_inertia_matches_a_thin_walled_cylinder(shell_run):
     assert physics["inertia_kg_m2"][2][2] == pytest.approx(izz, rel=0.01)
     z_com = (m_wall * (b + (h - b) / 2) + m_base * b / 2) / mass
     assert physics["com_m"][2] == pytest.approx(z_com, rel=0.01)
-    assert physics["collision"] == {**physics["collision"], "kind": "rings", "file": "collision.xml"}
+    assert physics["collision"]["kind"] == "rings"
+    assert physics["collision"]["file"] == "collision.xml"
 
 
 # --------------------------------------------------------------------------------------------
@@ -300,10 +301,10 @@ def test_collision_model_of_a_thin_shell_has_inner_and_outer_walls(shell_run):
     model, data = probe_model(out / "collision.xml")
     z, r, t, s = SHELL_HEIGHT_M / 2, SHELL_RADIUS_M, SHELL_WALL_M, PROBE_RADIUS_M
     depth = 0.0005
-    assert place_probe(model, data, r + s - depth, z)                        # pressed on the outside
+    assert place_probe(model, data, r + s - depth, z)                       # pressed on the outside
     assert place_probe(model, data, r - t - s + depth, z)                    # pressed on the inside
     assert not place_probe(model, data, 0.0, z)                              # the empty middle
-    assert not place_probe(model, data, r + s + depth, z)                    # the outer face is true
+    assert not place_probe(model, data, r + s + depth, z)                   # the outer face is true
     inner_face = r - stage_config().asset.collision_thickness_m             # grown inward
     assert not place_probe(model, data, inner_face - s - depth, z)
 
@@ -358,8 +359,8 @@ def test_revolved_profile_gives_tilted_boxes_on_the_outer_surface_and_solid_cyli
         assert 2 * g.size[0] >= cfg.collision_thickness_m - 1e-12
     _, distance, _ = trimesh.proximity.closest_point(mesh, np.array(faces))
     assert np.percentile(distance, 95) < 3e-4 and distance.max() < 1e-3
-    tilts = [math.degrees(math.acos(min(1.0, abs(trimesh.transformations.quaternion_matrix(g.quat)[2, 2]))))
-             for g in boxes]
+    slant_z = [abs(trimesh.transformations.quaternion_matrix(g.quat)[2, 2]) for g in boxes]
+    tilts = [math.degrees(math.acos(min(1.0, c))) for c in slant_z]
     assert max(tilts) > 20.0                                                # the sloped bowl
 
 

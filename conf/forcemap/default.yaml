@@ -55,6 +55,15 @@ f_clamp_n: 1000.0           # F_clamp: hard ceiling on any admissible force (the
 # -- frame (paper §III-C.1, DESIGN §6) ----------------------------------------------------------------
 axis_isotropy_tol: 0.02     # |log| ratio of principal moments under which no axis stands apart: the
                             #   input's own +z (perceive's frame) is taken as the axis instead
+axis_gap_contrast: 0.5      # the two gaps between the three moments (log ratios) must differ by this
+                            #   fraction of the larger for one moment to "stand apart"; else the
+                            #   roundest principal axis is the symmetry axis
+axis_refine_iterations: 2   # refits of the axis line through robust slice centres
+axis_rounder_factor: 0.5    # another principal axis overrules the apart moment when the surface is
+                            #   rounder about it than this × (a mug's handle can tilt the moments)
+axis_roundness_slices: 16   # height slices for that roundness (MAD / median of the radius per slice)
+axis_roundness_samples: 4000   # surface points (area-weighted) the roundness is measured on
+sample_seed: 0              # seed of those samples (deterministic output)
 orient_tie_rel: 0.05        # top/bottom depth difference (× height) under which the open end is
                             #   undecided; the surface's skewness along the axis decides instead
 orient_probe_radii: [0.0, 0.25, 0.5]   # axial probe rays at these fractions of the median radius

@@ -21,11 +21,12 @@ impedance:                 # M dx'' + D dx' + K dx = f - f_des per finger (paper
   zeta: 1.0                # zeta_n in d = 2 zeta sqrt(m k) (m = the finger's own apparent mass along n)
   tangential_stiffness_n_per_m: 100.0  # holds the fingertip on its contact point tangentially
   tangential_zeta: 1.0     # damping ratio of the tangential axes
-  integral_time_s: 0.15    # closed-loop force correction: the set-point depth integrates
+  integral_time_s: 0.4     # closed-loop force correction: the set-point depth integrates
                            # (f_ref - f) / (K * integral_time_s); slower than the impedance transient
   depth_limit_factor: 3.0  # |set-point depth| <= factor * delta_max / gamma (anti-windup)
-  ramp_s: 0.25             # after first contact the force reference ramps to F_tar (smoothstep)
-  closing_speed_m_s: 0.015 # before contact the reference moves towards the planned contact at this speed
+  ramp_s: 0.4              # after first contact the force reference ramps to F_tar (smoothstep)
+  closing_force_n: 0.05   # before contact the set-point leads the tip by at most this force's depth
+                           # (and at most half of F_tar): the preload a finger meets the surface with
   closing_travel_m: 0.02   # how far past the planned contact the reference may go looking for contact
   posture_kp_nm_per_rad: 0.02   # weak joint servos towards the least-squares IK of the Cartesian target
   posture_kv_nms_per_rad: 0.002
@@ -36,7 +37,7 @@ approach:                  # pre-grasp s_0 -> s_T (paper §III-E.1)
   retreat_m: [0.06, 0.10, 0.15]   # pre-grasp distances along the palm approach axis, tried in order
   open_fractions: [1.0, 0.6, 0.3, 0.0]  # finger opening of theta_open (1 = flat fingers), tried first
   samples: 25              # configurations checked along each straight line
-  clearance_m: 0.006       # grip fingertips stop this far before their planned contact (along -n)
+  clearance_m: 0.0015      # grip fingertips stop this far before their planned contact (along -n)
   collision_tolerance_m: 0.0005   # a hand-object/table contact deeper than this is a collision
   ik_iterations: 30        # damped least-squares iterations for the pre-contact finger posture
   duration_s: 0.6          # s_0 -> s_T, minimum-jerk time scaling

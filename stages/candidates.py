@@ -1,0 +1,666 @@
+"""Grasp candidates: K Shadow Hand grasps by force-closure energy optimisation, validated in MuJoCo
+(paper §III-D.1-2, in the manner of DexGraspNet).
+
+Reads   perceive: object.glb, object.json · asset: collision.xml, physics.json
+Writes  candidates.npz (stages/README.md) · candidates.csv (one row per candidate, with its
+        reasons) · protocol.json (the validation protocol) · best.png (the best validated grasps)
+Config  hand.* · candidates.* · material.friction_static
+
+Steps:
+1. ``object_cloud``     dense surface samples + normals of object.glb (grasp_energy.py)
+2. ``initial_grasps``   hand on the inflated convex hull, palm facing it, jittered (approach tilt,
+                        roll, joints), seeded
+3. ``optimise``         K grasps in one torch batch: annealed RMSProp steps, contact switching and
+                        Metropolis acceptance on E = E_fc + E_dis + E_pen + E_self + E_joint (+ table)
+4. ``validate``         MuJoCo (the asset's collision model, object free at its real mass, the MJCF's
+                        actuators): place, squeeze, then the object's weight along ±x ±y ±z for
+                        disturbance_s each with gravity on; pass = within max_displacement_m and
+                        max_rotation_deg throughout and initial penetration < max_penetration_m
+5. ``zone_of``          reporting only: the zone (object.json) holding most of a grasp's contacts,
+                        ties to the lowest contact's zone. The force map and zone labels never enter
+                        generation or validation.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import logging
+import math
+import time
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .errors import UserError
+from .workflow import Stage
+
+STAGE = Stage(name="candidates", reads=("perceive", "asset"),
+              config=("hand", "candidates", "material.friction_static"), code_version=1,
+              writes=("candidates.npz", "candidates.csv", "protocol.json", "best.png"))
+
+log = logging.getLogger("graspsense.candidates")
+
+TERMS = ("fc", "dis", "pen", "self", "joint", "table")
+
+
+def run(ctx) -> dict:
+    import trimesh
+
+    cfg, hand_cfg = ctx.cfg.candidates, ctx.cfg.hand
+    info = json.loads(ctx.input("perceive", "object.json").read_text())
+    physics = json.loads(ctx.input("asset", "physics.json").read_text())
+    mesh = trimesh.load(ctx.input("perceive", "object.glb"), force="mesh")
+    collision_xml = ctx.input("asset", "collision.xml")
+
+    problem = build_problem(mesh, info, collision_xml, physics, hand_cfg, cfg)
+    started = time.perf_counter()
+    init = initial_grasps(problem, mesh, cfg)
+    grasps = optimise(problem, init, cfg)
+    seconds_optimise = time.perf_counter() - started
+    started = time.perf_counter()
+    outcome = validate(problem, grasps, cfg.validation)
+    seconds_validate = time.perf_counter() - started
+
+    zones = [zone_of(c, info.get("zones") or {}) for c in grasps["contact_pos_m"]]
+    write_candidates(ctx.out, grasps, outcome, zones)
+    (ctx.out / "protocol.json").write_text(json.dumps(protocol(cfg, physics, problem), indent=2,
+                                                      sort_keys=True))
+    draw_best(ctx.out / "best.png", mesh, problem, grasps, outcome, int(cfg.report.best_count))
+    return summarise(grasps, outcome, zones, seconds_optimise, seconds_validate, problem)
+
+
+# -- 0. the problem: hand kinematics, object samples, contact slots --------------------------------
+
+@dataclass
+class Problem:
+    kin: Any                 # shadow_hand.HandKinematics
+    cloud: Any               # grasp_energy.ObjectCloud
+    slots: list              # per slot: LongTensor of contact-candidate indices
+    slot_fingers: list       # per slot: finger names
+    lower: Any               # (24,) effective joint limits (J1 capped so that J0 = ratio*J1 fits)
+    upper: Any
+    j0: Any
+    j1: Any
+    ratio: float
+    self_pairs: Any          # (P,P) bool
+    weights: dict
+    pen_bound_m: float
+    model_squeeze: Any       # MjModel, gravity off
+    model_hold: Any          # MjModel, gravity on
+    mass_kg: float
+    device: str
+    hand_cfg: Any
+
+
+def resolve_device(name: str) -> str:
+    import torch
+
+    if name not in ("cpu", "cuda"):
+        raise UserError(f"candidates.device={name}: expected cpu or cuda")
+    if name == "cuda" and not torch.cuda.is_available():
+        log.warning("candidates.device=cuda: no GPU available, using the CPU")
+        return "cpu"
+    return name
+
+
+def build_problem(mesh, info: dict, collision_xml: Path, physics: dict, hand_cfg, cfg) -> Problem:
+    """Everything the optimiser and the validation share, built once."""
+    import torch
+
+    from . import grasp_energy as ge
+    from . import shadow_hand as sh
+
+    device = resolve_device(str(cfg.device))
+    sim = dict(cfg.validation.sim)
+    model_hold = sh.grasp_scene_spec(collision_xml, physics, hand_cfg, {**sim, "gravity": True}).compile()
+    model_squeeze = sh.grasp_scene_spec(collision_xml, physics, hand_cfg, {**sim, "gravity": False}).compile()
+    kin = sh.HandKinematics(model_hold, hand_cfg, device=device)
+    scale = float(info.get("max_radius_m") or np.linalg.norm(mesh.extents) / 2)
+    cloud = ge.object_cloud(mesh, int(cfg.object.n_points), int(cfg.object.n_pen_points), scale,
+                            int(cfg.seed), device=device)
+    fingers = kin.contacts["finger"].cpu().numpy()
+    slot_fingers = [[str(f) for f in slot] for slot in cfg.contacts.slots]
+    for slot in slot_fingers:
+        for f in slot:
+            if f not in sh.FINGERS:
+                raise UserError(f"candidates.contacts.slots: unknown finger {f!r} (expected {sh.FINGERS})")
+    slots = [torch.as_tensor(np.flatnonzero(np.isin(fingers, [sh.FINGERS.index(f) for f in slot])),
+                             device=device) for slot in slot_fingers]
+    limits = sh.joint_limits(model_hold)
+    j0, j1, ratio = sh.coupled_indices(hand_cfg)
+    upper = limits[:, 1].copy()
+    upper[j1] = np.minimum(upper[j1], limits[j0, 1] / ratio)
+    kp_finger = kin.keypoints["finger"]
+    pairs = (kp_finger[:, None] != kp_finger[None, :]) & (kp_finger[:, None] >= 0) & (kp_finger[None, :] >= 0)
+    pairs = torch.triu(pairs, diagonal=1)
+    t = lambda a: torch.as_tensor(a, dtype=torch.float32, device=device)
+    return Problem(kin=kin, cloud=cloud, slots=slots, slot_fingers=slot_fingers,
+                   lower=t(limits[:, 0]), upper=t(upper), j0=torch.as_tensor(j0, device=device),
+                   j1=torch.as_tensor(j1, device=device), ratio=ratio, self_pairs=pairs,
+                   weights={k: float(cfg.energy[f"w_{k}"]) for k in TERMS},
+                   pen_bound_m=float(cfg.object.pen_bound_m), model_squeeze=model_squeeze,
+                   model_hold=model_hold, mass_kg=float(physics["mass_kg"]), device=device,
+                   hand_cfg=hand_cfg)
+
+
+# -- 1./3. energy ----------------------------------------------------------------------------------
+
+def coupled(problem: Problem, theta):
+    """(B,24) with each J0 set to ratio * J1 (the MJCF's tendon coupling)."""
+    theta = theta.clone()
+    theta[:, problem.j0] = problem.ratio * theta[:, problem.j1]
+    return theta
+
+
+def contact_points(problem: Problem, frames, index):
+    """(B,S,3) m: the chosen contact candidates (index (B,S) into kin.contacts) in the object frame."""
+    import torch
+
+    rots, poss = frames
+    body = problem.kin.contacts["body"][index]
+    local = problem.kin.contacts["local"][index]
+    rows = torch.arange(index.shape[0], device=index.device)[:, None]
+    return poss[rows, body] + (rots[rows, body] @ local.unsqueeze(-1)).squeeze(-1)
+
+
+def energy(problem: Problem, pose, index):
+    """Total energy (B,) and its terms {name: (B,)} plus contacts, for pose (B,33) = (t, r6d, θ)."""
+    from . import grasp_energy as ge
+    from . import shadow_hand as sh
+
+    t, r6d, theta = pose[:, :3], pose[:, 3:9], coupled(problem, pose[:, 9:])
+    frames = problem.kin.forward(t, sh.rotation_from_r6d(r6d), theta)
+    x = contact_points(problem, frames, index)
+    distance, _, normal = ge.nearest_surface(problem.cloud, x)
+    kp = problem.kin.keypoints
+    spheres = problem.kin.points_in_world(frames, kp["body"], kp["local"])
+    pen, deepest = ge.penetration_energy(problem.cloud, problem.kin.geoms, frames, problem.pen_bound_m)
+    terms = {
+        "fc": ge.force_closure_energy(x, normal, problem.cloud.scale_m),
+        "dis": ge.distance_energy(distance),
+        "pen": pen,
+        "self": ge.self_penetration_energy(spheres, kp["radius"], problem.self_pairs),
+        "joint": ge.joint_limit_energy(pose[:, 9:], problem.lower, problem.upper),
+        "table": ge.table_energy(spheres, kp["radius"], 0.0),
+    }
+    total = sum(problem.weights[k] * v for k, v in terms.items())
+    return total, terms, {"x": x, "normal": normal, "deepest": deepest, "frames": frames}
+
+
+# -- 2. initialisation ----------------------------------------------------------------------------
+
+def initial_grasps(problem: Problem, mesh, cfg) -> dict:
+    """K seeded start grasps: hull point + gap, palm facing the hull, jittered tilt/roll/joints.
+
+    Returns {"pose": (K,33) float32 tensor, "index": (K,S) long contact choices}.
+    """
+    import torch
+    import trimesh
+
+    from . import shadow_hand as sh
+
+    k = int(cfg.num_candidates)
+    if k < 1:
+        raise UserError(f"candidates.num_candidates={k}: expected a positive integer")
+    init = cfg.init
+    rng = np.random.default_rng(int(cfg.seed))
+    hull = mesh.convex_hull
+    points, faces = trimesh.sample.sample_surface(hull, 20 * k, seed=rng)
+    normals = hull.face_normals[faces]
+    keep = normals[:, 2] >= float(init.min_normal_z)
+    points, normals = points[keep][:k], normals[keep][:k]
+    if len(points) < k:
+        raise UserError("object.glb: too few hull points face sideways or up to place the hand")
+    # approach = -normal tilted within a cone; roll uniform about it
+    approach = -_tilt(normals, np.deg2rad(float(init.jitter_tilt_deg)), rng)
+    roll = rng.uniform(0.0, 2 * np.pi, size=k)
+    rot = _palm_facing(approach, roll)                                   # (K,3,3) object <- root
+    gap = rng.uniform(*[float(g) for g in init.gap_m], size=(k, 1))
+    centre = points - approach * gap
+    t = centre - np.einsum("kij,j->ki", rot, np.asarray(init.grasp_centre_m, dtype=np.float64))
+    mu = np.asarray(init.theta_mu_rad, dtype=np.float64)
+    sigma = np.full(24, float(init.theta_sigma_rad))
+    sigma[:2] = float(init.wrist_sigma_rad)
+    lower, upper = problem.lower.cpu().numpy(), problem.upper.cpu().numpy()
+    theta = np.clip(mu + sigma * rng.standard_normal((k, 24)), lower, upper)
+    pose = np.concatenate([t, sh.r6d_from_rotation(rot), theta], axis=1)
+    gen = torch.Generator().manual_seed(int(cfg.seed))
+    index = torch.stack([s[torch.randint(len(s), (k,), generator=gen).to(s.device)]
+                         for s in problem.slots], dim=1)
+    return {"pose": torch.as_tensor(pose, dtype=torch.float32, device=problem.device), "index": index}
+
+
+def _tilt(normals, max_angle, rng):
+    """Unit vectors within max_angle (rad) of each normal (K,3), uniform over the cone's cap."""
+    k = len(normals)
+    cos_a = rng.uniform(np.cos(max_angle), 1.0, size=k)
+    phi = rng.uniform(0.0, 2 * np.pi, size=k)
+    helper = np.where(np.abs(normals[:, :1]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]])
+    u = np.cross(normals, helper)
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    v = np.cross(normals, u)
+    sin_a = np.sqrt(1 - cos_a ** 2)[:, None]
+    return cos_a[:, None] * normals + sin_a * (np.cos(phi)[:, None] * u + np.sin(phi)[:, None] * v)
+
+
+def _palm_facing(approach, roll):
+    """(K,3,3) rotations whose -y (palm normal) is the approach direction, rolled about it."""
+    y = -approach
+    helper = np.where(np.abs(y[:, 2:3]) < 0.9, [[0, 0, 1.0]], [[1.0, 0, 0]])
+    z = np.cross(helper, y)
+    z /= np.linalg.norm(z, axis=1, keepdims=True)
+    x = np.cross(y, z)
+    c, s = np.cos(roll)[:, None], np.sin(roll)[:, None]
+    z, x = c * z + s * x, c * x - s * z   # roll about y
+    return np.stack([x, y, z], axis=-1)
+
+
+# -- 3. optimisation -------------------------------------------------------------------------------
+
+def optimise(problem: Problem, init: dict, cfg) -> dict:
+    """DexGraspNet's annealing on the whole batch; returns numpy arrays of the final grasps.
+
+    Per iteration: RMSProp-normalised step s_i = step·decay^(i // stepsize_period) on (t, r6d, θ);
+    each contact slot switches to a random candidate of its fingers with probability
+    switch_possibility; the proposal is kept where rand < exp((E - E') / T_i),
+    T_i = T0·decay^(i // annealing_period).
+    """
+    import torch
+    from tqdm import tqdm
+
+    opt = cfg.optimiser
+    gen = torch.Generator().manual_seed(int(cfg.seed) + 1)
+    rand = lambda *shape: torch.rand(*shape, generator=gen).to(problem.device)
+    pose, index = init["pose"].clone(), init["index"].clone()
+    e, grad, terms = _energy_and_grad(problem, pose, index)
+    ema = torch.zeros(pose.shape[1], device=problem.device)
+    iterations = int(opt.iterations)
+    bar = tqdm(range(iterations), disable=not bool(cfg.progress), desc="candidates", leave=False)
+    for i in bar:
+        step = float(opt.step_size) * float(opt.temperature_decay) ** (i // int(opt.stepsize_period))
+        temperature = float(opt.starting_temperature) * float(opt.temperature_decay) ** (i // int(opt.annealing_period))
+        ema = float(opt.mu) * ema + (1 - float(opt.mu)) * (grad ** 2).mean(0)
+        new_pose = pose - step * grad / (ema.sqrt() + float(opt.eps))
+        new_index = index.clone()
+        switch = rand(*index.shape) < float(opt.switch_possibility)
+        for s, choices in enumerate(problem.slots):
+            pick = choices[(rand(index.shape[0]) * len(choices)).long().clamp(max=len(choices) - 1)]
+            new_index[:, s] = torch.where(switch[:, s], pick, index[:, s])
+        new_e, new_grad, new_terms = _energy_and_grad(problem, new_pose, new_index)
+        accept = rand(pose.shape[0]) < torch.exp((e - new_e) / temperature)
+        pose = torch.where(accept[:, None], new_pose, pose)
+        grad = torch.where(accept[:, None], new_grad, grad)
+        index = torch.where(accept[:, None], new_index, index)
+        e = torch.where(accept, new_e, e)
+        terms = {k: torch.where(accept, new_terms[k], terms[k]) for k in terms}
+        if i % 20 == 0:
+            bar.set_postfix(E=f"{e.median():.3f}", fc=f"{terms['fc'].median():.3f}",
+                            dis=f"{terms['dis'].median() * 1e3:.1f}mm",
+                            pen=f"{terms['pen'].median() * 1e3:.2f}mm")
+    return finish(problem, pose, index)
+
+
+def _energy_and_grad(problem, pose, index):
+    pose = pose.detach().requires_grad_(True)
+    total, terms, _ = energy(problem, pose, index)
+    (grad,) = __import__("torch").autograd.grad(total.sum(), pose)
+    return total.detach(), grad, {k: v.detach() for k, v in terms.items()}
+
+
+def finish(problem: Problem, pose, index) -> dict:
+    """Clamp joints to their limits and evaluate the final grasps: numpy arrays per candidate."""
+    import torch
+
+    from . import shadow_hand as sh
+
+    pose = pose.detach().clone()
+    pose[:, 9:] = coupled(problem, torch.maximum(torch.minimum(pose[:, 9:], problem.upper), problem.lower))
+    with torch.no_grad():
+        total, terms, extra = energy(problem, pose, index)
+        tips = problem.kin.tip_positions(extra["frames"])
+    r6d = sh.r6d_from_rotation(sh.rotation_from_r6d(pose[:, 3:9]))
+    out = {"t_m": pose[:, :3], "r6d": r6d, "theta_rad": pose[:, 9:], "tip_pos_m": tips,
+           "contact_pos_m": extra["x"], "contact_normal": extra["normal"],
+           "contact_finger": problem.kin.contacts["finger"][index], "energy": total,
+           "model_penetration_m": extra["deepest"]}
+    out.update({f"e_{k}": v for k, v in terms.items()})
+    return {k: v.detach().cpu().numpy().astype(np.float64 if v.is_floating_point() else np.int64)
+            for k, v in out.items()}
+
+
+# -- 4. validation in MuJoCo -----------------------------------------------------------------------
+
+def squeeze_targets(problem: Problem, grasps: dict, vcfg) -> np.ndarray:
+    """(K,24) joint targets that move every contact point squeeze_m further into the object
+    along -n (damped least squares on the batched kinematics; wrist joints held)."""
+    import torch
+
+    from . import shadow_hand as sh
+
+    kin = problem.kin
+    dev, dt = problem.device, torch.float32
+    t = torch.as_tensor(grasps["t_m"], dtype=dt, device=dev)
+    rot = sh.rotation_from_r6d(torch.as_tensor(grasps["r6d"], dtype=dt, device=dev))
+    theta = torch.as_tensor(grasps["theta_rad"], dtype=dt, device=dev)
+    target = torch.as_tensor(grasps["contact_pos_m"] - float(vcfg.squeeze_m) * grasps["contact_normal"],
+                             dtype=dt, device=dev)
+    # contact candidates hit by each grasp: recover their indices from finger + position
+    index = _contact_indices(problem, t, rot, theta, grasps)
+    free = torch.ones(24, dtype=torch.bool, device=dev)
+    free[:2] = False  # the wrist holds
+    free[problem.j0] = False  # J0 follows J1
+    damping = float(vcfg.squeeze_damping)
+    for _ in range(int(vcfg.squeeze_iterations)):
+        def points(th):
+            return contact_points(problem, kin.forward(t, rot, coupled(problem, th)), index)
+        jac = torch.autograd.functional.jacobian(lambda th: points(th).sum(0), theta)  # (S,3,K,24)
+        jac = jac.permute(2, 0, 1, 3).reshape(theta.shape[0], -1, 24)[:, :, free]      # (K,3S,F)
+        err = (target - points(theta)).reshape(theta.shape[0], -1, 1)
+        jt = jac.transpose(1, 2)
+        delta = torch.linalg.solve(jt @ jac + damping * torch.eye(jac.shape[2], device=dev), jt @ err)
+        theta = theta.clone()
+        theta[:, free] = theta[:, free] + delta.squeeze(-1)
+        theta = coupled(problem, torch.maximum(torch.minimum(theta, problem.upper), problem.lower))
+    return theta.detach().cpu().numpy().astype(np.float64)
+
+
+def _contact_indices(problem, t, rot, theta, grasps):
+    import torch
+
+    frames = problem.kin.forward(t, rot, theta)
+    c = problem.kin.contacts
+    all_points = problem.kin.points_in_world(frames, c["body"], c["local"])             # (K,C,3)
+    x = torch.as_tensor(grasps["contact_pos_m"], dtype=all_points.dtype, device=all_points.device)
+    return torch.cdist(x, all_points).argmin(dim=-1)
+
+
+def validate(problem: Problem, grasps: dict, vcfg) -> dict:
+    """Run the protocol for all K grasps with mujoco.rollout; per-candidate outcome arrays."""
+    import mujoco
+    from mujoco import rollout
+
+    from . import shadow_hand as sh
+
+    k = len(grasps["t_m"])
+    squeeze = squeeze_targets(problem, grasps, vcfg)
+    m_s, m_h = problem.model_squeeze, problem.model_hold
+    threads = max(1, int(vcfg.threads))
+    datas = [mujoco.MjData(m_s) for _ in range(threads)]
+    spec_full = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    states, penetration, ctrl0, mocap = [], np.zeros(k), [], []
+    for i in range(k):
+        data = datas[0]
+        mujoco.mj_resetData(m_s, data)
+        sh.set_grasp(m_s, data, grasps["t_m"][i], grasps["r6d"][i], grasps["theta_rad"][i])
+        penetration[i] = hand_object_penetration(m_s, data)
+        state = np.empty(mujoco.mj_stateSize(m_s, spec_full))
+        mujoco.mj_getState(m_s, data, state, spec_full)
+        states.append(state)
+        ctrl0.append(data.ctrl.copy())
+        mocap.append(np.concatenate([data.mocap_pos[0], data.mocap_quat[0]]))
+    states, ctrl0, mocap = np.array(states), np.array(ctrl0), np.array(mocap)
+    ctrl1 = np.array([sh.actuator_targets(m_s, th) for th in squeeze])
+
+    dt = m_s.opt.timestep
+    n_ramp = max(1, int(round(float(vcfg.squeeze_ramp_s) / dt)))
+    n_settle = int(round(float(vcfg.settle_s) / dt))
+    ramp = np.concatenate([np.linspace(0, 1, n_ramp), np.ones(n_settle)])             # (nA,)
+    ctrl_a = ctrl0[:, None] + ramp[None, :, None] * (ctrl1 - ctrl0)[:, None]
+    cs_a = mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_MOCAP_POS | mujoco.mjtState.mjSTATE_MOCAP_QUAT
+    control_a = np.concatenate([ctrl_a, np.repeat(mocap[:, None], len(ramp), axis=1)], axis=2)
+    state_a, _ = rollout.rollout(m_s, datas, states, control_a, control_spec=int(cs_a))
+
+    obj = m_h.body(sh.OBJECT_BODY).id
+    weight = problem.mass_kg * float(vcfg.gravity_m_s2)
+    n_dist = int(round(float(vcfg.disturbance_s) / dt))
+    directions = np.asarray(vcfg.disturbance_directions, dtype=np.float64)
+    xfrc = np.zeros((len(directions) * n_dist, m_h.nbody, 6))
+    for d, direction in enumerate(directions):
+        xfrc[d * n_dist:(d + 1) * n_dist, obj, :3] = weight * direction / np.linalg.norm(direction)
+    n_b = len(xfrc)
+    cs_b = cs_a | mujoco.mjtState.mjSTATE_XFRC_APPLIED
+    control_b = np.concatenate([np.repeat(ctrl1[:, None], n_b, axis=1), np.repeat(mocap[:, None], n_b, axis=1),
+                                np.repeat(xfrc.reshape(1, n_b, -1), k, axis=0)], axis=2)
+    state_b, _ = rollout.rollout(m_h, datas, state_a[:, -1], control_b, control_spec=int(cs_b))
+
+    pose0 = object_pose(m_s, states[:, None])                                           # (K,1,7)
+    pose_a, pose_b = object_pose(m_s, state_a), object_pose(m_h, state_b)
+    disp_a, rot_a = pose_change(pose0, pose_a)
+    disp_b, rot_b = pose_change(pose0, pose_b)
+    return judge(penetration, disp_a, rot_a, disp_b.reshape(k, len(directions), n_dist),
+                 rot_b.reshape(k, len(directions), n_dist), directions, vcfg) | {"squeeze_theta_rad": squeeze}
+
+
+def hand_object_penetration(model, data) -> float:
+    """Deepest hand-object contact penetration (m, >= 0) in data's current contacts."""
+    from . import shadow_hand as sh
+
+    obj = model.body(sh.OBJECT_BODY).id
+    root = model.body(sh.ROOT_BODY).id
+    deepest = 0.0
+    for c in data.contact[:data.ncon]:
+        b1, b2 = model.geom_bodyid[c.geom1], model.geom_bodyid[c.geom2]
+        if obj in (b1, b2) and (model.body_rootid[b1] == root or model.body_rootid[b2] == root):
+            deepest = max(deepest, -float(c.dist))
+    return deepest
+
+
+def object_pose(model, states) -> np.ndarray:
+    """(..., 7) object position + quaternion from FULLPHYSICS states (..., nstate)."""
+    from . import shadow_hand as sh
+
+    adr = model.jnt_qposadr[model.joint(sh.OBJECT_JOINT).id]
+    return states[..., 1 + adr:1 + adr + 7]  # state = [time, qpos, qvel, ...]
+
+
+def pose_change(pose0, pose):
+    """Displacement (m) and rotation angle (deg) of pose (...,7) from pose0 (broadcast)."""
+    disp = np.linalg.norm(pose[..., :3] - pose0[..., :3], axis=-1)
+    dot = np.abs((pose[..., 3:] * pose0[..., 3:]).sum(-1)) / (
+        np.linalg.norm(pose[..., 3:], axis=-1) * np.linalg.norm(pose0[..., 3:], axis=-1))
+    return disp, np.rad2deg(2 * np.arccos(np.clip(dot, 0.0, 1.0)))
+
+
+def judge(penetration, disp_a, rot_a, disp_b, rot_b, directions, vcfg) -> dict:
+    """Pass/fail with a reason per candidate. disp_b/rot_b (K, D, steps)."""
+    k = len(penetration)
+    max_d, max_r = float(vcfg.max_displacement_m), float(vcfg.max_rotation_deg)
+    passed, reasons = np.zeros(k, dtype=bool), []
+    max_disp = np.maximum(disp_a.max(1), disp_b.max((1, 2)))
+    max_rot = np.maximum(rot_a.max(1), rot_b.max((1, 2)))
+    names = ["".join(f"{'+' if v > 0 else '-'}{a}" for v, a in zip(d, "xyz") if v != 0) for d in directions]
+    for i in range(k):
+        if penetration[i] >= float(vcfg.max_penetration_m):
+            reasons.append(f"penetration {penetration[i] * 1e3:.2f} mm")
+            continue
+        if disp_a[i].max() > max_d or rot_a[i].max() > max_r:
+            reasons.append(f"lost in squeeze ({disp_a[i].max() * 1e2:.1f} cm, {rot_a[i].max():.0f} deg)")
+            continue
+        bad = [d for d in range(len(directions)) if disp_b[i, d].max() > max_d or rot_b[i, d].max() > max_r]
+        if bad:
+            d = bad[0]
+            reasons.append(f"moved under {names[d]} ({disp_b[i, d].max() * 1e2:.1f} cm, {rot_b[i, d].max():.0f} deg)")
+            continue
+        passed[i] = True
+        reasons.append("")
+    return {"passed": passed, "fail_reason": np.array(reasons), "penetration_m": penetration,
+            "max_displacement_m": max_disp, "max_rotation_deg": max_rot}
+
+
+def replay(problem: Problem, grasp: dict, squeeze_theta, vcfg, fresh_models=None) -> dict:
+    """One grasp through the same protocol with plain mj_step (no rollout), e.g. in freshly compiled
+    models; returns {"penetration_m", "max_displacement_m", "max_rotation_deg", "passed"}."""
+    import mujoco
+
+    from . import shadow_hand as sh
+
+    m_s, m_h = fresh_models or (problem.model_squeeze, problem.model_hold)
+    data = mujoco.MjData(m_s)
+    sh.set_grasp(m_s, data, grasp["t_m"], grasp["r6d"], grasp["theta_rad"])
+    penetration = hand_object_penetration(m_s, data)
+    obj = m_s.body(sh.OBJECT_BODY)
+    p0, q0 = data.xpos[obj.id].copy(), data.xquat[obj.id].copy()
+    ctrl0, ctrl1 = data.ctrl.copy(), sh.actuator_targets(m_s, squeeze_theta)
+    dt = m_s.opt.timestep
+    n_ramp = max(1, int(round(float(vcfg.squeeze_ramp_s) / dt)))
+    worst = [0.0, 0.0]
+
+    def track(d):
+        disp, rot = pose_change(np.concatenate([p0, q0]), np.concatenate([d.xpos[obj.id], d.xquat[obj.id]]))
+        worst[0], worst[1] = max(worst[0], float(disp)), max(worst[1], float(rot))
+
+    for step in range(n_ramp + int(round(float(vcfg.settle_s) / dt))):
+        data.ctrl[:] = ctrl0 + min(1.0, step / max(1, n_ramp - 1)) * (ctrl1 - ctrl0)
+        mujoco.mj_step(m_s, data)
+        track(data)
+    hold = mujoco.MjData(m_h)
+    state = np.empty(mujoco.mj_stateSize(m_s, mujoco.mjtState.mjSTATE_FULLPHYSICS))
+    mujoco.mj_getState(m_s, data, state, mujoco.mjtState.mjSTATE_FULLPHYSICS)
+    mujoco.mj_setState(m_h, hold, state, mujoco.mjtState.mjSTATE_FULLPHYSICS)
+    hold.mocap_pos[:], hold.mocap_quat[:] = data.mocap_pos, data.mocap_quat
+    hold.ctrl[:] = ctrl1
+    weight = problem.mass_kg * float(vcfg.gravity_m_s2)
+    for direction in np.asarray(vcfg.disturbance_directions, dtype=np.float64):
+        hold.xfrc_applied[:] = 0.0
+        hold.xfrc_applied[obj.id, :3] = weight * direction / np.linalg.norm(direction)
+        for _ in range(int(round(float(vcfg.disturbance_s) / dt))):
+            mujoco.mj_step(m_h, hold)
+            track(hold)
+    ok = (penetration < float(vcfg.max_penetration_m) and worst[0] <= float(vcfg.max_displacement_m)
+          and worst[1] <= float(vcfg.max_rotation_deg))
+    return {"penetration_m": penetration, "max_displacement_m": worst[0], "max_rotation_deg": worst[1],
+            "passed": bool(ok)}
+
+
+# -- 5. zones (reporting only) ---------------------------------------------------------------------
+
+def zone_of(contacts_m, zones: dict) -> str:
+    """The zone holding most of the contacts (S,3) by height; ties go to the lowest contact's zone;
+    '' where object.json has no zones or no contact falls in one."""
+    if not zones:
+        return ""
+    labels = []
+    for z in contacts_m[:, 2]:
+        hit = [name for name, (lo, hi) in zones.items() if lo <= z <= hi]
+        labels.append(hit[0] if hit else "")
+    counts = {l: labels.count(l) for l in labels if l}
+    if not counts:
+        return ""
+    best = max(counts.values())
+    tied = {l for l, c in counts.items() if c == best}
+    for i in np.argsort(contacts_m[:, 2]):
+        if labels[i] in tied:
+            return labels[i]
+    return ""
+
+
+# -- writing ---------------------------------------------------------------------------------------
+
+def write_candidates(out: Path, grasps: dict, outcome: dict, zones: list) -> None:
+    """candidates.npz (byte-deterministic zip) and candidates.csv."""
+    from . import shadow_hand as sh
+
+    arrays = {k: v for k, v in grasps.items()}
+    arrays.update({k: outcome[k] for k in ("passed", "penetration_m", "max_displacement_m",
+                                           "max_rotation_deg", "squeeze_theta_rad")})
+    arrays["fail_reason"] = outcome["fail_reason"].astype(str)
+    arrays["zone"] = np.array(zones, dtype=str)
+    arrays["fingers"] = np.array(sh.FINGERS)
+    arrays["joint_names"] = np.array(sh.JOINT_NAMES)
+    save_npz(out / "candidates.npz", arrays)
+    header = ["index", "passed", "fail_reason", "zone", "energy"] + [f"e_{t}" for t in TERMS] + [
+        "penetration_m", "max_displacement_m", "max_rotation_deg", "contact_fingers"]
+    lines = [",".join(header)]
+    for i in range(len(grasps["energy"])):
+        fingers = "|".join(sh.FINGERS[f] for f in grasps["contact_finger"][i])
+        row = [str(i), str(bool(outcome["passed"][i])), f'"{outcome["fail_reason"][i]}"', zones[i],
+               f"{grasps['energy'][i]:.6g}"] + [f"{grasps[f'e_{t}'][i]:.6g}" for t in TERMS] + [
+            f"{outcome['penetration_m'][i]:.6g}", f"{outcome['max_displacement_m'][i]:.6g}",
+            f"{outcome['max_rotation_deg'][i]:.6g}", fingers]
+        lines.append(",".join(row))
+    (out / "candidates.csv").write_text("\n".join(lines) + "\n")
+
+
+def save_npz(path: Path, arrays: dict) -> None:
+    """np.savez without timestamps (zip entries dated 1980-01-01): identical arrays, identical bytes."""
+    with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+        for name in sorted(arrays):
+            buffer = io.BytesIO()
+            np.lib.format.write_array(buffer, np.asarray(arrays[name]), allow_pickle=False)
+            info = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
+            info.compress_type = zipfile.ZIP_DEFLATED
+            zf.writestr(info, buffer.getvalue())
+
+
+def protocol(cfg, physics: dict, problem: Problem) -> dict:
+    """The validation protocol as run (protocol.json)."""
+    from omegaconf import OmegaConf
+
+    v = OmegaConf.to_container(cfg.validation, resolve=True)
+    return {"validation": v, "friction_static": float(physics["friction_static"]),
+            "object_mass_kg": problem.mass_kg,
+            "disturbance_force_n": problem.mass_kg * float(cfg.validation.gravity_m_s2),
+            "gravity": "off while squeezing, on during the disturbances",
+            "hand": "gymnasium-robotics Shadow Hand MJCF, mocap root, position actuators and force ranges as in the MJCF",
+            "reference_pose": "the object's pose at placement; displacement and rotation are the worst over the whole run",
+            "optimiser": OmegaConf.to_container(cfg.optimiser, resolve=True),
+            "energy_weights": OmegaConf.to_container(cfg.energy, resolve=True),
+            "contact_slots": problem.slot_fingers, "num_candidates": int(cfg.num_candidates),
+            "seed": int(cfg.seed), "device": problem.device}
+
+
+def draw_best(path: Path, mesh, problem: Problem, grasps: dict, outcome: dict, count: int) -> None:
+    """best.png: the lowest-energy validated grasps (or the lowest-energy ones if none passed):
+    object surface samples and the hand's keypoint spheres from forward kinematics."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import torch
+
+    from . import shadow_hand as sh
+
+    order = np.argsort(grasps["energy"])
+    chosen = [i for i in order if outcome["passed"][i]][:count] or list(order[:count])
+    kin, kp = problem.kin, problem.kin.keypoints
+    pts = problem.cloud.points.cpu().numpy()[::4]
+    fig = plt.figure(figsize=(3.2 * len(chosen), 3.4), dpi=100)
+    for j, i in enumerate(chosen):
+        dt, dev = torch.float32, problem.device
+        with torch.no_grad():
+            frames = kin.forward(torch.as_tensor(grasps["t_m"][i:i + 1], dtype=dt, device=dev),
+                                 sh.rotation_from_r6d(torch.as_tensor(grasps["r6d"][i:i + 1], dtype=dt, device=dev)),
+                                 torch.as_tensor(grasps["theta_rad"][i:i + 1], dtype=dt, device=dev))
+            hand = kin.points_in_world(frames, kp["body"], kp["local"])[0].cpu().numpy()
+        ax = fig.add_subplot(1, len(chosen), j + 1, projection="3d")
+        ax.scatter(pts[:, 0], pts[:, 1], pts[:, 2], s=0.3, c="0.6")
+        ax.scatter(hand[:, 0], hand[:, 1], hand[:, 2], s=6, c=kp["finger"].cpu().numpy(), cmap="tab10",
+                   vmin=-1, vmax=8)
+        c = grasps["contact_pos_m"][i]
+        ax.scatter(c[:, 0], c[:, 1], c[:, 2], s=25, c="red", marker="x")
+        centre, half = pts.mean(0), (pts.max(0) - pts.min(0)).max() * 0.9
+        ax.set_xlim(centre[0] - half, centre[0] + half)
+        ax.set_ylim(centre[1] - half, centre[1] + half)
+        ax.set_zlim(centre[2] - half, centre[2] + half)
+        ax.set_title(f"#{i} E={grasps['energy'][i]:.2f} {'pass' if outcome['passed'][i] else 'fail'}", fontsize=8)
+        ax.tick_params(labelsize=5)
+    fig.tight_layout()
+    fig.savefig(path, metadata={"Software": None})
+    plt.close(fig)
+
+
+def summarise(grasps, outcome, zones, seconds_optimise, seconds_validate, problem) -> dict:
+    """result.candidates for run.json (DESIGN §3)."""
+    passed = outcome["passed"]
+    by_zone: dict[str, int] = {}
+    for z, p in zip(zones, passed):
+        if p:
+            by_zone[z or "none"] = by_zone.get(z or "none", 0) + 1
+    return {"generated": int(len(passed)), "validated": int(passed.sum()),
+            "max_penetration_m": float(outcome["penetration_m"][passed].max()) if passed.any() else 0.0,
+            "validated_by_zone": dict(sorted(by_zone.items())),
+            "pass_rate": float(passed.mean()), "seconds_optimise": round(seconds_optimise, 3),
+            "seconds_validate": round(seconds_validate, 3), "device": problem.device}

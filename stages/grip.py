@@ -1,0 +1,1241 @@
+"""Grip execution: pre-grasp, approach, adaptive impedance grip, lift and hold (paper §III-E, Exp. 2).
+
+Reads   select:   selection.json (the pick named by ``grip.grasp``: t_m, r6d, theta_rad, tip_pos_m,
+                  contact_point_m, contact_force_n)
+        forcemap: forcemap.usda (through ``forcemap.read_vertex_forces``: F* by nearest vertex at
+                  every contact), zones.json (``f_max_n``)
+        asset:    collision.xml (the object as a free body), physics.json (mass, friction)
+Writes  grip.mcap  every control step: per-finger force, admissible bound and ratio (JSON schema
+                   ``graspsense.GripFingers``), fingertip and object poses (Foxglove PosesInFrame,
+                   PoseInFrame, FrameTransforms); log time = simulated time
+        grip.json  the summary of DESIGN §3 (peak forces, bounds, margin, violations, held,
+                   success, f_hold with its inputs, feasible, saturated) with every setting used
+        grip.png   fingertip force vectors coloured by f/F* (paper Fig. 4) and the force traces
+Config  grip.* · hand.* · task.lambda
+
+Steps (all in MuJoCo, world = object frame at the start, table z = 0):
+1. scene: the Shadow Hand on a mocap root + the object free body (shadow_hand.grasp_scene_spec);
+   the hand compensates its own weight (gravcomp), joint torques are clamped to the MJCF's actuator
+   force ranges, and each finger gets a Cartesian impedance: three site actuators (normal + two
+   tangents) between its tip site and a reference site on the palm -- MuJoCo evaluates them every
+   physics step with implicit damping. The same model for every condition.
+2. pre-grasp + approach: s_0 = (t* - d a, r*, theta_open) -> s_T = (t*, r*, theta_pre), a = palm
+   approach axis; planner "straight-line-with-retreat": the straight line in (pose, joints) is
+   checked with mj_collision at ``approach.samples`` configurations against object and table,
+   trying retreat distances and finger openings until one is free; joint-space PD targets at
+   ``approach.pd_rate_hz``.
+3. contact state every control step: per finger, its contact patches with the object (one per
+   finger geom: the MuJoCo contacts between that geom and the object, normal forces by
+   mj_contactForce), F* by nearest-vertex lookup at each contact (the patch takes the smallest),
+   the critical patch = the highest load ratio f / F*.
+4. adaptive impedance per finger: m dx'' + d dx' + k dx = f - f_des along the contact normal, with
+   k = gamma F_tar / delta_max, d = 2 zeta sqrt(m k), m the finger's apparent mass; the set-point
+   depth is corrected by the measured force (closed loop); the Cartesian target goes to joint
+   commands by damped least-squares IK (mj_jacSite). F_tar per condition (DESIGN §6), clipped to
+   the finger's own force limit.
+5. lift and hold: the hand root rises ``lift.height_m``, then holds ``hold_s``; no weld and no
+   scripted force on the object: it feels gravity and contacts only.
+6. bookkeeping: window-averaged force and ratio per finger, violations, held, margin, f_hold.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import shadow_hand as sh
+from .errors import UserError
+from .workflow import Context, Stage
+
+STAGE = Stage(name="grip", reads=("select", "forcemap", "asset"), config=("grip", "hand", "task.lambda"),
+              code_version=1, writes=("grip.mcap", "grip.json", "grip.png"))
+
+CONDITIONS = ("adaptive", "nominal", "under", "over")
+GRASPS = ("ours", "baseline")
+GRAVITY_M_S2 = 9.81
+#: Peak acceleration of a minimum-jerk move of length h in time T is MINJERK_PEAK_ACCEL * h / T^2.
+MINJERK_PEAK_ACCEL = 10.0 / math.sqrt(3.0)
+PHASES = ("settle", "approach", "squeeze", "lift", "hold")
+FINGERS_TOPIC, TIPS_TOPIC, OBJECT_TOPIC, TF_TOPIC = "/grip/fingers", "/grip/tips", "/grip/object", "/tf"
+
+
+def run(ctx: Context) -> dict:
+    cfg, hand_cfg = ctx.cfg.grip, ctx.cfg.hand
+    lam = check_config(cfg, ctx.cfg.task)
+    selection = json.loads(ctx.input("select", "selection.json").read_text())
+    pick = selection.get(str(cfg.grasp))
+    zones = json.loads(ctx.input("forcemap", "zones.json").read_text())
+    physics = json.loads(ctx.input("asset", "physics.json").read_text())
+    if pick is None:
+        reason = selection.get("error") or f"selection.json has no {cfg.grasp!r} pick"
+        return write_unavailable(ctx.out, cfg, lam, reason)
+
+    forcemap = ForceMap.from_usda(ctx.input("forcemap", "forcemap.usda"))
+    model, data, index = build_scene(ctx.input("asset", "collision.xml"), physics, hand_cfg, cfg)
+    grasp = Grasp.from_pick(pick, cfg)
+    approach = plan_approach(model, index, grasp, hand_cfg, cfg)
+    f_hold = holding_force(physics, grasp, model, cfg)
+    targets = grip_targets(str(cfg.condition), lam, grasp, forcemap.f_max(zones),
+                           finger_force_limits(model, index, grasp, approach), f_hold, cfg)
+    trace = simulate(model, data, index, grasp, approach, targets, forcemap, cfg)
+    summary = summarize(trace, grasp, targets, f_hold, lam, cfg)
+    write_mcap(ctx.out / "grip.mcap", trace)
+    draw_picture(ctx.out / "grip.png", trace, forcemap, summary, cfg)
+    record = grip_record(summary, approach, targets, f_hold, physics, selection, lam, cfg, hand_cfg)
+    (ctx.out / "grip.json").write_text(json.dumps(record, indent=2, sort_keys=True) + "\n")
+    return result_record(record)
+
+
+def check_config(cfg, task) -> float:
+    """lambda from the task; UserError for a condition or grasp the stage does not know."""
+    if str(cfg.condition) not in CONDITIONS:
+        raise UserError(f"grip.condition={cfg.condition}: expected one of {', '.join(CONDITIONS)}")
+    if str(cfg.grasp) not in GRASPS:
+        raise UserError(f"grip.grasp={cfg.grasp}: expected one of {', '.join(GRASPS)}")
+    lam = task.get("lambda") if task is not None else None
+    if lam is None or not 0.0 <= float(lam) <= 1.0:
+        raise UserError(f"task.lambda={lam}: expected a number in [0, 1]")
+    return float(lam)
+
+
+# -- inputs --------------------------------------------------------------------------------------
+
+@dataclass
+class ForceMap:
+    """The admissible force F* at every vertex of the object (object frame), nearest-vertex lookup.
+
+    points_m (V, 3) metres, faces (F, 3), force_n (V,) newtons.
+    """
+
+    points_m: np.ndarray
+    faces: np.ndarray
+    force_n: np.ndarray
+    tree: object = field(repr=False, default=None)
+
+    @classmethod
+    def from_usda(cls, path: Path) -> "ForceMap":
+        from .forcemap import read_vertex_forces
+
+        points, faces, force = read_vertex_forces(path)
+        return cls.from_arrays(points, faces, force)
+
+    @classmethod
+    def from_arrays(cls, points_m, faces, force_n) -> "ForceMap":
+        from scipy.spatial import cKDTree
+
+        points = np.asarray(points_m, np.float64)
+        return cls(points, np.asarray(faces, np.int64), np.asarray(force_n, np.float64), cKDTree(points))
+
+    def bound(self, points_obj_m: np.ndarray) -> np.ndarray:
+        """(N, 3) object-frame points -> (N,) F* at the nearest vertex, newtons."""
+        _, idx = self.tree.query(np.asarray(points_obj_m, np.float64).reshape(-1, 3))
+        return self.force_n[idx]
+
+    def f_max(self, zones: dict) -> float:
+        """F_max: zones.json's f_max_n, else the largest force of the map."""
+        value = zones.get("f_max_n")
+        return float(value) if value is not None else float(self.force_n.max())
+
+
+@dataclass
+class Grasp:
+    """The grasp to execute, object frame: pose (4, 4), theta (24,), planned tips and contacts.
+
+    tip_m (5, 3) planned tip sites, contact_m (5, 3) planned contact points (nan off contact),
+    normal_in (5, 3) unit, tip -> contact (into the object), grip (5,) bool fingers that grip,
+    planned_bound_n (5,) F* there as select found it (nan off contact).
+    """
+
+    pose: np.ndarray
+    theta: np.ndarray
+    tip_m: np.ndarray
+    contact_m: np.ndarray
+    normal_in: np.ndarray
+    grip: np.ndarray
+    planned_bound_n: np.ndarray
+    index: int | None
+
+    @classmethod
+    def from_pick(cls, pick: dict, cfg) -> "Grasp":
+        tips = np.asarray(pick["tip_pos_m"], np.float64).reshape(len(sh.FINGERS), 3)
+        raw = pick.get("contact_point_m") or [None] * len(sh.FINGERS)
+        contact = np.array([[np.nan] * 3 if p is None else p for p in raw], np.float64)
+        offset = contact - tips
+        dist = np.linalg.norm(offset, axis=1)
+        grip = np.isfinite(dist) & (dist <= float(cfg.contact.planned_tolerance_m)) & (dist > 0)
+        normal = np.where(grip[:, None], offset / np.where(dist > 0, dist, 1.0)[:, None], np.nan)
+        forces = pick.get("contact_force_n") or [None] * len(sh.FINGERS)
+        bound = np.array([np.nan if f is None else float(f) for f in forces])
+        if not grip.any():
+            raise UserError(f"grip.grasp={cfg.grasp}: the pick has no fingertip within "
+                            f"grip.contact.planned_tolerance_m={cfg.contact.planned_tolerance_m} of "
+                            "its contact points (expected a grasp with contacts)")
+        return cls(sh.pose_matrix(pick["t_m"], pick["r6d"]), np.asarray(pick["theta_rad"], np.float64),
+                   tips, contact, normal, grip, bound, pick.get("index"))
+
+
+# -- 1. scene ------------------------------------------------------------------------------------
+
+@dataclass
+class SceneIndex:
+    """Ids in a compiled grip scene, per finger in ``fingers`` order.
+
+    tip_site, ref_site (F,), imp_act (F, 3) actuators [tangent 1, tangent 2, normal];
+    finger_dof / finger_qpos: per finger the hinge dofs and qpos addresses (arrays);
+    posture_act / posture_qpos: per finger its joint actuators and their joints' qpos addresses;
+    coupled: per finger {dof index position of J0: position of J1} pairs with ``ratio``;
+    geom_finger (ngeom,) finger of each geom or -1; geom_object (ngeom,) bool;
+    palm_body, object_body, object_qpos (7 addresses), root_mocap (or -1).
+    """
+
+    fingers: tuple
+    tip_site: np.ndarray
+    ref_site: np.ndarray
+    imp_act: np.ndarray
+    finger_dof: list
+    finger_qpos: list
+    posture_act: list
+    posture_qpos: list
+    coupled: list
+    ratio: float
+    geom_finger: np.ndarray
+    geom_object: np.ndarray
+    palm_body: int
+    object_body: int
+    object_qpos: np.ndarray
+    root_mocap: int
+    approach_act: np.ndarray   # every joint actuator of the hand (the PD of the approach)
+
+
+def build_scene(collision_xml: Path, physics: dict, hand_cfg, cfg):
+    """(model, data, SceneIndex): the hand, the object and the table, ready for torque-level grip."""
+    import mujoco
+
+    spec = sh.grasp_scene_spec(collision_xml, physics, hand_cfg, cfg.sim)
+    spec.option.integrator = {"implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
+                              "implicit": mujoco.mjtIntegrator.mjINT_IMPLICIT,
+                              "euler": mujoco.mjtIntegrator.mjINT_EULER}[str(cfg.sim.integrator)]
+    hand_bodies = _subtree_names(spec.body(str(hand_cfg.base.root_body)))
+    compensate_gravity(spec, hand_bodies)
+    clamp_joint_torques(spec)
+    add_impedance_actuators(spec, "robot0:palm", [sh.TIP_SITES[f] for f in sh.FINGERS], sh.FINGERS)
+    model = spec.compile()
+    data = mujoco.MjData(model)
+    index = index_scene(model, sh.FINGERS, [sh.TIP_SITES[f] for f in sh.FINGERS],
+                        [sh.FINGER_ROOT_BODIES[f] for f in sh.FINGERS], "robot0:palm", sh.OBJECT_BODY,
+                        str(hand_cfg.base.root_body), coupling=sh.coupled_indices(hand_cfg))
+    return model, data, index
+
+
+def _subtree_names(body) -> list[str]:
+    names = [body.name]
+    for child in body.bodies:
+        names += _subtree_names(child)
+    return names
+
+
+def compensate_gravity(spec, body_names) -> None:
+    """The hand carries its own weight (gravcomp = 1), as a torque-controlled hand's controller does."""
+    for name in body_names:
+        spec.body(name).gravcomp = 1.0
+
+
+def clamp_joint_torques(spec) -> None:
+    """Clamp the total actuator torque at each hinge to its MJCF actuator's force range.
+
+    A joint without an actuator of its own (J0, driven with J1 through a tendon) takes the range of
+    the actuator of the other joint of its coupling tendon. The impedance's site actuators add to the
+    same joints, so the hand never exceeds its own torque limits (saturation is physical).
+    """
+    import mujoco
+
+    limits = {}
+    for act in spec.actuators:
+        if act.trntype == mujoco.mjtTrn.mjTRN_JOINT and act.forcelimited:
+            limits[act.target] = float(max(abs(act.forcerange[0]), abs(act.forcerange[1])))
+    for joint in spec.joints:
+        name = joint.name
+        if joint.type != mujoco.mjtJoint.mjJNT_HINGE:
+            continue
+        limit = limits.get(name)
+        if limit is None and name.endswith("J0"):
+            limit = limits.get(name[:-1] + "1")
+        if limit is None:
+            continue
+        joint.actfrclimited = mujoco.mjtLimited.mjLIMITED_TRUE
+        joint.actfrcrange = [-limit, limit]
+
+
+def add_impedance_actuators(spec, ref_body: str, tip_sites: list[str], fingers) -> None:
+    """Per finger a reference site on ``ref_body`` and three site actuators tip -> reference.
+
+    Actuator ``grip_<finger>_<axis>`` (axis t1, t2, n = the reference site's x, y, z) is a spring-
+    damper k (ctrl - length) - d velocity along that axis of the reference site's frame: a Cartesian
+    impedance evaluated by MuJoCo every physics step (gains set at run time, 0 until the grip).
+    """
+    import mujoco
+
+    body = spec.body(ref_body)
+    for finger, tip in zip(fingers, tip_sites):
+        body.add_site(name=f"grip_ref_{finger}", pos=[0.0, 0.0, 0.0], size=[0.002, 0.0, 0.0],
+                      rgba=[1.0, 0.2, 0.2, 0.0], group=5)
+        for axis, gear in zip(("t1", "t2", "n"), np.eye(3)):
+            spec.add_actuator(name=f"grip_{finger}_{axis}", trntype=mujoco.mjtTrn.mjTRN_SITE,
+                              target=tip, refsite=f"grip_ref_{finger}",
+                              gear=[*gear.tolist(), 0.0, 0.0, 0.0],
+                              gaintype=mujoco.mjtGain.mjGAIN_FIXED, gainprm=[0.0] * 10,
+                              biastype=mujoco.mjtBias.mjBIAS_AFFINE, biasprm=[0.0] * 10,
+                              ctrllimited=mujoco.mjtLimited.mjLIMITED_FALSE)
+
+
+def index_scene(model, fingers, tip_sites, finger_roots, palm_body: str, object_body: str,
+                root_body: str | None = None, coupling=None) -> SceneIndex:
+    """Resolve the ids the controller needs (works for the Shadow Hand and for test rigs)."""
+    import mujoco
+
+    def subtree(body_id):
+        ids = [body_id]
+        for b in range(body_id + 1, model.nbody):
+            if model.body_parentid[b] in ids:
+                ids.append(b)
+        return ids
+
+    joint_names = [model.joint(j).name for j in range(model.njnt)]
+    dof_of = {name: int(model.jnt_dofadr[j]) for j, name in enumerate(joint_names)}
+    geom_finger = np.full(model.ngeom, -1)
+    finger_dof, finger_qpos, posture_act, posture_qpos, coupled = [], [], [], [], []
+    j0_j1 = []
+    if coupling is not None:
+        j0, j1, ratio = coupling
+        j0_j1 = [(sh.JOINT_NAMES[a], sh.JOINT_NAMES[b]) for a, b in zip(j0, j1)]
+    else:
+        ratio = 1.0
+    for k, root in enumerate(finger_roots):
+        bodies = subtree(model.body(root).id)
+        joints = [j for j in range(model.njnt) if model.jnt_bodyid[j] in bodies
+                  and model.jnt_type[j] == mujoco.mjtJoint.mjJNT_HINGE]
+        finger_dof.append(np.array([model.jnt_dofadr[j] for j in joints], int))
+        finger_qpos.append(np.array([model.jnt_qposadr[j] for j in joints], int))
+        acts = [a for a in range(model.nu) if model.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_JOINT
+                and model.actuator_trnid[a, 0] in joints]
+        posture_act.append(np.array(acts, int))
+        posture_qpos.append(np.array([model.jnt_qposadr[model.actuator_trnid[a, 0]] for a in acts], int))
+        dofs = list(finger_dof[-1])
+        coupled.append({dofs.index(dof_of[a]): dofs.index(dof_of[b]) for a, b in j0_j1
+                        if a in dof_of and dof_of[a] in dofs and dof_of[b] in dofs})
+        for g in range(model.ngeom):
+            if model.geom_bodyid[g] in bodies and (model.geom_contype[g] or model.geom_conaffinity[g]):
+                geom_finger[g] = k
+    obj = model.body(object_body).id
+    geom_object = np.isin(model.geom_bodyid, subtree(obj))
+    obj_joint = [j for j in range(model.njnt) if model.jnt_bodyid[j] == obj
+                 and model.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE]
+    object_qpos = (np.arange(7) + model.jnt_qposadr[obj_joint[0]]) if obj_joint else np.zeros(0, int)
+    root_mocap = int(model.body_mocapid[model.body(root_body).id]) if root_body else -1
+    all_joint_acts = np.array([a for a in range(model.nu)
+                               if model.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_JOINT], int)
+    ref_site = np.array([model.site(f"grip_ref_{f}").id for f in fingers])
+    model.site_sameframe[ref_site] = 0  # their poses change at run time: never the body's frame
+    return SceneIndex(
+        fingers=tuple(fingers),
+        tip_site=np.array([model.site(s).id for s in tip_sites]),
+        ref_site=ref_site,
+        imp_act=np.array([[model.actuator(f"grip_{f}_{a}").id for a in ("t1", "t2", "n")] for f in fingers]),
+        finger_dof=finger_dof, finger_qpos=finger_qpos, posture_act=posture_act,
+        posture_qpos=posture_qpos, coupled=coupled, ratio=float(ratio), geom_finger=geom_finger,
+        geom_object=geom_object, palm_body=model.body(palm_body).id, object_body=obj,
+        object_qpos=object_qpos, root_mocap=root_mocap, approach_act=all_joint_acts)
+
+
+def set_servo_gains(model, actuators: np.ndarray, kp: float, kv: float) -> None:
+    """Position-servo gains of joint actuators: force = kp (ctrl - q) - kv qdot."""
+    model.actuator_gainprm[actuators, 0] = kp
+    model.actuator_biasprm[actuators, 1] = -kp
+    model.actuator_biasprm[actuators, 2] = -kv
+
+
+# -- 2. pre-grasp and approach -------------------------------------------------------------------
+
+@dataclass
+class Approach:
+    """The planned approach: s_0 = (pose_pre, theta_open) -> s_T = (pose, theta_pre).
+
+    pose_pre / pose (4, 4) hand root in the object frame; theta_open / theta_pre (24,) radians;
+    axis (3,) unit palm approach axis; the planner's choice and its collision check.
+    """
+
+    pose_pre: np.ndarray
+    pose: np.ndarray
+    theta_open: np.ndarray
+    theta_pre: np.ndarray
+    axis: np.ndarray
+    retreat_m: float
+    open_fraction: float
+    collision_free: bool
+    min_distance_m: float
+    tried: int
+    planner: str
+
+
+def plan_approach(model, index: SceneIndex, grasp: Grasp, hand_cfg, cfg) -> Approach:
+    """Straight-line-with-retreat: the first (opening, retreat) whose straight line is collision-free.
+
+    The palm approach axis a is the direction from the palm centre to the mean planned tip of the
+    grip fingers; s_0 retracts the hand root by d along -a with the fingers opened by a fraction of
+    the way to flat; s_T has the grip fingers ``approach.clearance_m`` short of their contacts.
+    """
+    import mujoco
+
+    scratch = mujoco.MjData(model)
+    place(model, scratch, index, grasp.pose, grasp.theta)
+    palm = scratch.xpos[index.palm_body].copy()
+    axis = _unit(grasp.tip_m[grasp.grip].mean(axis=0) - palm)
+    theta_pre = pre_contact_posture(model, scratch, index, grasp, cfg)
+    flat = flat_fingers(model, grasp.theta)
+    best = None
+    tried = 0
+    for opening in cfg.approach.open_fractions:
+        theta_open = theta_pre + float(opening) * (flat - theta_pre)
+        for retreat in cfg.approach.retreat_m:
+            tried += 1
+            pose_pre = grasp.pose.copy()
+            pose_pre[:3, 3] -= float(retreat) * axis
+            distance = path_clearance(model, scratch, index, pose_pre, grasp.pose, theta_open,
+                                      theta_pre, int(cfg.approach.samples))
+            candidate = Approach(pose_pre, grasp.pose, theta_open, theta_pre, axis, float(retreat),
+                                 float(opening), distance >= -float(cfg.approach.collision_tolerance_m),
+                                 distance, tried, str(cfg.approach.planner))
+            if candidate.collision_free:
+                return candidate
+            if best is None or distance > best.min_distance_m:
+                best = candidate
+    best.tried = tried
+    return best
+
+
+def place(model, data, index: SceneIndex, pose: np.ndarray, theta: np.ndarray) -> None:
+    """Kinematics only: hand root at pose (4, 4), joints at theta (24,), object at rest at the origin."""
+    import mujoco
+
+    sh.set_grasp(model, data, pose[:3, 3], np.concatenate([pose[:3, 0], pose[:3, 1]]), theta)
+
+
+def flat_fingers(model, theta: np.ndarray) -> np.ndarray:
+    """theta (24,) with every finger joint at 0 (clipped to its range); the wrist as in theta."""
+    flat = np.clip(np.zeros_like(theta), *sh.joint_limits(model).T)
+    flat[:2] = theta[:2]
+    return flat
+
+
+def pre_contact_posture(model, data, index: SceneIndex, grasp: Grasp, cfg) -> np.ndarray:
+    """theta (24,): grip fingertips moved ``approach.clearance_m`` back along -n by least squares IK."""
+    import mujoco
+
+    theta = grasp.theta.copy()
+    qadr = sh.joint_qpos_addresses(model)
+    limits = sh.joint_limits(model)
+    for k in np.flatnonzero(grasp.grip):
+        goal = grasp.tip_m[k] - float(cfg.approach.clearance_m) * grasp.normal_in[k]
+        for _ in range(int(cfg.approach.ik_iterations)):
+            place(model, data, index, grasp.pose, theta)
+            mujoco.mj_comPos(model, data)
+            dq = ik_step(model, data, index, k, goal, float(cfg.impedance.ik_damping_m))
+            theta = _apply_dq(theta, qadr, index, k, dq)
+            theta = np.clip(theta, limits[:, 0], limits[:, 1])
+    return theta
+
+
+def _apply_dq(theta, qadr, index: SceneIndex, k: int, dq: np.ndarray) -> np.ndarray:
+    theta = theta.copy()
+    where = {int(a): i for i, a in enumerate(qadr)}
+    for q, d in zip(index.finger_qpos[k], dq):
+        theta[where[int(q)]] += d
+    return theta
+
+
+def path_clearance(model, data, index: SceneIndex, pose_a, pose_b, theta_a, theta_b, samples: int) -> float:
+    """Smallest signed distance (m) between hand and object/table along the straight line a -> b.
+
+    Contacts come from MuJoCo's own collision pipeline (mj_kinematics + mj_collision); only
+    contacts within the geoms' margins are reported, so a clear path returns the margin.
+    """
+    import mujoco
+
+    worst = np.inf
+    hand = index.geom_finger >= 0
+    hand_all = np.zeros(model.ngeom, bool)
+    root = model.body_rootid
+    hand_all[np.isin(model.geom_bodyid, np.flatnonzero(root == root[index.palm_body]))] = True
+    hand_all |= hand
+    for s in np.linspace(0.0, 1.0, samples):
+        pose = pose_a.copy()
+        pose[:3, 3] = (1 - s) * pose_a[:3, 3] + s * pose_b[:3, 3]
+        place(model, data, index, pose, (1 - s) * theta_a + s * theta_b)
+        mujoco.mj_collision(model, data)
+        for i in range(data.ncon):
+            g1, g2 = data.contact.geom[i]
+            if hand_all[g1] != hand_all[g2]:  # hand vs anything that is not the hand
+                worst = min(worst, float(data.contact.dist[i]))
+    return worst if np.isfinite(worst) else float(model.geom_margin.max())
+
+
+# -- 3. contact state ----------------------------------------------------------------------------
+
+@dataclass
+class ContactState:
+    """Per finger (F,): the critical patch's normal force (N), F* (N), load ratio, inward normal
+    (F, 3) and point (F, 3) in world, and whether the finger touches the object at all."""
+
+    force_n: np.ndarray
+    bound_n: np.ndarray
+    ratio: np.ndarray
+    normal_w: np.ndarray
+    point_w: np.ndarray
+    in_contact: np.ndarray
+
+
+def contact_state(model, data, index: SceneIndex, bound_fn, min_force_n: float) -> ContactState:
+    """The most critical contact patch of every finger (paper §III-E.2).
+
+    A patch is the set of MuJoCo contacts between one finger geom and the object; its normal force
+    is the sum of theirs (mj_contactForce), its point their force-weighted mean, its normal the
+    force-weighted mean contact normal (finger -> object), its F* the smallest nearest-vertex F*
+    of its contacts (``bound_fn`` maps (N, 3) world points to (N,) newtons). Per finger the patch
+    with the highest f / F* is the critical one.
+    """
+    import mujoco
+
+    n_f = len(index.fingers)
+    state = ContactState(np.zeros(n_f), np.full(n_f, np.nan), np.zeros(n_f), np.full((n_f, 3), np.nan),
+                         np.full((n_f, 3), np.nan), np.zeros(n_f, bool))
+    if data.ncon == 0:
+        return state
+    geoms = data.contact.geom[: data.ncon]
+    f1, f2 = index.geom_finger[geoms[:, 0]], index.geom_finger[geoms[:, 1]]
+    o1, o2 = index.geom_object[geoms[:, 0]], index.geom_object[geoms[:, 1]]
+    rows = np.flatnonzero(((f1 >= 0) & o2) | ((f2 >= 0) & o1))
+    if len(rows) == 0:
+        return state
+    wrench = np.zeros(6)
+    force = np.empty(len(rows))
+    for j, i in enumerate(rows):
+        mujoco.mj_contactForce(model, data, int(i), wrench)
+        force[j] = wrench[0]
+    finger_is_1 = f1[rows] >= 0
+    finger = np.where(finger_is_1, f1[rows], f2[rows])
+    finger_geom = np.where(finger_is_1, geoms[rows, 0], geoms[rows, 1])
+    normal = data.contact.frame[rows, :3] * np.where(finger_is_1, 1.0, -1.0)[:, None]
+    point = data.contact.pos[rows]
+    bound = bound_fn(point)
+    for g in np.unique(finger_geom):
+        sel = finger_geom == g
+        f_patch = float(force[sel].sum())
+        k = int(finger[sel][0])
+        if f_patch < min_force_n:
+            continue
+        w = force[sel] / f_patch
+        b = float(bound[sel].min())
+        ratio = f_patch / b if b > 0 else np.inf
+        if not state.in_contact[k] or ratio > state.ratio[k]:
+            state.force_n[k], state.bound_n[k], state.ratio[k] = f_patch, b, ratio
+            state.normal_w[k] = _unit((w[:, None] * normal[sel]).sum(axis=0))
+            state.point_w[k] = (w[:, None] * point[sel]).sum(axis=0)
+            state.in_contact[k] = True
+    return state
+
+
+def object_bound_fn(data, index: SceneIndex, forcemap: ForceMap):
+    """bound_fn for contact_state: world points -> object frame (current object pose) -> F*."""
+    def bound(points_w: np.ndarray) -> np.ndarray:
+        rot = data.xmat[index.object_body].reshape(3, 3)
+        local = (points_w - data.xpos[index.object_body]) @ rot
+        return forcemap.bound(local)
+    return bound
+
+
+# -- 4. targets and the impedance ----------------------------------------------------------------
+
+@dataclass
+class Targets:
+    """Per finger (5,): normal-force target F_tar (N), the finger's force limit (N), whether the
+    condition's target was clipped to it, K_k relative to K_base; plus the condition's description."""
+
+    condition: str
+    target_n: np.ndarray
+    limit_n: np.ndarray
+    saturated: np.ndarray
+    stiffness_factor: np.ndarray
+    k_base_n_per_m: float
+    f_max_n: float
+    feasible: bool
+    feasible_reason: str | None
+    adaptive: bool
+    lam: float
+
+
+def finger_force_limits(model, index: SceneIndex, grasp: Grasp, approach: Approach) -> np.ndarray:
+    """(5,) newtons: the largest normal force each fingertip can press along n with the joint
+    torque limits (the MJCF's actuator force ranges), at the grasp posture: min_j tau_j / |J_j^T n|."""
+    import mujoco
+
+    data = mujoco.MjData(model)
+    place(model, data, index, grasp.pose, grasp.theta)
+    mujoco.mj_comPos(model, data)
+    limits = np.full(len(index.fingers), np.nan)
+    jac = np.zeros((3, model.nv))
+    for k in np.flatnonzero(grasp.grip):
+        mujoco.mj_jacSite(model, data, jac, None, int(index.tip_site[k]))
+        dofs = index.finger_dof[k]
+        lever = np.abs(jac[:, dofs].T @ grasp.normal_in[k])
+        tau = np.array([model.jnt_actfrcrange[model.dof_jntid[d], 1] if model.jnt_actfrclimited[model.dof_jntid[d]]
+                        else np.inf for d in dofs])
+        useful = lever > 1e-6
+        limits[k] = float(np.min(tau[useful] / lever[useful])) if useful.any() else np.nan
+    return limits
+
+
+def holding_force(physics: dict, grasp: Grasp, model, cfg) -> dict:
+    """f_hold = m (g + a_lift) SF / (n mu): the least per-finger normal force that holds the object."""
+    mass = float(physics["mass_kg"])
+    a_lift = MINJERK_PEAK_ACCEL * float(cfg.lift.height_m) / float(cfg.lift.duration_s) ** 2
+    n = int(grasp.grip.sum())
+    mu = float(physics["friction_static"])
+    sf = float(cfg.held.safety_factor)
+    return {"f_hold_n": mass * (GRAVITY_M_S2 + a_lift) * sf / (n * mu), "mass_kg": mass,
+            "g_m_s2": GRAVITY_M_S2, "a_lift_m_s2": a_lift, "safety_factor": sf, "n_fingers": n, "mu": mu}
+
+
+def grip_targets(condition: str, lam: float, grasp: Grasp, f_max_n: float, limit_n: np.ndarray,
+                 f_hold: dict, cfg) -> Targets:
+    """F_tar per finger for a condition (DESIGN §6), from the planned contacts' F*.
+
+    nominal: every grip finger targets ``targets.nominal_force_n`` through K_base; under / over
+    scale K_base by ``under_factor`` / ``over_factor`` (the force follows k = gamma F_tar / delta_max);
+    adaptive: K_k = K_base F*_k / F_max lambda with K_base = gamma F_max / delta_max, i.e.
+    F_tar = adaptive_fraction lambda F*_k (updated at run time from the critical contact's F*).
+    A target above ``force_limit_fraction`` of the finger's own limit is clipped (saturated).
+    """
+    t = cfg.targets
+    gamma, delta = float(cfg.impedance.gamma), float(cfg.impedance.delta_max_m)
+    blind = {"nominal": 1.0, "under": float(t.under_factor), "over": float(t.over_factor)}
+    bound = np.where(grasp.grip, grasp.planned_bound_n, np.nan)
+    if condition == "adaptive":
+        k_base = gamma * f_max_n / delta
+        factor = np.where(grasp.grip, bound / f_max_n * lam, 0.0)
+        wanted = float(t.adaptive_fraction) * lam * bound
+    else:
+        k_base = gamma * float(t.nominal_force_n) / delta
+        factor = np.where(grasp.grip, blind[condition], 0.0)
+        wanted = np.where(grasp.grip, blind[condition] * float(t.nominal_force_n), np.nan)
+    usable = float(t.force_limit_fraction) * limit_n
+    saturated = grasp.grip & np.isfinite(usable) & (wanted > usable)
+    target = np.where(saturated, usable, wanted)
+    reachable = np.where(grasp.grip, np.minimum(lam * bound, np.where(np.isfinite(usable), usable, np.inf)), np.inf)
+    worst = float(np.nanmin(reachable[grasp.grip]))
+    feasible = worst >= f_hold["f_hold_n"]
+    reason = None if feasible else (
+        f"min over grip fingers of min(lambda*F*, hand limit) = {worst:.4g} N < f_hold = "
+        f"{f_hold['f_hold_n']:.4g} N: no grip inside the bound can hold")
+    return Targets(condition, target, limit_n, saturated, factor, k_base, f_max_n, bool(feasible), reason,
+                   condition == "adaptive", lam)
+
+
+def adaptive_target(targets: Targets, k: int, bound_now_n: float, cfg) -> float:
+    """F_tar of finger k at run time: adaptive follows the critical contact's F*; the others are fixed."""
+    if not targets.adaptive or not np.isfinite(bound_now_n):
+        return float(targets.target_n[k])
+    wanted = float(cfg.targets.adaptive_fraction) * targets.lam * bound_now_n
+    usable = float(cfg.targets.force_limit_fraction) * targets.limit_n[k]
+    return min(wanted, usable) if np.isfinite(usable) else wanted
+
+
+def impedance_gains(target_n: float, mass_kg: float, cfg) -> tuple[float, float]:
+    """(k N/m, d N s/m): k = gamma F_tar / delta_max, d = 2 zeta sqrt(m k) (paper eq. 9-10)."""
+    imp = cfg.impedance
+    k = float(imp.gamma) * target_n / float(imp.delta_max_m)
+    return k, 2.0 * float(imp.zeta) * math.sqrt(mass_kg * k)
+
+
+def apparent_mass(model, data, site: int, dofs: np.ndarray, direction_w: np.ndarray) -> float:
+    """The finger's own inertia seen at its tip along a direction: 1 / (u^T J M^-1 J^T u), kg."""
+    import mujoco
+
+    jac = np.zeros((3, model.nv))
+    mujoco.mj_jacSite(model, data, jac, None, int(site))
+    h = np.zeros(model.nv)
+    h[dofs] = jac[:, dofs].T @ direction_w
+    x = np.zeros(model.nv)
+    mujoco.mj_solveM(model, data, x.reshape(1, -1), h.reshape(1, -1))
+    return 1.0 / max(float(h @ x), 1e-12)
+
+
+def ik_step(model, data, index: SceneIndex, k: int, goal_w: np.ndarray, damping_m: float) -> np.ndarray:
+    """Damped least squares dq (finger k's dofs) moving its tip towards goal_w (world, m).
+
+    Coupled J0-J1 pairs move together (J0 = ratio J1), as the tendon holds them.
+    """
+    import mujoco
+
+    jac = np.zeros((3, model.nv))
+    mujoco.mj_jacSite(model, data, jac, None, int(index.tip_site[k]))
+    j = jac[:, index.finger_dof[k]].copy()
+    for j0, j1 in index.coupled[k].items():
+        j[:, j1] += index.ratio * j[:, j0]
+        j[:, j0] = 0.0
+    err = goal_w - data.site_xpos[index.tip_site[k]]
+    dq = j.T @ np.linalg.solve(j @ j.T + damping_m ** 2 * np.eye(3), err)
+    for j0, j1 in index.coupled[k].items():
+        dq[j0] = index.ratio * dq[j1]
+    return dq
+
+
+def frame_from_normal(n: np.ndarray) -> np.ndarray:
+    """(3, 3) rotation whose z column is the unit n; x, y a deterministic tangent basis."""
+    n = _unit(n)
+    helper = np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    x = _unit(np.cross(helper, n))
+    return np.stack([x, np.cross(n, x), n], axis=1)
+
+
+def smoothstep(s: float) -> float:
+    """Minimum-jerk profile 10 s^3 - 15 s^4 + 6 s^5 on [0, 1] (clipped)."""
+    s = min(max(s, 0.0), 1.0)
+    return s * s * s * (10.0 + s * (-15.0 + 6.0 * s))
+
+
+class FingerImpedance:
+    """The adaptive Cartesian impedance of one finger (paper eq. 8-10), updated every control step.
+
+    Before contact the set-point leads the fingertip along the planned normal by the depth of a
+    small preload (``closing_force_n``); at first contact it freezes at the tip (in the palm frame) with the
+    measured normal. The normal set-point depth is delta = ramp * F_tar / k + the integral of
+    (f_ref - f) / (k T_i): the measured force closes the loop (f_ref = ramp * F_tar).
+    """
+
+    def __init__(self, model, data, index: SceneIndex, k: int, normal_w: np.ndarray, cfg):
+        self.k, self.cfg = k, cfg
+        self.touched_at = None
+        self.integral_m = 0.0
+        self.onset_n = 0.0
+        palm_rot, palm_pos = self._palm(data, index)
+        self.start_palm = (data.site_xpos[index.tip_site[k]] - palm_pos) @ palm_rot
+        self.normal_palm = _unit(np.asarray(normal_w) @ palm_rot)
+        self.ref_palm = self.start_palm.copy()
+        self.depth_m = 0.0
+        self.target_n = 0.0
+        self.k_n_per_m = 0.0
+
+    @staticmethod
+    def _palm(data, index: SceneIndex):
+        return data.xmat[index.palm_body].reshape(3, 3), data.xpos[index.palm_body]
+
+    def update(self, model, data, index: SceneIndex, t_s: float, dt_s: float, f_n: float,
+               touching: bool, normal_w, target_n: float) -> None:
+        imp = self.cfg.impedance
+        k = self.k
+        palm_rot, palm_pos = self._palm(data, index)
+        tip_palm = (data.site_xpos[index.tip_site[k]] - palm_pos) @ palm_rot
+        m = apparent_mass(model, data, index.tip_site[k], index.finger_dof[k], palm_rot @ self.normal_palm)
+        kn, dn = impedance_gains(max(target_n, 1e-9), m, self.cfg)
+        kt = float(imp.tangential_stiffness_n_per_m)
+        dt_ = 2.0 * float(imp.tangential_zeta) * math.sqrt(m * kt)
+        limit = float(imp.depth_limit_factor) * float(imp.delta_max_m) / float(imp.gamma)
+        if touching and self.touched_at is None:  # first contact: freeze the reference at the tip
+            self.touched_at = t_s
+            self.ref_palm = tip_palm.copy()
+            self.normal_palm = _unit(np.asarray(normal_w) @ palm_rot)
+            self.onset_n = min(self.depth_m * kn, target_n)  # the force the set-point asked for
+            self.integral_m = self.depth_m  # the set-point depth stays continuous
+        if self.touched_at is None:
+            # closing: the set-point leads the tip along n by a depth worth at most closing_force_n,
+            # so the finger meets the surface with a bounded preload (the hand's joint damping sets
+            # the speed), and never beyond closing_travel_m past the planned contact
+            lead = min(0.5 * target_n, float(imp.closing_force_n)) / kn
+            travelled = float((tip_palm - self.start_palm) @ self.normal_palm)
+            self.ref_palm = tip_palm.copy()  # tangentially free while closing
+            self.depth_m = lead if travelled < self.closing_limit_m else 0.0
+        else:
+            ramp = smoothstep((t_s - self.touched_at) / float(imp.ramp_s))
+            f_ref = self.onset_n + ramp * (target_n - self.onset_n)
+            # the set-point depth integrates the force error: the finger's stiffness in contact
+            # (impedance + hand + contact) is not k, so a feed-forward f_ref / k would overshoot
+            self.integral_m += dt_s * (f_ref - f_n) / (kn * float(imp.integral_time_s))
+            self.integral_m = float(np.clip(self.integral_m, -limit, limit))
+            self.depth_m = self.integral_m
+        self.target_n, self.k_n_per_m = target_n, kn
+        # the reference site: origin at the reference point, z along the inward normal
+        rot = frame_from_normal(self.normal_palm)
+        model.site_pos[index.ref_site[k]] = self.ref_palm
+        quat = np.empty(4)
+        import mujoco
+        mujoco.mju_mat2Quat(quat, rot.reshape(-1))
+        model.site_quat[index.ref_site[k]] = quat
+        acts = index.imp_act[k]
+        for a, kp, kv in zip(acts, (kt, kt, kn), (dt_, dt_, dn)):
+            model.actuator_gainprm[a, 0] = kp
+            model.actuator_biasprm[a, 1] = -kp
+            model.actuator_biasprm[a, 2] = -kv
+        data.ctrl[acts] = (0.0, 0.0, self.depth_m)
+        # joint commands: least-squares IK of the Cartesian target for the weak posture servos
+        goal_w = palm_pos + palm_rot @ (self.ref_palm + self.depth_m * self.normal_palm)
+        dq = ik_step(model, data, index, k, goal_w, float(imp.ik_damping_m))
+        q_goal = data.qpos[index.finger_qpos[k]] + dq
+        where = {int(q): i for i, q in enumerate(index.finger_qpos[k])}
+        acts = index.posture_act[k]
+        cmd = np.array([q_goal[where[int(q)]] for q in index.posture_qpos[k]])
+        limited = model.actuator_ctrllimited[acts].astype(bool)
+        cmd = np.where(limited, np.clip(cmd, model.actuator_ctrlrange[acts, 0], model.actuator_ctrlrange[acts, 1]), cmd)
+        data.ctrl[acts] = cmd
+
+    closing_limit_m = np.inf
+
+    def disable(self, model, index: SceneIndex) -> None:
+        acts = index.imp_act[self.k]
+        model.actuator_gainprm[acts, 0] = 0.0
+        model.actuator_biasprm[acts, 1:3] = 0.0
+
+
+# -- 5. the episode -----------------------------------------------------------------------------
+
+@dataclass
+class Trace:
+    """Every control step of the episode (T ticks), world frame.
+
+    t_s (T,), phase (T,) index into PHASES; per finger (T, 5): force_n (window-averaged, what
+    violations and peaks use), raw_force_n, bound_n, ratio (window-averaged f/F*), target_n,
+    stiffness_n_per_m, in_contact; normal_w (T, 5, 3); tip_pos (T, 5, 3), tip_quat (T, 5, 4);
+    object_pos (T, 3), object_quat (T, 4); root_pos (T, 3) hand root.
+    """
+
+    t_s: list = field(default_factory=list)
+    phase: list = field(default_factory=list)
+    force_n: list = field(default_factory=list)
+    raw_force_n: list = field(default_factory=list)
+    bound_n: list = field(default_factory=list)
+    ratio: list = field(default_factory=list)
+    target_n: list = field(default_factory=list)
+    stiffness_n_per_m: list = field(default_factory=list)
+    in_contact: list = field(default_factory=list)
+    normal_w: list = field(default_factory=list)
+    tip_pos: list = field(default_factory=list)
+    tip_quat: list = field(default_factory=list)
+    object_pos: list = field(default_factory=list)
+    object_quat: list = field(default_factory=list)
+    root_pos: list = field(default_factory=list)
+    fingers: tuple = sh.FINGERS
+    control_dt_s: float = 0.0
+    window_ticks: int = 1
+
+    def arrays(self) -> "Trace":
+        out = Trace(fingers=self.fingers, control_dt_s=self.control_dt_s, window_ticks=self.window_ticks)
+        for name in ("t_s", "phase", "force_n", "raw_force_n", "bound_n", "ratio", "target_n",
+                     "stiffness_n_per_m", "in_contact", "normal_w", "tip_pos", "tip_quat",
+                     "object_pos", "object_quat", "root_pos"):
+            setattr(out, name, np.asarray(getattr(self, name)))
+        return out
+
+
+class WindowAverage:
+    """Moving average over the last n ticks of a (F,) signal."""
+
+    def __init__(self, n: int, width: int):
+        self.buffer = np.zeros((max(n, 1), width))
+        self.count = 0
+
+    def push(self, value: np.ndarray) -> np.ndarray:
+        self.buffer[self.count % len(self.buffer)] = value
+        self.count += 1
+        return self.buffer[: min(self.count, len(self.buffer))].mean(axis=0)
+
+
+def schedule(cfg) -> dict:
+    """Phase start times (s) and the physics steps per control tick."""
+    dt = float(cfg.sim.timestep_s)
+    t_settle = float(cfg.approach.settle_s)
+    t_approach = t_settle + float(cfg.approach.duration_s)
+    t_squeeze = t_approach + float(cfg.squeeze_s)
+    t_lift = t_squeeze + float(cfg.lift.duration_s)
+    t_end = t_lift + float(cfg.hold_s)
+    sub = max(1, int(round(1.0 / (float(cfg.control_rate_hz) * dt))))
+    return {"dt": dt, "sub": sub, "approach": t_settle, "squeeze": t_approach, "lift": t_squeeze,
+            "hold": t_lift, "end": t_end, "pd_period": 1.0 / float(cfg.approach.pd_rate_hz)}
+
+
+def hand_root_pose(t_s: float, sched: dict, approach: Approach, cfg) -> np.ndarray:
+    """(4, 4) hand root pose at time t: pre-grasp, minimum-jerk approach, hold, minimum-jerk lift."""
+    pose = approach.pose.copy()
+    if t_s < sched["squeeze"]:
+        s = smoothstep((t_s - sched["approach"]) / (sched["squeeze"] - sched["approach"]))
+        pose[:3, 3] = (1 - s) * approach.pose_pre[:3, 3] + s * approach.pose[:3, 3]
+    elif t_s >= sched["lift"]:
+        s = smoothstep((t_s - sched["lift"]) / float(cfg.lift.duration_s))
+        pose[2, 3] += s * float(cfg.lift.height_m)
+    return pose
+
+
+def phase_at(t_s: float, sched: dict) -> int:
+    for i, name in reversed(list(enumerate(PHASES))):
+        if i == 0 or t_s >= sched[name]:
+            return i
+    return 0
+
+
+def simulate(model, data, index: SceneIndex, grasp: Grasp, approach: Approach, targets: Targets,
+             forcemap: ForceMap, cfg) -> Trace:
+    """Run settle -> approach -> squeeze -> lift -> hold; return the per-control-step trace."""
+    import mujoco
+
+    sched = schedule(cfg)
+    dt, sub = sched["dt"], sched["sub"]
+    control_dt = dt * sub
+    mujoco.mj_resetData(model, data)
+    place(model, data, index, approach.pose_pre, approach.theta_open)
+    set_servo_gains(model, index.approach_act, float(cfg.approach.kp_nm_per_rad),
+                    float(cfg.approach.kv_nms_per_rad))
+    bound_fn = object_bound_fn(data, index, forcemap)
+    n_f = len(index.fingers)
+    window = max(1, int(round(float(cfg.violation_window_s) / control_dt)))
+    avg_force, avg_ratio = WindowAverage(window, n_f), WindowAverage(window, n_f)
+    trace = Trace(fingers=index.fingers, control_dt_s=control_dt, window_ticks=window)
+    grip_fingers = np.flatnonzero(grasp.grip)
+    controllers: dict[int, FingerImpedance] = {}
+    n_steps = int(round(sched["end"] / dt))
+    next_pd = sched["approach"]
+    mocap = index.root_mocap
+    quat = np.empty(4)
+    mujoco.mju_mat2Quat(quat, approach.pose[:3, :3].reshape(-1))
+    data.mocap_quat[mocap] = quat
+    stiffness = np.zeros(n_f)
+    target_now = np.zeros(n_f)
+    for step in range(0, n_steps, sub):
+        t = step * dt
+        phase = phase_at(t, sched)
+        if phase <= 1 and t + 1e-12 >= next_pd:  # joint-space PD targets at the approach rate
+            s = smoothstep((t - sched["approach"]) / (sched["squeeze"] - sched["approach"]))
+            data.ctrl[:] = 0.0
+            data.ctrl[index.approach_act] = sh.actuator_targets(
+                model, (1 - s) * approach.theta_open + s * approach.theta_pre)[index.approach_act]
+            next_pd += sched["pd_period"]
+        state = contact_state(model, data, index, bound_fn, float(cfg.contact.min_force_n))
+        if phase >= 2:
+            if not controllers:  # the grip begins: grip fingers switch to the impedance
+                for k in grip_fingers:
+                    controllers[k] = FingerImpedance(model, data, index, k,
+                                                     _rotate(grasp.pose, grasp.normal_in[k]), cfg)
+                    controllers[k].closing_limit_m = (float(cfg.approach.clearance_m)
+                                                      + float(cfg.impedance.closing_travel_m))
+                    set_servo_gains(model, index.posture_act[k], float(cfg.impedance.posture_kp_nm_per_rad),
+                                    float(cfg.impedance.posture_kv_nms_per_rad))
+            for k, ctl in controllers.items():
+                target_now[k] = adaptive_target(targets, k, state.bound_n[k], cfg)
+                ctl.update(model, data, index, t, control_dt, state.force_n[k], bool(state.in_contact[k]),
+                           state.normal_w[k] if state.in_contact[k] else
+                           _rotate(data_pose(data, index.object_body), grasp.normal_in[k]), target_now[k])
+                stiffness[k] = ctl.k_n_per_m
+        record_tick(trace, data, index, t, phase, state, avg_force, avg_ratio, target_now, stiffness)
+        for i in range(sub):
+            pose = hand_root_pose((step + i + 1) * dt, sched, approach, cfg)
+            data.mocap_pos[mocap] = pose[:3, 3]
+            mujoco.mj_step(model, data)
+    return trace.arrays()
+
+
+def data_pose(data, body: int) -> np.ndarray:
+    pose = np.eye(4)
+    pose[:3, :3] = data.xmat[body].reshape(3, 3)
+    pose[:3, 3] = data.xpos[body]
+    return pose
+
+
+def _rotate(pose: np.ndarray, v: np.ndarray) -> np.ndarray:
+    return pose[:3, :3] @ v
+
+
+def record_tick(trace: Trace, data, index: SceneIndex, t: float, phase: int, state: ContactState,
+                avg_force: WindowAverage, avg_ratio: WindowAverage, target_n, stiffness) -> None:
+    ratio_now = np.where(state.in_contact, state.ratio, 0.0)
+    trace.t_s.append(t)
+    trace.phase.append(phase)
+    trace.raw_force_n.append(state.force_n.copy())
+    trace.force_n.append(avg_force.push(state.force_n))
+    trace.ratio.append(avg_ratio.push(ratio_now))
+    trace.bound_n.append(state.bound_n.copy())
+    trace.target_n.append(np.array(target_n, float))
+    trace.stiffness_n_per_m.append(np.array(stiffness, float))
+    trace.in_contact.append(state.in_contact.copy())
+    trace.normal_w.append(state.normal_w.copy())
+    trace.tip_pos.append(data.site_xpos[index.tip_site].copy())
+    quats = np.empty((len(index.tip_site), 4))
+    import mujoco
+    for i, s in enumerate(index.tip_site):
+        mujoco.mju_mat2Quat(quats[i], data.site_xmat[s])
+    trace.tip_quat.append(quats)
+    trace.object_pos.append(data.xpos[index.object_body].copy())
+    trace.object_quat.append(data.xquat[index.object_body].copy())
+    trace.root_pos.append(data.mocap_pos[index.root_mocap].copy() if index.root_mocap >= 0 else np.zeros(3))
+
+
+# -- 6. bookkeeping ------------------------------------------------------------------------------
+
+def summarize(trace: Trace, grasp: Grasp, targets: Targets, f_hold: dict, lam: float, cfg) -> dict:
+    """Peaks, bounds, margin, violations, held and success from the trace (DESIGN §3)."""
+    touching = trace.in_contact.any(axis=1)
+    first = int(np.argmax(touching)) if touching.any() else len(trace.t_s)
+    live = np.arange(len(trace.t_s)) >= first
+    ratio = np.where(live[:, None], trace.ratio, 0.0)
+    force = np.where(live[:, None], trace.force_n, 0.0)
+    peak_force = force.max(axis=0) if len(force) else np.zeros(len(trace.fingers))
+    peak_ratio = ratio.max(axis=0) if len(ratio) else np.zeros(len(trace.fingers))
+    at_peak = ratio.argmax(axis=0) if len(ratio) else np.zeros(len(trace.fingers), int)
+    bound_at_peak = np.array([trace.bound_n[i, k] for k, i in enumerate(at_peak)])
+    violated = peak_ratio > 1.0
+    touched = (trace.in_contact & live[:, None]).any(axis=0)
+    margins = np.where(touched & (peak_ratio > 0), 1.0 / np.where(peak_ratio > 0, peak_ratio, 1.0), np.inf)
+    margin = float(margins.min()) if np.isfinite(margins).any() else None
+    hold = trace.phase == PHASES.index("hold")
+    lift0 = int(np.argmax(trace.phase == PHASES.index("lift"))) if (trace.phase >= 3).any() else len(trace.t_s) - 1
+    rel0 = trace.object_pos[lift0] - trace.root_pos[lift0]
+    rel1 = trace.object_pos[-1] - trace.root_pos[-1]
+    slip = float(np.linalg.norm(rel1 - rel0))
+    rise = float(trace.object_pos[-1, 2] - trace.object_pos[lift0, 2])
+    held = bool(hold.any() and slip <= float(cfg.held.slip_threshold_m)
+                and rise >= float(cfg.held.min_lift_fraction) * float(cfg.lift.height_m))
+    return {"first_contact_s": float(trace.t_s[first]) if first < len(trace.t_s) else None,
+            "finger_peak_force_n": peak_force, "finger_peak_ratio": peak_ratio,
+            "finger_bound_n": bound_at_peak, "finger_violated": violated, "finger_touched": touched,
+            "violations": int(violated.sum()), "margin": margin, "held": held,
+            "success": bool(held and not violated.any()), "slip_m": slip, "object_rise_m": rise,
+            "ticks": len(trace.t_s), "sim_seconds": float(trace.t_s[-1] + trace.control_dt_s)}
+
+
+def _num(x):
+    x = float(x)
+    return None if not np.isfinite(x) else x
+
+
+def grip_record(summary: dict, approach: Approach, targets: Targets, f_hold: dict, physics: dict,
+                selection: dict, lam: float, cfg, hand_cfg) -> dict:
+    """grip.json: the summary with every model, solver, friction and threshold setting."""
+    from omegaconf import OmegaConf
+
+    fingers = list(sh.FINGERS)
+    vec = lambda a: [_num(v) for v in a]
+    return {
+        "ok": True, "error": None, "grasp": str(cfg.grasp), "condition": targets.condition,
+        "lambda": lam, "fingers": fingers,
+        "grip_fingers": [bool(np.isfinite(t)) for t in targets.target_n],
+        "finger_peak_force_n": vec(summary["finger_peak_force_n"]),
+        "finger_bound_n": vec(summary["finger_bound_n"]),
+        "finger_peak_ratio": vec(summary["finger_peak_ratio"]),
+        "finger_violated": [bool(v) for v in summary["finger_violated"]],
+        "finger_touched": [bool(v) for v in summary["finger_touched"]],
+        "finger_target_n": vec(targets.target_n), "finger_force_limit_n": vec(targets.limit_n),
+        "finger_saturated": [bool(s) for s in targets.saturated],
+        "finger_stiffness_factor": vec(targets.stiffness_factor),
+        "k_base_n_per_m": targets.k_base_n_per_m, "f_max_n": targets.f_max_n,
+        "f_hold_n": f_hold["f_hold_n"], "f_hold_inputs": {k: v for k, v in f_hold.items() if k != "f_hold_n"},
+        "margin": summary["margin"], "violations": summary["violations"], "held": summary["held"],
+        "success": summary["success"], "feasible": targets.feasible,
+        "feasible_reason": targets.feasible_reason, "saturated": bool(targets.saturated.any()),
+        "slip_m": summary["slip_m"], "object_rise_m": summary["object_rise_m"],
+        "first_contact_s": summary["first_contact_s"], "control_ticks": summary["ticks"],
+        "sim_seconds": summary["sim_seconds"],
+        "approach": {"planner": approach.planner, "retreat_m": approach.retreat_m,
+                     "open_fraction": approach.open_fraction, "collision_free": approach.collision_free,
+                     "min_distance_m": approach.min_distance_m, "tried": approach.tried,
+                     "axis": approach.axis.tolist()},
+        "object": {"mass_kg": physics["mass_kg"], "friction_static": physics["friction_static"],
+                   "friction_dynamic": physics.get("friction_dynamic"),
+                   "collision": physics.get("collision")},
+        "pick_index": selection.get(str(cfg.grasp), {}).get("index"),
+        "settings": OmegaConf.to_container(cfg, resolve=True),
+        "hand": {"name": str(hand_cfg.get("name", "shadow")),
+                 "torque_control": "site-actuator Cartesian impedance + weak joint posture servos; "
+                                   "joint torques clamped to the MJCF actuator force ranges",
+                 "gravity_compensation": True},
+    }
+
+
+def result_record(record: dict) -> dict:
+    """result.grip for run.json (DESIGN §3)."""
+    keys = ("ok", "error", "grasp", "condition", "lambda", "finger_peak_force_n", "finger_bound_n",
+            "f_hold_n", "margin", "violations", "held", "success", "feasible", "saturated")
+    return {k: record.get(k) for k in keys}
+
+
+def write_unavailable(out: Path, cfg, lam: float, reason: str) -> dict:
+    """No pick to execute: grip.json says why, an MCAP with its channels and no messages, a picture."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    record = {"ok": False, "error": reason, "grasp": str(cfg.grasp), "condition": str(cfg.condition),
+              "lambda": lam, "finger_peak_force_n": None, "finger_bound_n": None, "f_hold_n": None,
+              "margin": None, "violations": None, "held": False, "success": False, "feasible": None,
+              "saturated": None}
+    (out / "grip.json").write_text(json.dumps(record, indent=2, sort_keys=True) + "\n")
+    write_mcap(out / "grip.mcap", None)
+    fig = plt.figure(figsize=(6, 2))
+    fig.text(0.5, 0.5, f"grip not run: {reason}", ha="center", va="center", wrap=True)
+    fig.savefig(out / "grip.png", dpi=int(cfg.picture.dpi), metadata={"Software": None})
+    plt.close(fig)
+    return result_record(record)
+
+
+# -- outputs -------------------------------------------------------------------------------------
+
+FINGERS_SCHEMA = {
+    "title": "graspsense.GripFingers", "type": "object",
+    "properties": {
+        "t_s": {"type": "number", "description": "simulated time, s"},
+        "phase": {"type": "string"},
+        "fingers": {"type": "array", "items": {"type": "string"}},
+        "force_n": {"type": "array", "items": {"type": "number"},
+                    "description": "critical-contact normal force averaged over the violation window, N"},
+        "raw_force_n": {"type": "array", "items": {"type": "number"}},
+        "bound_n": {"type": "array", "items": {"type": ["number", "null"]},
+                    "description": "admissible force F* at the critical contact, N"},
+        "ratio": {"type": "array", "items": {"type": "number"},
+                  "description": "f / F* averaged over the violation window"},
+        "target_n": {"type": "array", "items": {"type": "number"}},
+        "stiffness_n_per_m": {"type": "array", "items": {"type": "number"}},
+        "in_contact": {"type": "array", "items": {"type": "boolean"}},
+    },
+}
+
+
+def write_mcap(path: Path, trace: Trace | None) -> None:
+    """grip.mcap: per control step one message on each channel, log time = simulated time.
+
+    /grip/fingers (JSON, graspsense.GripFingers), /grip/tips (foxglove.PosesInFrame, the five
+    fingertips), /grip/object (foxglove.PoseInFrame), /tf (foxglove.FrameTransforms: world ->
+    object, hand_root, tips). Bytes depend on the trace only.
+    """
+    import foxglove
+    from foxglove import Channel, Context, Schema
+    from foxglove.channels import FrameTransformsChannel, PoseInFrameChannel, PosesInFrameChannel
+    from foxglove.messages import (FrameTransform, FrameTransforms, Pose, PoseInFrame, PosesInFrame,
+                                   Quaternion, Timestamp, Vector3)
+
+    context = Context()
+    writer = foxglove.open_mcap(str(path), allow_overwrite=True, context=context)
+    schema = Schema(name="graspsense.GripFingers", encoding="jsonschema",
+                    data=json.dumps(FINGERS_SCHEMA, sort_keys=True).encode())
+    fingers_ch = Channel(FINGERS_TOPIC, schema=schema, message_encoding="json", context=context)
+    tips_ch = PosesInFrameChannel(TIPS_TOPIC, context=context)
+    object_ch = PoseInFrameChannel(OBJECT_TOPIC, context=context)
+    tf_ch = FrameTransformsChannel(TF_TOPIC, context=context)
+    if trace is not None:
+        def pose(p, q):  # q is MuJoCo's (w, x, y, z)
+            return Pose(position=Vector3(x=float(p[0]), y=float(p[1]), z=float(p[2])),
+                        orientation=Quaternion(x=float(q[1]), y=float(q[2]), z=float(q[3]), w=float(q[0])))
+        names = list(trace.fingers)
+        for i, t in enumerate(trace.t_s):
+            ns = int(round(float(t) * 1e9))
+            stamp = Timestamp(sec=ns // 1_000_000_000, nsec=ns % 1_000_000_000)
+            fingers_ch.log({
+                "t_s": float(t), "phase": PHASES[int(trace.phase[i])], "fingers": names,
+                "force_n": [float(v) for v in trace.force_n[i]],
+                "raw_force_n": [float(v) for v in trace.raw_force_n[i]],
+                "bound_n": [_num(v) for v in trace.bound_n[i]],
+                "ratio": [float(v) for v in trace.ratio[i]],
+                "target_n": [float(v) for v in trace.target_n[i]],
+                "stiffness_n_per_m": [float(v) for v in trace.stiffness_n_per_m[i]],
+                "in_contact": [bool(v) for v in trace.in_contact[i]]}, log_time=ns)
+            tips = [pose(trace.tip_pos[i, k], trace.tip_quat[i, k]) for k in range(len(names))]
+            tips_ch.log(PosesInFrame(timestamp=stamp, frame_id="world", poses=tips), log_time=ns)
+            obj = pose(trace.object_pos[i], trace.object_quat[i])
+            object_ch.log(PoseInFrame(timestamp=stamp, frame_id="world", pose=obj), log_time=ns)
+            frames = [("object", trace.object_pos[i], trace.object_quat[i])]
+            frames += [(f"tip_{f}", trace.tip_pos[i, k], trace.tip_quat[i, k]) for k, f in enumerate(names)]
+            transforms = [FrameTransform(
+                timestamp=stamp, parent_frame_id="world", child_frame_id=child,
+                translation=Vector3(x=float(p[0]), y=float(p[1]), z=float(p[2])),
+                rotation=Quaternion(x=float(q[1]), y=float(q[2]), z=float(q[3]), w=float(q[0])))
+                for child, p, q in frames]
+            tf_ch.log(FrameTransforms(transforms=transforms), log_time=ns)
+    writer.close()
+
+
+def draw_picture(path: Path, trace: Trace, forcemap: ForceMap, summary: dict, cfg) -> None:
+    """grip.png: fingertip force vectors on the object at the most critical instant, coloured by
+    f/F* (green < near_limit_ratio <= yellow <= 1 < red), beside the per-finger force traces."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    pic = cfg.picture
+    ticks = np.arange(len(trace.t_s))
+    first = summary["first_contact_s"]
+    live = trace.t_s >= (first if first is not None else np.inf)
+    crit = int(np.argmax(np.where(live, trace.ratio.max(axis=1), -1.0))) if live.any() else len(ticks) - 1
+    fig = plt.figure(figsize=(11, 5))
+    ax = fig.add_subplot(1, 2, 1, projection="3d")
+    step = max(1, len(forcemap.points_m) // int(pic.object_points))
+    rot = _quat_to_mat(trace.object_quat[crit])
+    pts = forcemap.points_m[::step] @ rot.T + trace.object_pos[crit]
+    ax.scatter(pts[:, 0], pts[:, 1], pts[:, 2], s=1, c="0.7", alpha=0.4, depthshade=False)
+    scale = float(pic.arrow_length_m) / max(float(trace.force_n[crit].max()), 1e-9)
+    near = float(cfg.near_limit_ratio)
+    for k, name in enumerate(trace.fingers):
+        tip = trace.tip_pos[crit, k]
+        ax.scatter(*tip, s=12, c="k")
+        if not trace.in_contact[crit, k]:
+            continue
+        r = trace.ratio[crit, k]
+        colour = "tab:green" if r < near else ("gold" if r <= 1.0 else "tab:red")
+        vec = trace.normal_w[crit, k] * trace.force_n[crit, k] * scale
+        ax.quiver(*tip, *vec, color=colour, linewidth=2.5, arrow_length_ratio=0.25)
+        ax.text(*(tip + vec), f"{name} {trace.force_n[crit, k]:.3g} N ({r:.2f})", fontsize=7)
+    ax.set_title(f"{cfg.grasp} / {cfg.condition}: t = {trace.t_s[crit]:.2f} s", fontsize=9)
+    _equal_axes(ax, np.vstack([pts, trace.tip_pos[crit]]))
+    ax2 = fig.add_subplot(1, 2, 2)
+    colours = plt.get_cmap("tab10")
+    for k, name in enumerate(trace.fingers):
+        if not trace.in_contact[:, k].any():
+            continue
+        ax2.plot(trace.t_s, trace.force_n[:, k], color=colours(k), label=f"{name} f")
+        ax2.plot(trace.t_s, trace.bound_n[:, k], color=colours(k), linestyle="--", linewidth=0.8)
+    for name in PHASES[1:]:
+        idx = np.flatnonzero(trace.phase == PHASES.index(name))
+        if len(idx):
+            ax2.axvline(trace.t_s[idx[0]], color="0.8", linewidth=0.8)
+            ax2.text(trace.t_s[idx[0]], 0, name, fontsize=7, rotation=90, va="bottom")
+    ax2.set_xlabel("simulated time [s]")
+    ax2.set_ylabel("normal force [N] (dashed: F* at the critical contact)")
+    ax2.set_yscale("symlog", linthresh=0.01)
+    margin = summary["margin"]
+    ax2.set_title(f"violations {summary['violations']}/{int(summary['finger_touched'].sum())}, "
+                  f"margin {margin if margin is None else round(margin, 2)}, held {summary['held']}",
+                  fontsize=9)
+    ax2.legend(fontsize=7, loc="upper right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=int(pic.dpi), metadata={"Software": None})
+    plt.close(fig)
+
+
+def _equal_axes(ax, pts: np.ndarray) -> None:
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    mid, half = 0.5 * (lo + hi), 0.5 * float((hi - lo).max()) + 1e-3
+    ax.set_xlim(mid[0] - half, mid[0] + half)
+    ax.set_ylim(mid[1] - half, mid[1] + half)
+    ax.set_zlim(mid[2] - half, mid[2] + half)
+
+
+def _quat_to_mat(q: np.ndarray) -> np.ndarray:
+    w, x, y, z = q
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    v = np.asarray(v, np.float64)
+    n = float(np.linalg.norm(v))
+    return v / n if n > 0 else v

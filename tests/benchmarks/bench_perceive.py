@@ -1,0 +1,73 @@
+"""Benchmark: the perceive stage on each source.
+
+    python tests/benchmarks/bench_perceive.py [--repeats 5]
+
+Prints the medians of the whole ``perceive.run`` for the three built-in models (revolve + GLB +
+object.json), for a user mesh (the paper cup at 192 segments, ~90k faces, in cm, y-up,
+off-centre, holed: clean-up, frame, units) and for an image + mask and an image + prompt point
+(GrabCut) of the goblet.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+TESTS = Path(__file__).resolve().parents[1]
+sys.path[:0] = [str(TESTS.parent), str(TESTS)]
+
+import test_perceive as fx  # noqa: E402  (the test's input builders)
+
+
+def median_s(fn, repeats: int) -> float:
+    times = []
+    for _ in range(repeats):
+        started = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - started)
+    return statistics.median(times)
+
+
+def main() -> None:
+    import cv2
+    import trimesh
+
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--repeats", type=int, default=5)
+    args = parser.parse_args()
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        for name in fx.PAPER_MASS_G:
+            seconds = median_s(lambda: fx.run_stage(tmp, name), args.repeats)
+            print(f"parametric {name:13s} {seconds * 1000:8.1f} ms")
+
+        reference, _ = fx.built_in_surface("paper_cup", segments=192)
+        vertices = reference.vertices[:, [0, 2, 1]] * [1, 1, -1] * 100 + [3.0, 5.0, -2.0]
+        hole = np.linalg.norm(reference.triangles_center - [0.0335, 0, 0.05], axis=1) < 0.003
+        path = tmp / "scan.ply"
+        trimesh.Trimesh(vertices, reference.faces[~hole], process=False).export(path)
+        seconds = median_s(lambda: fx.mesh_run(tmp, path), args.repeats)
+        print(f"mesh       {len(reference.faces)} faces  {seconds * 1000:8.1f} ms")
+
+        goblet, _ = fx.built_in_surface("glass_goblet", segments=192)
+        mask = fx.render_side_view(goblet, 0.0003)
+        cv2.imwrite(str(tmp / "view.png"), fx.photo(mask))
+        cv2.imwrite(str(tmp / "mask.png"), mask.astype(np.uint8) * 255)
+        files = {"object.image": tmp / "view.png", "object.mask": tmp / "mask.png"}
+        seconds = median_s(lambda: fx.run_stage(tmp, "image", files, height_m=0.175), args.repeats)
+        print(f"image+mask {mask.shape[1]}x{mask.shape[0]} px  {seconds * 1000:8.1f} ms")
+        rows, cols = np.nonzero(mask)
+        point = [int(np.median(cols)), int(np.median(rows))]
+        seconds = median_s(lambda: fx.run_stage(tmp, "image", {"object.image": tmp / "view.png"},
+                                                prompt_point=point, height_m=0.175), args.repeats)
+        print(f"image+point (GrabCut)     {seconds * 1000:8.1f} ms")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,150 @@
+"""Tests of stages/grip.py: the impedance law on one finger against a fixed wall, and the MCAP log.
+
+The rig is built here: a two-link finger (hinges, capsules, armature and damping like the Shadow
+Hand's MJCF) on a fixed palm, pressing a fixed box; contacts, forces and the controller are the
+stage's own (MuJoCo contacts + mj_contactForce, site-actuator impedance, least-squares IK).
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from omegaconf import OmegaConf
+
+from conftest import REPO
+
+mujoco = pytest.importorskip("mujoco")
+
+from stages import grip  # noqa: E402
+
+CFG = OmegaConf.load(REPO / "conf" / "grip" / "default.yaml")
+
+RIG = """<mujoco><compiler angle="radian"/>
+<option timestep="0.002" cone="elliptic" impratio="10" integrator="implicitfast"/>
+<worldbody>
+ <body name="palm" pos="0 0 0.1">
+  <geom type="box" size="0.01 0.01 0.01" contype="0" conaffinity="0"/>
+  <body name="prox"><joint name="j1" axis="0 1 0" range="-1.5 1.5" damping="0.1" armature="0.001"/>
+   <geom type="capsule" fromto="0 0 0 0.045 0 0" size="0.009"/>
+   <body name="dist" pos="0.045 0 0"><joint name="j2" axis="0 1 0" range="-0.2 1.6" damping="0.1" armature="0.001"/>
+    <geom type="capsule" fromto="0 0 0 0.025 0 0" size="0.008"/>
+    <site name="tip" pos="0.026 0 0"/>
+   </body></body></body>
+ <body name="wall" pos="0.05 0 0.0425"><geom type="box" size="0.03 0.03 0.002"/></body>
+</worldbody>
+<actuator>
+ <position name="a1" joint="j1" kp="1" ctrlrange="-1.5 1.5" forcerange="-0.9 0.9"/>
+ <position name="a2" joint="j2" kp="1" ctrlrange="-0.2 1.6" forcerange="-0.9 0.9"/>
+</actuator></mujoco>"""
+
+
+def finger_rig():
+    spec = mujoco.MjSpec.from_string(RIG)
+    grip.compensate_gravity(spec, ["prox", "dist"])
+    grip.clamp_joint_torques(spec)
+    grip.add_impedance_actuators(spec, "palm", ["tip"], ["f"])
+    model = spec.compile()
+    data = mujoco.MjData(model)
+    index = grip.index_scene(model, ["f"], ["tip"], ["prox"], "palm", "wall")
+    grip.set_servo_gains(model, index.posture_act[0], float(CFG.impedance.posture_kp_nm_per_rad),
+                         float(CFG.impedance.posture_kv_nms_per_rad))
+    data.qpos[:] = [0.55, 0.5]  # fingertip ~1.5 mm above the wall
+    mujoco.mj_forward(model, data)
+    return model, data, index
+
+
+def press(bound_n: float, target_n: float, seconds: float = 4.0):
+    """Run the stage's controller on the rig; returns the Trace (window-averaged force, ratio)."""
+    model, data, index = finger_rig()
+    ctl = grip.FingerImpedance(model, data, index, 0, np.array([0.0, 0.0, -1.0]), CFG)
+    sub = int(round(1.0 / (float(CFG.control_rate_hz) * model.opt.timestep)))
+    dt = sub * model.opt.timestep
+    window = max(1, int(round(float(CFG.violation_window_s) / dt)))
+    avg_f, avg_r = grip.WindowAverage(window, 1), grip.WindowAverage(window, 1)
+    trace = grip.Trace(fingers=("f",), control_dt_s=dt, window_ticks=window)
+    bound = lambda points: np.full(len(points), bound_n)
+    for tick in range(int(round(seconds / dt))):
+        t = tick * dt
+        state = grip.contact_state(model, data, index, bound, float(CFG.contact.min_force_n))
+        ctl.update(model, data, index, t, dt, state.force_n[0], bool(state.in_contact[0]),
+                   state.normal_w[0] if state.in_contact[0] else np.array([0.0, 0.0, -1.0]), target_n)
+        grip.record_tick(trace, data, index, t, 2, state, avg_f, avg_r, [target_n], [ctl.k_n_per_m])
+        mujoco.mj_step(model, data, nstep=sub)
+    return trace.arrays(), ctl
+
+
+def test_impedance_reaches_the_desired_force_and_never_overshoots_the_bound():
+    bound = 0.3                                        # a plastic-cup wall, N
+    target = float(CFG.targets.adaptive_fraction) * 0.7 * bound   # adaptive, lambda = 0.7
+    trace, ctl = press(bound, target)
+    assert trace.in_contact[:, 0].any(), "the finger never reached the wall"
+    assert ctl.k_n_per_m == pytest.approx(CFG.impedance.gamma * target / CFG.impedance.delta_max_m)
+    settled = trace.force_n[-int(0.5 / trace.control_dt_s):, 0]
+    assert np.all(np.abs(settled - target) <= 0.03 * target)      # f -> f_des within 3 %
+    assert trace.force_n[:, 0].max() <= bound                     # window-averaged, never above F*
+    assert trace.raw_force_n[:, 0].max() <= bound                 # nor any single control step
+    assert trace.ratio[:, 0].max() < 1.0
+
+
+def test_stiffness_sets_the_force_under_and_over():
+    """k = gamma F_tar / delta_max: scaling the stiffness (under / over) scales the held force."""
+    low, _ = press(10.0, 0.3 * 0.5, seconds=5.5)
+    high, _ = press(10.0, 2.0 * 0.5, seconds=5.5)
+    f_low, f_high = low.force_n[-1, 0], high.force_n[-1, 0]
+    assert f_low == pytest.approx(0.15, rel=0.05) and f_high == pytest.approx(1.0, rel=0.05)
+
+
+def test_mcap_reads_back_one_message_per_control_step(tmp_path):
+    from mcap.reader import make_reader
+
+    trace, _ = press(0.3, 0.2, seconds=1.5)
+    path = tmp_path / "grip.mcap"
+    grip.write_mcap(path, trace)
+    with open(path, "rb") as handle:
+        reader = make_reader(handle)
+        summary = reader.get_summary()
+        counts = {summary.channels[c].topic: n for c, n in summary.statistics.channel_message_counts.items()}
+        schemas = {summary.channels[c].topic: summary.schemas[summary.channels[c].schema_id].name
+                   for c in summary.channels}
+        ticks = len(trace.t_s)
+        for topic in (grip.FINGERS_TOPIC, grip.TIPS_TOPIC, grip.OBJECT_TOPIC, grip.TF_TOPIC):
+            assert counts[topic] == ticks
+        assert schemas[grip.TIPS_TOPIC] == "foxglove.PosesInFrame"
+        assert schemas[grip.OBJECT_TOPIC] == "foxglove.PoseInFrame"
+        assert schemas[grip.FINGERS_TOPIC] == "graspsense.GripFingers"
+        forces, times = [], []
+        for _, _, message in reader.iter_messages(topics=[grip.FINGERS_TOPIC]):
+            body = json.loads(message.data)
+            forces.append(body["force_n"][0])
+            times.append(message.log_time)
+    assert times == [int(round(t * 1e9)) for t in trace.t_s]          # log time = simulated time
+    assert max(forces) == pytest.approx(float(trace.force_n[:, 0].max()), abs=0.0)   # same peak
+    second = tmp_path / "again.mcap"
+    grip.write_mcap(second, trace)
+    assert second.read_bytes() == path.read_bytes()                   # deterministic bytes
+
+
+def test_targets_follow_the_conditions():
+    """DESIGN §6: nominal / under / over blind to the map, adaptive = fraction * lambda * F*."""
+    grasp = grip.Grasp(np.eye(4), np.zeros(24), np.zeros((5, 3)), np.zeros((5, 3)),
+                       np.tile([1.0, 0, 0], (5, 1)), np.array([True, True, True, False, False]),
+                       np.array([3.7, 0.3, 3.7, np.nan, np.nan]), 0)
+    hold = {"f_hold_n": 0.05}
+    limit = np.array([12.0, 12.0, 12.0, np.nan, np.nan])
+    nominal = grip.grip_targets("nominal", 0.7, grasp, 8.0, limit, hold, CFG)
+    under = grip.grip_targets("under", 0.7, grasp, 8.0, limit, hold, CFG)
+    over = grip.grip_targets("over", 0.7, grasp, 8.0, limit, hold, CFG)
+    adaptive = grip.grip_targets("adaptive", 0.7, grasp, 8.0, limit, hold, CFG)
+    assert np.allclose(nominal.target_n[:3], CFG.targets.nominal_force_n)
+    assert np.allclose(under.target_n[:3] / nominal.target_n[:3], CFG.targets.under_factor)
+    assert np.allclose(over.target_n[:3] / nominal.target_n[:3], CFG.targets.over_factor)
+    assert np.allclose(adaptive.target_n[:3], CFG.targets.adaptive_fraction * 0.7 * grasp.planned_bound_n[:3])
+    assert adaptive.feasible and not adaptive.saturated.any()
+    goblet_stem = grip.Grasp(**{**grasp.__dict__, "planned_bound_n": np.array([565.0] * 3 + [np.nan] * 2)})
+    stem = grip.grip_targets("adaptive", 1.0, goblet_stem, 989.0, limit, hold, CFG)
+    assert stem.saturated[:3].all()
+    assert np.allclose(stem.target_n[:3], CFG.targets.force_limit_fraction * 12.0)
+    weak = grip.grip_targets("adaptive", 0.3, grasp, 8.0, limit, {"f_hold_n": 0.5}, CFG)
+    assert not weak.feasible and "f_hold" in weak.feasible_reason

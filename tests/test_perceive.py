@@ -1,0 +1,408 @@
+"""The perceive stage: built-in models, user meshes (clean-up, frame, units) and images."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+import trimesh
+from omegaconf import OmegaConf
+from scipy.spatial.transform import Rotation
+
+from conftest import CONF_DIR, compose_config
+from stages import objects, perceive
+from stages.errors import UserError
+from stages.workflow import Context, select_config
+
+PAPER_MASS_G = {"paper_cup": 7.6, "plastic_cup": 1.9, "glass_goblet": 155.0}
+
+
+def object_conf(name: str, **overrides):
+    """conf/object/<name>.yaml as the stage sees it (the defaults list is Hydra's, not ours)."""
+    node = OmegaConf.load(CONF_DIR / "object" / f"{name}.yaml")
+    node.pop("defaults")
+    return OmegaConf.merge(node, overrides)
+
+
+def perceive_conf(**overrides):
+    return OmegaConf.merge(OmegaConf.load(CONF_DIR / "perceive" / "default.yaml"), overrides)
+
+
+def run_stage(tmp_path: Path, name: str, user_paths: dict | None = None, **object_overrides):
+    """Run the stage through a Context, as the workflow does; returns (result, object.json)."""
+    cfg = OmegaConf.create({"object": object_conf(name, **object_overrides),
+                            "perceive": perceive_conf()})
+    OmegaConf.set_readonly(cfg, True)
+    out = tmp_path / "out"
+    out.mkdir(exist_ok=True)
+    ctx = Context(stage=perceive.STAGE, cfg=cfg, out=out, upstream={},
+                  user_paths={k: Path(v) for k, v in (user_paths or {}).items()})
+    result = perceive.run(ctx)
+    return result, json.loads((out / "object.json").read_text())
+
+
+def default_density(name: str) -> float:
+    """Density of the object's own material: the first line of its defaults list."""
+    text = (CONF_DIR / "object" / f"{name}.yaml").read_text()
+    material = text.split("/material@_global_.material:")[1].split()[0]
+    return float(OmegaConf.load(CONF_DIR / "material" / f"{material}.yaml").density_kg_m3)
+
+
+def built_in_surface(name: str, segments: int = 96):
+    """(mesh, meridian) of a built-in model, revolved coarser for quick mesh tests."""
+    meridian = objects.PARAMETRIC_MODELS[object_conf(name).model](object_conf(name), 0.001, 24)
+    return trimesh.Trimesh(*objects.revolve(meridian, segments), process=False), meridian
+
+
+@pytest.fixture(scope="module")
+def built_ins(tmp_path_factory):
+    runs = {}
+    for name in PAPER_MASS_G:
+        result, info = run_stage(tmp_path_factory.mktemp(name), name)
+        runs[name] = (result, info)
+    return runs
+
+
+# --------------------------------------------------------------------------------------------
+# Built-in models
+# --------------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("name", list(PAPER_MASS_G))
+def test_built_in_mass_from_density_and_volume(built_ins, name):
+    result, info = built_ins[name]
+    mass_g = info["volume_m3"] * default_density(name) * 1000
+    assert mass_g == pytest.approx(PAPER_MASS_G[name], rel=0.10)
+    assert info["watertight"] and result["watertight"]
+    assert result["volume_m3"] == info["volume_m3"]
+    assert 20_000 < result["faces"] <= 150_000
+
+
+def test_another_material_scales_the_mass_and_leaves_perceive_alone(built_ins):
+    glass, pet = compose_config(["object=glass_goblet"]), \
+        compose_config(["object=glass_goblet", "material=pet"])
+    # perceive's cache key depends on exactly this view: identical, so never recomputed
+    assert select_config(glass, perceive.STAGE.config) == select_config(pet, perceive.STAGE.config)
+    volume = built_ins["glass_goblet"][1]["volume_m3"]
+    ratio = (volume * pet.material.density_kg_m3) / (volume * glass.material.density_kg_m3)
+    assert ratio == pytest.approx(1350.0 / 2500.0)
+    assert volume * pet.material.density_kg_m3 * 1000 == pytest.approx(155.0 * 1350 / 2500, rel=0.1)
+
+
+def test_cup_dimensions_and_zones(built_ins):
+    for name, (height, top, bottom) in {"paper_cup": (0.092, 0.080, 0.056),
+                                        "plastic_cup": (0.080, 0.070, 0.046)}.items():
+        info = built_ins[name][1]
+        assert info["height_m"] == pytest.approx(height, abs=1e-9)
+        assert 2 * info["max_radius_m"] == pytest.approx(top, abs=1e-9)
+        profile = np.array([[z, ro, np.nan if ri is None else ri] for z, ro, ri in info["profile"]])
+        assert 2 * profile[0, 1] == pytest.approx(bottom, abs=3e-4)          # at z = 0.5 mm
+        mid = profile[np.argmin(np.abs(profile[:, 0] - height / 2))]
+        slope = (top - bottom) / 2 / height
+        assert (mid[1] - mid[2]) / np.hypot(1, slope) == pytest.approx(info["wall_thickness_m"],
+                                                                      rel=0.05)
+        assert set(info["zones"]) == {"rim", "wall", "base"}
+        spans = sorted(info["zones"].values())
+        assert spans[0][0] == 0 and spans[-1][1] == pytest.approx(height)
+        assert all(a[1] == b[0] for a, b in zip(spans, spans[1:]))         # no gaps
+        assert info["axisymmetric"] and info["source"] == "parametric"
+    paper = built_ins["paper_cup"][1]
+    assert 0.3e-3 <= paper["wall_thickness_m"] <= 0.45e-3
+    assert built_ins["plastic_cup"][1]["wall_thickness_m"] == pytest.approx(0.1e-3, rel=0.2)
+    # the recessed bottom: below the disc the section is a ring (skirt), not solid
+    low = [row for row in paper["profile"] if row[0] < paper["dimensions"]["base_recess_m"]]
+    assert low and all(row[2] is not None for row in low)
+
+
+def test_goblet_dimensions_and_zones(built_ins):
+    info = built_ins["glass_goblet"][1]
+    assert info["height_m"] == pytest.approx(0.175)
+    assert 2 * info["max_radius_m"] == pytest.approx(0.085, abs=1e-4)
+    profile = {round(z, 4): (ro, ri) for z, ro, ri in info["profile"]}
+    assert 2 * profile[0.0025][0] == pytest.approx(0.076)                  # foot
+    assert 2 * profile[0.0405][0] == pytest.approx(0.010) and profile[0.0405][1] is None  # solid stem
+    bowl = [(ro, ri) for z, (ro, ri) in profile.items() if 0.09 < z < 0.17]
+    assert all(ri is not None for _, ri in bowl)                           # hollow bowl
+    floor = min(z for z, (_, ri) in profile.items() if ri is not None)
+    assert floor - 0.070 == pytest.approx(0.004, abs=1e-3)                 # 4 mm bowl bottom
+    assert info["wall_thickness_m"] == 0.0015
+    assert info["zones"] == {"foot": [0.0, 0.005], "stem": [0.005, 0.07], "bowl": [0.07, 0.175]}
+
+
+def test_glb_round_trip_and_deterministic_bytes(built_ins, tmp_path):
+    result, info = run_stage(tmp_path, "plastic_cup")
+    glb = tmp_path / "out" / "object.glb"
+    loaded = trimesh.load(glb, force="mesh", process=False)
+    assert loaded.is_watertight
+    assert loaded.volume == pytest.approx(info["volume_m3"], rel=1e-4)
+    assert loaded.bounds[0, 2] == pytest.approx(0.0, abs=1e-9)            # base at z = 0
+    assert np.allclose(loaded.bounds[0, :2], -loaded.bounds[1, :2], atol=1e-6)  # axis on z
+    first = glb.read_bytes(), (tmp_path / "out" / "object.json").read_bytes()
+    run_stage(tmp_path, "plastic_cup")
+    assert first == (glb.read_bytes(), (tmp_path / "out" / "object.json").read_bytes())
+    assert set(result) == {"name", "source", "height_m", "volume_m3", "faces", "watertight"}
+
+
+# --------------------------------------------------------------------------------------------
+# User meshes
+# --------------------------------------------------------------------------------------------
+
+def mesh_run(tmp_path, path, **overrides):
+    return run_stage(tmp_path, "mesh", {"object.path": path}, path=str(path), **overrides)
+
+
+def read_glb(tmp_path) -> trimesh.Trimesh:
+    return trimesh.load(tmp_path / "out" / "object.glb", force="mesh", process=False)
+
+
+def assert_same_cup(mesh: trimesh.Trimesh, reference: trimesh.Trimesh, tol_m: float):
+    """mesh is the reference cup in its object frame: axis on z, base at 0, rim up."""
+    assert mesh.bounds[0, 2] == pytest.approx(0.0, abs=1e-9)
+    assert mesh.bounds[1, 2] == pytest.approx(reference.bounds[1, 2], abs=tol_m)
+    r = np.linalg.norm(mesh.vertices[:, :2], axis=1)
+    z = mesh.vertices[:, 2]
+    wall = (z > 0.03) & (z < 0.06) & (r > np.percentile(r[(z > 0.03) & (z < 0.06)], 50))
+    xy = mesh.vertices[wall, :2]
+    center = (xy.max(axis=0) + xy.min(axis=0)) / 2
+    assert np.linalg.norm(center) < tol_m                                  # axis through the body
+    widest = z[r > r.max() - 1e-4]
+    assert widest.min() > 0.8 * z.max()                                    # the rim bead is up
+
+
+def test_rescaled_offcentre_y_up_holed_mesh_comes_back_in_the_object_frame(tmp_path):
+    reference, _ = built_in_surface("paper_cup")
+    vertices = reference.vertices[:, [0, 2, 1]] * [1, 1, -1]               # y up
+    vertices = vertices * 100 + [3.0, 5.0, -2.0]                           # centimetres, off-centre
+    centers = reference.triangles_center
+    hole = np.linalg.norm(centers - [0.0335, 0.0, 0.05], axis=1) < 0.003   # punched through the wall
+    debris = trimesh.creation.icosphere(1, 0.1)
+    debris.apply_translation([30.0, 0.0, 0.0])                             # a sliver far away
+    scan = trimesh.util.concatenate(
+        [trimesh.Trimesh(vertices, reference.faces[~hole], process=False), debris])
+    assert not scan.is_watertight
+    path = tmp_path / "scan.ply"
+    scan.export(path)
+    result, info = mesh_run(tmp_path, path)
+    mesh = read_glb(tmp_path)
+    assert info["units"] == "cm" and info["scale"] == 0.01
+    assert info["cleanup"]["holes_filled"] == 2 and info["cleanup"]["components_dropped"] == 1
+    assert result["watertight"] and mesh.is_watertight
+    assert info["volume_m3"] == pytest.approx(reference.volume, rel=0.01)
+    assert info["axisymmetric"] and info["source"] == "mesh"
+    assert np.allclose(info["up"], [0, 1, 0], atol=1e-3) or np.allclose(info["up"], [0, -1, 0], atol=1e-3)
+    assert_same_cup(mesh, reference, 1e-4)
+    # the recorded transform takes the file's vertices to the object frame
+    transform = np.array(info["transform"])
+    moved = scan.vertices[: len(vertices)] @ transform[:3, :3].T + transform[:3, 3]
+    assert moved[:, 2].min() == pytest.approx(0.0, abs=1e-6)
+
+
+def test_scale_and_up_overrides(tmp_path):
+    reference, _ = built_in_surface("plastic_cup")
+    vertices = reference.vertices[:, [2, 0, 1]] * 1000 + [10.0, 0.0, 0.0]  # mm, x up
+    path = tmp_path / "cup.obj"
+    trimesh.Trimesh(vertices, reference.faces, process=False).export(path)
+    result, info = mesh_run(tmp_path, path, scale=0.001, up="x")
+    assert info["units"] == "given" and info["up"] == pytest.approx([1.0, 0.0, 0.0])
+    assert_same_cup(read_glb(tmp_path), reference, 1e-4)
+    result, info = mesh_run(tmp_path, path)                                # detected: 80 units → mm
+    assert info["units"] == "mm" and info["height_m"] == pytest.approx(0.080, abs=1e-5)
+    with pytest.raises(UserError, match="object.up=w"):
+        mesh_run(tmp_path, path, up="w")
+
+
+def test_bowl_axis_is_the_apart_moment_not_the_longest(tmp_path):
+    s = np.linspace(0.0, 1.0, 60)
+    outer = np.stack([0.03 + 0.06 * np.sin(s * np.pi / 2), 0.06 * (1 - np.cos(s * np.pi / 2))], 1)
+    bowl = trimesh.Trimesh(*objects.revolve(objects.vessel_meridian(outer, 0.004, 0.005), 96))
+    rotation = Rotation.from_euler("xyz", [40, 25, 70], degrees=True).as_matrix()
+    path = tmp_path / "bowl.stl"
+    trimesh.Trimesh(bowl.vertices @ rotation.T * 1000, bowl.faces).export(path)
+    result, info = mesh_run(tmp_path, path)
+    assert info["up"] == pytest.approx(rotation[:, 2], abs=1e-3)           # open end up, too
+    assert result["height_m"] == pytest.approx(0.06, abs=1e-5)
+    assert 2 * info["max_radius_m"] == pytest.approx(0.18, abs=1e-4)
+
+
+def test_mug_with_a_handle_gets_the_body_axis(tmp_path):
+    body_outer = objects.resample_polyline(np.array([[0.04, 0.0], [0.04, 0.095]]), 0.002)
+    body = trimesh.Trimesh(*objects.revolve(objects.vessel_meridian(body_outer, 0.004, 0.006), 96))
+    handle = trimesh.creation.torus(0.025, 0.006, major_sections=48, minor_sections=12)
+    handle.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [1, 0, 0]))
+    handle.apply_translation([0.05, 0.0, 0.05])
+    mug = trimesh.util.concatenate([body, handle])
+    pose = np.eye(4)
+    pose[:3, :3] = Rotation.from_euler("xyz", [-90, 0, 30], degrees=True).as_matrix()
+    pose[:3, 3] = [0.1, -0.2, 0.05]
+    mug.apply_transform(pose)
+    path = tmp_path / "mug.glb"
+    mug.apply_scale(1000)
+    mug.export(path)
+    result, info = mesh_run(tmp_path, path)
+    mesh = read_glb(tmp_path)
+    assert info["up"] == pytest.approx(pose[:3, 2], abs=1e-3)
+    r = np.linalg.norm(mesh.vertices[:, :2], axis=1)
+    body_wall = r[(np.abs(r - 0.04) < 0.002) & (mesh.vertices[:, 0] < 0)]   # away from the handle
+    assert np.abs(body_wall - 0.04).max() < 2e-4                          # round about z
+    assert mesh.bounds[1, 0] > 0.075 and mesh.bounds[0, 0] == pytest.approx(-0.04, abs=2e-4)
+    assert result["height_m"] == pytest.approx(0.095, abs=1e-5)
+
+
+def test_open_single_sheet_needs_a_wall_prior(tmp_path):
+    sheet = trimesh.creation.icosphere(3, 0.05)
+    sheet.update_faces(sheet.triangles_center[:, 2] < 0.0)                 # a hemispherical bowl
+    sheet.remove_unreferenced_vertices()
+    path = tmp_path / "sheet.stl"
+    sheet.export(path)
+    with pytest.raises(UserError, match="open.*wall_thickness_m") as error:
+        mesh_run(tmp_path, path, scale=1.0)
+    assert "\n" not in str(error.value)
+    result, info = mesh_run(tmp_path, path, scale=1.0, wall_thickness_m=0.002)
+    assert result["watertight"]
+    assert info["volume_m3"] == pytest.approx(sheet.area * 0.002, rel=0.05)
+    assert info["wall_thickness_m"] == 0.002
+
+
+def write_obj(path: Path, vertices, faces):
+    lines = [f"v {x} {y} {z}" for x, y, z in vertices] + [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in faces]
+    path.write_text("\n".join(lines) + "\n")
+
+
+@pytest.mark.parametrize("case, message", [
+    ("missing", "object.path=null: expected a mesh file"),
+    ("empty", "the file is empty"),
+    ("garbage", "cannot read a mesh|holds no triangles"),
+    ("nan", "NaN or infinite"),
+    ("flat", "flat|no volume"),
+    ("points", "no triangles"),
+])
+def test_bad_meshes_raise_one_line_errors(tmp_path, case, message):
+    box = trimesh.creation.box([0.05, 0.05, 0.08])
+    path = tmp_path / "bad.obj"
+    if case == "empty":
+        path.write_bytes(b"")
+    elif case == "garbage":
+        path = tmp_path / "bad.glb"
+        path.write_bytes(b"glTF\x02\x00\x00\x00 not really a binary gltf")
+    elif case == "nan":
+        vertices = box.vertices.copy()
+        vertices[3, 1] = np.nan
+        write_obj(path, vertices, box.faces)
+    elif case == "flat":
+        write_obj(path, [[0, 0, 0], [0.1, 0, 0], [0.1, 0.1, 0], [0, 0.1, 0]], [[0, 1, 2], [0, 2, 3]])
+    elif case == "points":
+        path.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\n")
+    paths = {} if case == "missing" else {"object.path": path}
+    with pytest.raises(UserError, match=message) as error:
+        run_stage(tmp_path, "mesh", paths)
+    assert "\n" not in str(error.value)
+    assert not (tmp_path / "out" / "object.glb").exists()                  # nothing half-written
+
+
+# --------------------------------------------------------------------------------------------
+# Images
+# --------------------------------------------------------------------------------------------
+
+def render_side_view(mesh: trimesh.Trimesh, pixel_m: float, margin_px: int = 15):
+    """Orthographic silhouette seen along +y, one ray per pixel centre: (H, W) bool, row 0 on top."""
+    (x0, _, z0), (x1, _, z1) = mesh.bounds
+    cols = np.arange(np.floor(x0 / pixel_m) - margin_px, np.ceil(x1 / pixel_m) + margin_px)
+    rows = np.arange(np.ceil(z1 / pixel_m) + margin_px, np.floor(z0 / pixel_m) - margin_px, -1)
+    x, z = np.meshgrid((cols + 0.5) * pixel_m, (rows - 0.5) * pixel_m)
+    starts = np.stack([x.ravel(), np.full(x.size, -1.0), z.ravel()], axis=1)
+    hit = mesh.ray.intersects_any(starts, np.tile([0.0, 1.0, 0.0], (len(starts), 1)))
+    return hit.reshape(x.shape)
+
+
+def photo(mask: np.ndarray) -> np.ndarray:
+    """A BGR picture of the silhouette: shaded object on a graded, noisy background."""
+    h, w = mask.shape
+    cols = np.linspace(-1, 1, w)[None, :, None]
+    rows = np.linspace(0, 1, h)[:, None, None]
+    background = np.array([200, 160, 90]) * (0.8 + 0.2 * rows) + 0 * cols
+    shading = 0.75 + 0.25 * np.cos(np.clip(cols, -1, 1) * 1.2)
+    image = np.where(mask[..., None], np.array([60, 90, 210]) * shading, background)
+    noise = np.random.default_rng(7).normal(0.0, 6.0, image.shape)
+    return np.clip(image + noise, 0, 255).astype(np.uint8)
+
+
+def profile_errors(info, meridian, pixel_m):
+    """Relative outer-radius error per profile height, away from steps of the true profile."""
+    rows = np.array([[z, ro] for z, ro, _ in info["profile"]])
+    true = np.array([row[1] for row in objects.radius_profile(meridian, rows[:, 0])])
+    near = 3 * pixel_m
+    lo = np.array([r[1] for r in objects.radius_profile(meridian, np.clip(rows[:, 0] - near, 0, None))])
+    hi = np.array([r[1] for r in objects.radius_profile(meridian, np.minimum(rows[:, 0] + near, rows[-1, 0]))])
+    smooth = (np.abs(lo - true) < 0.05 * true) & (np.abs(hi - true) < 0.05 * true)
+    return np.abs(rows[:, 1] - true) / true, smooth
+
+
+@pytest.mark.parametrize("name", ["paper_cup", "glass_goblet"])
+def test_image_reconstruction_radius_profile_within_5_percent(tmp_path, name):
+    reference, meridian = built_in_surface(name, segments=192)
+    pixel_m = 0.0004
+    mask = render_side_view(reference, pixel_m)
+    cv2.imwrite(str(tmp_path / "view.png"), photo(mask))
+    cv2.imwrite(str(tmp_path / "mask.png"), mask.astype(np.uint8) * 255)
+    result, info = run_stage(tmp_path, "image", {"object.image": tmp_path / "view.png",
+                                                 "object.mask": tmp_path / "mask.png"},
+                             height_m=float(reference.bounds[1, 2]), wall_thickness_m=0.0015)
+    errors, smooth = profile_errors(info, meridian, pixel_m)
+    assert smooth.mean() > 0.85                  # the goblet's foot, fillet and bowl steps aside
+    assert errors[smooth].max() < 0.05
+    assert np.median(errors) < 0.01
+    assert result["watertight"] and info["source"] == "image"
+    assert result["height_m"] == pytest.approx(reference.bounds[1, 2], abs=1e-9)
+    written = cv2.imread(str(tmp_path / "out" / "mask.png"), cv2.IMREAD_GRAYSCALE) > 127
+    assert np.array_equal(written, mask)
+    # a hollow shell: the prior's wall, and the vessel is open at the top
+    top = [row for row in info["profile"] if row[0] > 0.8 * result["height_m"]]
+    assert all(row[2] is not None for row in top)
+
+
+def test_image_with_a_prompt_point_is_segmented_by_grabcut(tmp_path):
+    reference, meridian = built_in_surface("plastic_cup", segments=192)
+    pixel_m = 0.0004
+    mask = render_side_view(reference, pixel_m)
+    cv2.imwrite(str(tmp_path / "view.png"), photo(mask))
+    rows, cols = np.nonzero(mask)
+    point = [int(np.median(cols)), int(np.median(rows))]
+    result, info = run_stage(tmp_path, "image", {"object.image": tmp_path / "view.png"},
+                             prompt_point=point, height_m=0.080, wall_thickness_m=0.0001)
+    found = cv2.imread(str(tmp_path / "out" / "mask.png"), cv2.IMREAD_GRAYSCALE) > 127
+    assert (found & mask).sum() / (found | mask).sum() > 0.97
+    errors, smooth = profile_errors(info, meridian, pixel_m)
+    assert errors[smooth].max() < 0.05
+
+
+@pytest.mark.parametrize("case, message", [
+    ("size", "the mask is 10×12 px, the image 20×16 px"),
+    ("no_mask", "object.mask=null"),
+    ("unreadable", "object.image=.*cannot read"),
+    ("empty_mask", "the mask is empty"),
+    ("point_outside", "outside the 20×16 px image"),
+])
+def test_bad_images_raise_one_line_errors(tmp_path, case, message):
+    image, mask = np.zeros((16, 20, 3), np.uint8), np.zeros((16, 20), np.uint8)
+    mask[4:12, 6:14] = 255
+    paths = {"object.image": tmp_path / "view.png", "object.mask": tmp_path / "mask.png"}
+    overrides = {}
+    if case == "size":
+        mask = np.full((12, 10), 255, np.uint8)
+    elif case == "no_mask":
+        paths.pop("object.mask")
+    elif case == "unreadable":
+        paths["object.image"] = tmp_path / "view.txt"
+        paths["object.image"].write_text("not an image")
+    elif case == "empty_mask":
+        mask[:] = 0
+    elif case == "point_outside":
+        paths.pop("object.mask")
+        overrides["prompt_point"] = [50, 3]
+    cv2.imwrite(str(tmp_path / "view.png"), image)
+    cv2.imwrite(str(tmp_path / "mask.png"), mask)
+    with pytest.raises(UserError, match=message) as error:
+        run_stage(tmp_path, "image", paths, **overrides)
+    assert "\n" not in str(error.value)
