@@ -83,14 +83,15 @@ def draw_grasp(ax, surface: dict, pick: dict, hand: dict | None, color: str, tit
             continue
         uv = np.asarray(point) @ basis.T
         ax.scatter([uv[0] * 1e3], [uv[1] * 1e3], c="w", s=18, edgecolors="k", zorder=6)
-        ax.annotate(f"{pick['fingers'][k]} {force:.3g} N", (uv[0] * 1e3, uv[1] * 1e3), fontsize=7,
+        ax.annotate(f"{pick['fingers'][k]} {report.fmt(force)} N", (uv[0] * 1e3, uv[1] * 1e3), fontsize=7,
                     xytext=(4, 4), textcoords="offset points")
     ax.set_aspect("equal")
     ax.set(title=title, xlabel="mm", ylabel="mm")
 
 
 runs = report.ok_rows(summary)
-runs = runs[runs["mode"] == "default"] if len(runs) else runs
+if len(runs) and "select.ok" in runs:
+    runs = runs[(runs["mode"] == "default") & runs["select.ok"].notna()]
 for obj in report.OBJECTS:
     rows = runs[runs["object"] == obj] if len(runs) else runs
     if not len(rows):
@@ -108,5 +109,5 @@ for obj in report.OBJECTS:
             continue
         hand = viewer.grasp_view(pick, hand_cfg)["hand"]
         draw_grasp(ax, surface, pick, hand, viewer.GRASP_COLORS[method],
-                   f"{obj} — {method}: zone {pick['zone']}, F*_min {pick['f_min_n']:.3g} N")
+                   f"{obj} — {method}: zone {pick['zone']}, F*_min {report.fmt(pick['f_min_n'])} N")
     plt.show()

@@ -74,8 +74,8 @@ if rows:
                              squeeze=False)
     for ax, row in zip(axes[:, 0], rows):
         mcap = report.Path(row["dir.grip"]) / "grip.mcap"
-        plot_log(ax, mcap, f"{row['grasp']} · {row['condition']}: f_max {row['f_max_n']:.3g} N, "
-                           f"violations {row['violations']}, held {row['held']}")
+        plot_log(ax, mcap, f"{row['grasp']} · {row['condition']}: f_max {report.fmt(row['f_max_n'])} N, "
+                           f"violations {report.fmt(row['violations'])}, held {report.fmt(row['held'])}")
     plt.show()
 else:
     print("no grip runs of the plastic cup in this sweep")

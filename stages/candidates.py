@@ -86,9 +86,10 @@ class Problem:
     j0: Any
     j1: Any
     ratio: float
-    self_pairs: Any          # (P,P) bool
+    self_pairs: Any          # (2,Q) long: keypoint pairs on different fingers
     weights: dict
     pen_bound_m: float
+    clearance_m: float
     model_squeeze: Any       # MjModel, gravity off
     model_hold: Any          # MjModel, gravity on
     mass_kg: float
@@ -116,10 +117,11 @@ def build_problem(mesh, info: dict, collision_xml: Path, physics: dict, hand_cfg
 
     device = resolve_device(str(cfg.device))
     sim = dict(cfg.validation.sim)
+    torch.set_num_threads(max(1, int(cfg.torch_threads)))
     model_hold = sh.grasp_scene_spec(collision_xml, physics, hand_cfg, {**sim, "gravity": True}).compile()
     model_squeeze = sh.grasp_scene_spec(collision_xml, physics, hand_cfg, {**sim, "gravity": False}).compile()
     kin = sh.HandKinematics(model_hold, hand_cfg, device=device)
-    scale = float(info.get("max_radius_m") or np.linalg.norm(mesh.extents) / 2)
+    scale = float(cfg.energy.fc_torque_length_m)
     cloud = ge.object_cloud(mesh, int(cfg.object.n_points), int(cfg.object.n_pen_points), scale,
                             int(cfg.seed), device=device)
     fingers = kin.contacts["finger"].cpu().numpy()
@@ -136,13 +138,14 @@ def build_problem(mesh, info: dict, collision_xml: Path, physics: dict, hand_cfg
     upper[j1] = np.minimum(upper[j1], limits[j0, 1] / ratio)
     kp_finger = kin.keypoints["finger"]
     pairs = (kp_finger[:, None] != kp_finger[None, :]) & (kp_finger[:, None] >= 0) & (kp_finger[None, :] >= 0)
-    pairs = torch.triu(pairs, diagonal=1)
+    pairs = torch.triu(pairs, diagonal=1).nonzero().T.contiguous()
     t = lambda a: torch.as_tensor(a, dtype=torch.float32, device=device)
     return Problem(kin=kin, cloud=cloud, slots=slots, slot_fingers=slot_fingers,
                    lower=t(limits[:, 0]), upper=t(upper), j0=torch.as_tensor(j0, device=device),
                    j1=torch.as_tensor(j1, device=device), ratio=ratio, self_pairs=pairs,
                    weights={k: float(cfg.energy[f"w_{k}"]) for k in TERMS},
-                   pen_bound_m=float(cfg.object.pen_bound_m), model_squeeze=model_squeeze,
+                   pen_bound_m=float(cfg.object.pen_bound_m),
+                   clearance_m=float(cfg.object.clearance_m), model_squeeze=model_squeeze,
                    model_hold=model_hold, mass_kg=float(physics["mass_kg"]), device=device,
                    hand_cfg=hand_cfg)
 
@@ -178,7 +181,8 @@ def energy(problem: Problem, pose, index):
     distance, _, normal = ge.nearest_surface(problem.cloud, x)
     kp = problem.kin.keypoints
     spheres = problem.kin.points_in_world(frames, kp["body"], kp["local"])
-    pen, deepest = ge.penetration_energy(problem.cloud, problem.kin.geoms, frames, problem.pen_bound_m)
+    pen, deepest = ge.penetration_energy(problem.cloud, problem.kin.geoms, frames, problem.pen_bound_m,
+                                          problem.clearance_m)
     terms = {
         "fc": ge.force_closure_energy(x, normal, problem.cloud.scale_m),
         "dis": ge.distance_energy(distance),
@@ -218,10 +222,15 @@ def initial_grasps(problem: Problem, mesh, cfg) -> dict:
     # approach = -normal tilted within a cone; roll uniform about it
     approach = -_tilt(normals, np.deg2rad(float(init.jitter_tilt_deg)), rng)
     roll = rng.uniform(0.0, 2 * np.pi, size=k)
-    rot = _palm_facing(approach, roll)                                   # (K,3,3) object <- root
     gap = rng.uniform(*[float(g) for g in init.gap_m], size=(k, 1))
     centre = points - approach * gap
-    t = centre - np.einsum("kij,j->ki", rot, np.asarray(init.grasp_centre_m, dtype=np.float64))
+    offset = np.asarray(init.grasp_centre_m, dtype=np.float64)
+    rot = _palm_facing(approach, roll)                                   # (K,3,3) object <- root
+    t = centre - np.einsum("kij,j->ki", rot, offset)
+    # a wrist below the table is unreachable: turn those hands round (roll + 180 deg)
+    low = t[:, 2] < float(init.min_wrist_height_m)
+    rot[low] = _palm_facing(approach[low], roll[low] + np.pi)
+    t = centre - np.einsum("kij,j->ki", rot, offset)
     mu = np.asarray(init.theta_mu_rad, dtype=np.float64)
     sigma = np.full(24, float(init.theta_sigma_rad))
     sigma[:2] = float(init.wrist_sigma_rad)
@@ -298,7 +307,9 @@ def optimise(problem: Problem, init: dict, cfg) -> dict:
         e = torch.where(accept, new_e, e)
         terms = {k: torch.where(accept, new_terms[k], terms[k]) for k in terms}
         if i % 20 == 0:
-            bar.set_postfix(E=f"{e.median():.3f}", fc=f"{terms['fc'].median():.3f}",
+            log.debug("iteration %d: E %.3f fc %.3f dis %.4f accepted %.2f", i, e.median(),
+                      terms["fc"].median(), terms["dis"].median(), accept.float().mean())
+            bar.set_postfix(acc=f"{accept.float().mean():.2f}", E=f"{e.median():.3f}", fc=f"{terms['fc'].median():.3f}",
                             dis=f"{terms['dis'].median() * 1e3:.1f}mm",
                             pen=f"{terms['pen'].median() * 1e3:.2f}mm")
     return finish(problem, pose, index)

@@ -20,8 +20,8 @@ import numpy as np
 @dataclass
 class ObjectCloud:
     """Surface samples of the object, object frame: points (N,3) m, normals (N,3) unit outward;
-    pen_points (M,3) m, a sparser subset probed against the hand's geoms; scale_m = max radius
-    (torques in E_fc are divided by it, so forces and torques weigh alike)."""
+    pen_points (M,3) m, a sparser subset probed against the hand's geoms; scale_m: torques in E_fc
+    are divided by it (1 m = DexGraspNet's plain metres)."""
 
     points: Any
     normals: Any
@@ -99,8 +99,11 @@ def geom_signed_distance(q_local, kind, size):
     return torch.where(kind == 0, capsule, box)
 
 
-def penetration_energy(cloud: ObjectCloud, geoms, frames, bound_m):
-    """Object surface points inside the hand: Σ over (point, geom) of max(0, -sd), (B,) m.
+def penetration_energy(cloud: ObjectCloud, geoms, frames, bound_m, clearance_m=0.0):
+    """Object surface points inside the hand: Σ over (point, geom) of max(0, clearance - sd), (B,) m.
+
+    clearance_m > 0 keeps the surface that far off the hand's geoms, so that contacts rest just at
+    the surface instead of a penetration balancing the distance term.
 
     Only point-geom pairs within the geom's bounding sphere (+ bound_m) are evaluated (a pre-filter
     without gradient; the distance itself is differentiable), which keeps it ~10x cheaper than all
@@ -123,22 +126,22 @@ def penetration_energy(cloud: ObjectCloud, geoms, frames, bound_m):
         return zero, zero.detach()
     q = cloud.pen_points[p] - g_pos[b, g]
     q_local = (g_rot[b, g].transpose(-1, -2) @ q.unsqueeze(-1)).squeeze(-1)
-    depth = (-geom_signed_distance(q_local, geoms.kind[g], geoms.size[g])).clamp(min=0)
+    sd = geom_signed_distance(q_local, geoms.kind[g], geoms.size[g])
+    depth = (clearance_m - sd).clamp(min=0)
     energy = torch.zeros(batch, dtype=depth.dtype, device=depth.device).index_add(0, b, depth)
     deepest = torch.zeros(batch, dtype=depth.dtype, device=depth.device).scatter_reduce(
-        0, b, depth.detach(), reduce="amax")
+        0, b, (-sd.detach()).clamp(min=0), reduce="amax")
     return energy, deepest
 
 
-def self_penetration_energy(spheres_world, radius, pair_mask):
+def self_penetration_energy(spheres_world, radius, pairs):
     """Σ over sphere pairs on different fingers of max(0, r_i + r_j - d_ij), (B,) m.
 
-    spheres_world (B,P,3) m, radius (P,) m, pair_mask (P,P) bool (upper triangle, pairs that may
-    not overlap).
+    spheres_world (B,P,3) m, radius (P,) m, pairs (2,Q) long: the sphere pairs that may not overlap.
     """
-    d = (spheres_world.unsqueeze(2) - spheres_world.unsqueeze(1)).norm(dim=-1)
-    overlap = (radius[:, None] + radius[None, :] - d).clamp(min=0)
-    return (overlap * pair_mask).sum(dim=(1, 2))
+    i, j = pairs
+    d = (spheres_world[:, i] - spheres_world[:, j]).norm(dim=-1)
+    return (radius[i] + radius[j] - d).clamp(min=0).sum(dim=-1)
 
 
 def table_energy(spheres_world, radius, table_z_m: float):

@@ -141,8 +141,9 @@ def summary_row(record: dict, job: str, run_dir: Path) -> dict:
         row[f"dir.{s['name']}"] = s.get("dir")
     row.update(flatten(record.get("result") or {}))
     peaks = (record.get("result") or {}).get("grip", {}).get("finger_peak_force_n")
+    peaks = [float(p) for p in peaks or [] if p is not None]
     if peaks:
-        row["grip.f_max_n"] = max(float(p) for p in peaks if p is not None)
+        row["grip.f_max_n"] = max(peaks)
     return row
 
 
@@ -282,7 +283,8 @@ def _close(ours, paper) -> bool:
     return ratio is not None and abs(ratio - 1.0) <= CLOSE_REL
 
 
-def _fmt(value, digits: int = 3) -> str:
+def fmt(value, digits: int = 3) -> str:
+    """A table cell as text: 3 significant digits, yes/no, '–' for missing."""
     if value is None or _is_nan(value):
         return "–"
     if isinstance(value, bool):
@@ -344,7 +346,7 @@ def _notes_table_i(obj: str, rows: dict, weak: str | None) -> list[str]:
                 f"{obj} {zone}: {r['ours_n']:.3g} N vs {r['paper_n']:g} N ({r['ratio']:.2f}×) — a "
                 f"reinforced zone (measured thickness {t}): its force comes from the thickness "
                 f"there and the reinforcement bonus/clamp of conf/forcemap, giving "
-                f"{_fmt(ours_x)}× the {weak} against the paper's {paper_x:.3g}×"
+                f"{fmt(ours_x)}× the {weak} against the paper's {paper_x:.3g}×"
                 + (" and inheriting the weak zone's calibration difference." if weak_row else "."))
     return notes
 
@@ -381,6 +383,8 @@ def _default_mode_row(table, obj: str):
     if rows.empty or "object" not in rows:
         return None
     rows = rows[(rows["object"] == obj) & (rows["mode"] == "default")]
+    if "select.ok" in rows:
+        rows = rows[rows["select.ok"].notna()]
     return rows.iloc[0] if len(rows) else None
 
 
@@ -388,6 +392,8 @@ def _notes_table_ii(r: dict, pick, run) -> list[str]:
     name, notes = f"{r['object']} {r['method']}", []
     if pick is None:
         return [f"{name}: no run of this object in the sweep."]
+    if r["zone"] is None:
+        return [f"{name}: no pick — {_value(pick, 'select.error') or 'the select stage found none'}."]
     if r["zone"] != r["paper_zone"]:
         by_zone = _value(pick, "candidates.validated_by_zone")
         why = ("U carries no force-map information, so the baseline lands wherever the "
@@ -396,9 +402,11 @@ def _notes_table_ii(r: dict, pick, run) -> list[str]:
         notes.append(f"{name}: zone {r['zone']} vs the paper's {r['paper_zone']} — {why}; "
                      f"our validated candidates by zone: {by_zone or 'unknown'}.")
     if r["f_min_n"] is not None and not _close(r["f_min_n"], r["paper_f_min_n"]):
-        notes.append(f"{name}: F*_min {r['f_min_n']:.3g} N vs {r['paper_f_min_n']:g} N — the force at "
-                     f"the weakest contact, read from our force map (Table I's calibration) at one "
-                     f"point rather than at the zone median.")
+        median = _value(pick, f"forcemap.zones.{r['zone']}.force_n")
+        where = ("equals our zone median, so the difference is Table I's" if _close(r["f_min_n"], median)
+                 else f"is read at one contact point, not the zone median ({fmt(median)} N)")
+        notes.append(f"{name}: F*_min {r['f_min_n']:.3g} N vs {r['paper_f_min_n']:g} N — the force "
+                     f"at the weakest contact on our force map; it {where}.")
     if run is None:
         notes.append(f"{name}: no grip.condition=nominal run of this pick in the sweep "
                      f"(the margin and violation columns need `grip.grasp={r['method']} "
@@ -408,12 +416,12 @@ def _notes_table_ii(r: dict, pick, run) -> list[str]:
         paper_f = r["paper_f_min_n"] / r["paper_margin"]
         notes.append(f"{name}: margin {r['margin']:.3g} vs {r['paper_margin']:g} — margin = "
                      f"F*_min / f_max; our nominal controller (one force-map-blind setpoint for "
-                     f"every object) peaked at {_fmt(r['f_max_n'])} N where the paper's implies "
+                     f"every object) peaked at {fmt(r['f_max_n'])} N where the paper's implies "
                      f"{paper_f:.3g} N, and F*_min differs as above.")
     if r["violations"] is not None and int(r["violations"]) != r["paper_violations"]:
         notes.append(f"{name}: {int(r['violations'])}/5 violations vs {r['paper_violations']}/5 — a "
                      f"violation is a finger whose window-averaged force exceeded its own bound; "
-                     f"with f_max {_fmt(r['f_max_n'])} N against F*_min {_fmt(r['f_min_n'])} N that is "
+                     f"with f_max {fmt(r['f_max_n'])} N against F*_min {fmt(r['f_min_n'])} N that is "
                      + ("what the simulation gives." if r['f_max_n'] is not None else "unmeasured."))
     return notes
 
@@ -452,30 +460,33 @@ def _notes_table_iii(r: dict, run) -> list[str]:
     f_star = _value(run, f"select.{r['grasp']}.f_min_n")
     if r["f_max_n"] is not None and not _close(r["f_max_n"], r["paper_f_max_n"]):
         notes.append(f"{name}: f_max {r['f_max_n']:.3g} N vs {r['paper_f_max_n']:g} N — the peak "
-                     f"follows our K_base (conf/grip) and the contacts' F* (F*_min {_fmt(f_star)} N "
+                     f"follows our K_base (conf/grip) and the contacts' F* (F*_min {fmt(f_star)} N "
                      f"here; the paper's caption uses F*_wall = 0.3 N although its grasp is the "
                      f"force-map-selected one).")
     if r["success"] is not None and bool(r["success"]) != r["paper_success"]:
         held, f_hold = r["held"], r["f_hold_n"]
-        if held and not r["paper_success"] and not r["violations"]:
+        if held and not r["violations"] and r["paper_violations"]:
+            why = (f"no finger crossed its bound: f_max {fmt(r['f_max_n'])} N stays under this "
+                   f"grasp's F*_min {fmt(f_star)} N (the paper's row is bounded by the wall's 0.3 N)")
+        elif held and not r["paper_success"] and not r["violations"]:
             why = (f"the object was held and no bound was crossed: friction carries the 1.9 g cup "
-                   f"once each finger presses more than f_hold = {_fmt(f_hold)} N, which "
-                   f"f_max {_fmt(r['f_max_n'])} N does (the paper's slip does not survive honest "
+                   f"once each finger presses more than f_hold = {fmt(f_hold)} N, which "
+                   f"f_max {fmt(r['f_max_n'])} N does (the paper's slip does not survive honest "
                    f"friction, DESIGN §6)")
         elif not held:
-            why = (f"the object was not held: f_max {_fmt(r['f_max_n'])} N against f_hold "
-                   f"{_fmt(f_hold)} N per finger")
+            why = (f"the object was not held: f_max {fmt(r['f_max_n'])} N against f_hold "
+                   f"{fmt(f_hold)} N per finger")
         else:
-            why = f"{int(r['violations'] or 0)} finger(s) exceeded their bound (F*_min {_fmt(f_star)} N)"
-        notes.append(f"{name}: success {_fmt(bool(r['success']))} vs the paper's "
-                     f"{_fmt(r['paper_success'])} — {why}.")
+            why = f"{int(r['violations'] or 0)} finger(s) exceeded their bound (F*_min {fmt(f_star)} N)"
+        notes.append(f"{name}: success {fmt(bool(r['success']))} vs the paper's "
+                     f"{fmt(r['paper_success'])} — {why}.")
     if r["violations"] is not None and int(r["violations"]) != r["paper_violations"]:
         notes.append(f"{name}: {int(r['violations'])}/5 violations vs {r['paper_violations']}/5 — "
-                     f"f_max {_fmt(r['f_max_n'])} N against this grasp's F*_min {_fmt(f_star)} N.")
+                     f"f_max {fmt(r['f_max_n'])} N against this grasp's F*_min {fmt(f_star)} N.")
     if r["margin"] is not None and r["paper_margin"] is not None and \
             not _close(r["margin"], r["paper_margin"]):
         notes.append(f"{name}: margin {r['margin']:.3g} vs {r['paper_margin']:g} — F*_min / f_max "
-                     f"with this grasp's own F* ({_fmt(f_star)} N).")
+                     f"with this grasp's own F* ({fmt(f_star)} N).")
     return notes
 
 
@@ -509,9 +520,9 @@ def table_iv(table):
 def _notes_table_iv(r: dict, paper: dict) -> list[str]:
     name, notes = f"{r['object']} {r['mode']}", []
     if r.get("saturated"):
-        notes.append(f"{name}: saturated — λ·F* ({_fmt(r['f_star_min_n'])} N at the weakest contact) "
+        notes.append(f"{name}: saturated — λ·F* ({fmt(r['f_star_min_n'])} N at the weakest contact) "
                      f"exceeds what a Shadow Hand fingertip can push, so the target is the hand's "
-                     f"limit and the margin ({_fmt(r['margin'])}) exceeds 1/λ.")
+                     f"limit and the margin ({fmt(r['margin'])}) exceeds 1/λ.")
     elif r["margin"] is not None and r["one_over_lambda"] and \
             abs(r["margin"] * r["lambda"] - 1.0) > 0.15:
         notes.append(f"{name}: margin {r['margin']:.3g} vs 1/λ = {r['one_over_lambda']:.3g} — the "
@@ -522,12 +533,12 @@ def _notes_table_iv(r: dict, paper: dict) -> list[str]:
         return notes
     if r["f_max_n"] is not None and not _close(r["f_max_n"], paper["f_max_n"]):
         notes.append(f"{name}: f_max {r['f_max_n']:.3g} N vs {paper['f_max_n']:g} N — ours targets λ·F* "
-                     f"of the selected grasp's own contacts (F*_min {_fmt(r['f_star_min_n'])} N); the "
+                     f"of the selected grasp's own contacts (F*_min {fmt(r['f_star_min_n'])} N); the "
                      f"paper's f_max = λ·0.3 N is the wall's bound although its grasp is on the rim.")
     if r["margin"] is not None and not _close(r["margin"], paper["margin"]):
         notes.append(f"{name}: margin {r['margin']:.3g} vs {paper['margin']:g}.")
     if r["success"] is not None and bool(r["success"]) != paper["success"]:
-        notes.append(f"{name}: success {_fmt(bool(r['success']))} vs the paper's yes — see grip.json "
+        notes.append(f"{name}: success {fmt(bool(r['success']))} vs the paper's yes — see grip.json "
                      f"(held, violations, feasible) of this run.")
     return notes
 

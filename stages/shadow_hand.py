@@ -133,7 +133,8 @@ def grasp_scene_spec(collision_xml: Path, physics: dict, hand_cfg: Any, sim_cfg:
     sim_cfg : mapping with ``timestep_s``, ``cone`` (``elliptic``/``pyramidal``), ``impratio``,
         ``speculative`` (bool), ``gravity`` (bool), ``table`` (bool), ``torsional_friction``,
         ``rolling_friction``, ``table_friction``, ``solref`` ([timeconst_s, dampratio]) and
-        ``solimp`` (5 floats) for hand-object contacts.
+        ``solimp`` (5 floats) for hand-object contacts; optional ``exclude_object_contacts``
+        (hand body names whose contacts with the object are excluded).
 
     Returns
     -------
@@ -176,6 +177,8 @@ def grasp_scene_spec(collision_xml: Path, physics: dict, hand_cfg: Any, sim_cfg:
         geom.solimp = [float(v) for v in sim_cfg["solimp"]]
         geom.contype, geom.conaffinity = 1, 1
 
+    for body in sim_cfg.get("exclude_object_contacts", []) or []:
+        spec.add_exclude(bodyname1=str(body), bodyname2=OBJECT_BODY)
     if bool(sim_cfg["table"]):
         spec.worldbody.add_geom(name=TABLE_GEOM, type=mujoco.mjtGeom.mjGEOM_PLANE,
                                 size=[1.0, 1.0, 0.01], pos=[0.0, 0.0, 0.0],

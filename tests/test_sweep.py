@@ -132,7 +132,7 @@ def computed_counts(records: list[dict]) -> Counter:
     [],
     ["hydra/launcher=joblib", "hydra.launcher.n_jobs=2"],
     ["hydra/launcher=submitit_local", "hydra.launcher.timeout_min=5"],
-], ids=["basic", "joblib", "submitit_local"])
+], ids=["basic-then-joblib-rerun", "joblib", "submitit_local"])
 def test_sweep_computes_each_object_once_and_each_job_its_own_select_and_grip(app, tmp_path, launcher):
     result = sweep(app, tmp_path, *launcher)
     assert result.returncode == 0, result.stderr[-3000:]
@@ -158,15 +158,12 @@ def test_sweep_computes_each_object_once_and_each_job_its_own_select_and_grip(ap
     summary = pd.read_csv(tmp_path / "sweep" / "summary.csv")
     assert len(summary) == 9 and set(summary["object"]) == set(OBJECTS)
     assert pd.read_parquet(tmp_path / "sweep" / "summary.parquet").shape == summary.shape
-
-
-def test_a_second_sweep_reuses_everything(app, tmp_path):
-    assert sweep(app, tmp_path).returncode == 0
-    again = sweep(app, tmp_path, "hydra/launcher=joblib", "hydra.launcher.n_jobs=2")
-    assert again.returncode == 0, again.stderr[-3000:]
-    records = run_records(tmp_path)
-    assert len(records) == 9
-    assert all(s["status"] == "reused" for r in records for s in r["stages"])
+    if not launcher:  # the same sweep again, in parallel this time: nothing recomputes
+        again = sweep(app, tmp_path, "hydra/launcher=joblib", "hydra.launcher.n_jobs=2")
+        assert again.returncode == 0, again.stderr[-3000:]
+        records = run_records(tmp_path)
+        assert len(records) == 9
+        assert all(s["status"] == "reused" for r in records for s in r["stages"])
 
 
 def test_a_failing_job_is_reported_with_its_overrides_while_the_others_finish(app, tmp_path):
@@ -213,3 +210,33 @@ def test_the_report_sweep_commands_name_one_folder_per_part(tmp_path):
 
     with pytest.raises(UserError, match="--launcher=slurmish"):
         report.sweep_commands(tmp_path, "slurmish", [])
+
+
+def test_the_shipped_slurm_launcher_config_composes_onto_submitit(tmp_path):
+    """conf/hydra/launcher/slurm.yaml: submitit's SLURM launcher with our job sizes (the same
+    launcher ran locally above as submitit_local; a cluster is not available to tests)."""
+    result = subprocess.run([sys.executable, str(REPO / "run.py"), "hydra/launcher=slurm",
+                             "hydra.launcher.partition=gpu", "--cfg", "hydra"],
+                            cwd=tmp_path, capture_output=True, text=True, timeout=60, env=job_env())
+    assert result.returncode == 0, result.stderr
+    from omegaconf import OmegaConf
+
+    launcher = OmegaConf.create(result.stdout).hydra.launcher
+    assert launcher._target_.endswith("submitit_launcher.SlurmLauncher")
+    assert launcher.partition == "gpu" and launcher.cpus_per_task == 2 and launcher.timeout_min > 0
+
+
+def test_parallel_jobs_share_one_default_sweep_folder_with_one_subfolder_each(app, tmp_path):
+    """The default hydra.sweep.dir holds ${now:} and ${gs_uid:}: joblib workers resolve it later,
+    in other processes, yet every job lands in the launch's one folder."""
+    result = subprocess.run(
+        [sys.executable, str(app), "-m", f"object={','.join(OBJECTS)}", "mode=gently,firmly",
+         "hydra/launcher=joblib", "hydra.launcher.n_jobs=2", CALLBACK,
+         f"artifacts.root={tmp_path / 'art'}"],
+        cwd=tmp_path, capture_output=True, text=True, timeout=120, env=job_env())
+    assert result.returncode == 0, result.stderr[-3000:]
+    records = sorted((tmp_path / "multirun").rglob("run.json"))
+    assert len(records) == 6
+    assert len({p.parents[1] for p in records}) == 1          # one sweep folder
+    assert sorted(p.parent.name for p in records) == [str(i) for i in range(6)]
+    assert records[0].parents[1].name.endswith(json.loads(records[0].read_text())["launch"])

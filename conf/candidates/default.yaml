@@ -4,11 +4,13 @@ num_candidates: 50          # K, the paper's setting
 seed: 0                     # seeds initialisation, contact switching and Metropolis acceptance
 device: cpu                 # cpu | cuda (cuda falls back to cpu, with a warning, without a GPU)
 progress: true              # tqdm bar with the current energies
+torch_threads: 1            # batch 50 is too small to gain from threads on 2 shared cores
 
 object:
   n_points: 6000            # surface samples for distances and normals (~1.5 mm apart on a cup)
-  n_pen_points: 3000        # of those, probed against the hand's geoms for penetration
-  pen_bound_m: 0.002        # slack of the bounding-sphere pre-filter on penetration pairs
+  n_pen_points: 2000        # of those, probed against the hand's geoms for penetration
+  pen_bound_m: 0.004        # slack of the bounding-sphere pre-filter on penetration pairs
+  clearance_m: 0.001        # E_pen keeps the surface this far off the hand's geoms
 
 contacts:
   # Contact slots: each slot takes one candidate point on one of the listed fingers; slots with one
@@ -20,6 +22,7 @@ energy:
   # Weights of E = w_fc E_fc + w_dis E_dis + w_pen E_pen + w_self E_self + w_joint E_joint
   # + w_table E_table (DexGraspNet: w_dis 100, w_pen 100, w_spen 10, w_joints 1; distances in m).
   w_fc: 1.0
+  fc_torque_length_m: 1.0    # torques in E_fc are divided by this; 1 m = DexGraspNet's (metres)
   w_dis: 100.0
   w_pen: 100.0
   w_self: 10.0
@@ -32,6 +35,7 @@ init:
   min_normal_z: -0.3         # hull points whose outward normal points further down are skipped
   # point between thumb and fingers in the hand root frame, put at the sampled hull point + gap
   grasp_centre_m: [0.015, -0.05, 0.13]
+  min_wrist_height_m: 0.05   # hands whose wrist would start lower are turned round (roll + 180)
   jitter_tilt_deg: 20.0      # approach direction tilted by up to this (uniform cone)
   # roll about the approach direction is uniform in [0, 360) degrees
   theta_mu_rad:              # canonical open pre-grasp, JOINT_NAMES order (J0 = ratio*J1 anyway)
@@ -53,7 +57,7 @@ optimiser:
   stepsize_period: 50
   starting_temperature: 18.0
   temperature_decay: 0.95
-  annealing_period: 30
+  annealing_period: 8         # 800 iterations end at T ~ 0.1 (DexGraspNet: 30 over 6000)
   switch_possibility: 0.5
   mu: 0.98
   eps: 1.0e-6
@@ -71,6 +75,9 @@ validation:
     table_friction: 0.5
     solref: [0.004, 1.0]     # time constant >= 2x the timestep (DESIGN §5)
     solimp: [0.95, 0.99, 0.001, 0.5, 2.0]
+    # hand bodies not collided with the object: the forearm's mesh hull against hundreds of ring
+    # boxes is 80% of a step; the optimiser keeps it off the object with its bounding box (E_pen)
+    exclude_object_contacts: ["robot0:forearm"]
   squeeze_m: 0.01            # contact points' targets moved this far into the object along -n
   squeeze_ramp_s: 0.1        # targets ramp from the grasp to the squeeze over this time
   settle_s: 0.2              # squeeze held (gravity off) before the disturbances
