@@ -26,6 +26,9 @@ artifacts:
 task: {}
 
 hydra:
+  callbacks:
+    sweep_failures:              # a multirun's summary table + its failed jobs, non-zero exit
+      _target_: stages.multirun.SweepFailures
   job:
     chdir: false
   run:

@@ -29,7 +29,7 @@ from matplotlib.colors import LogNorm
 
 from stages import report
 
-summary = report.load_summary(SWEEP_DIR)
+summary = report.sweep_summary(SWEEP_DIR)
 print(f"{len(summary)} run records in {SWEEP_DIR}")
 
 # %% [markdown]

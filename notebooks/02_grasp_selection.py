@@ -29,7 +29,7 @@ import numpy as np
 
 from stages import report, viewer
 
-summary = report.load_summary(SWEEP_DIR)
+summary = report.sweep_summary(SWEEP_DIR)
 print(f"{len(summary)} run records in {SWEEP_DIR}")
 
 # %% [markdown]
@@ -47,6 +47,9 @@ report.print_table(table, notes, "Table II — grasp selection, ours beside the 
 # The 3D page of each run (`view.html` beside its run.json) can be orbited with the mouse.
 
 # %%
+CAPSULE_LW_PER_M = 900.0   # matplotlib line width (points) per metre of capsule radius at this size
+
+
 def view_basis(tips: np.ndarray, centre: np.ndarray) -> np.ndarray:
     """(3, 3) rows: right, up, towards the viewer, looking at the tips' side of the object."""
     towards = tips.mean(axis=0) - centre
@@ -71,7 +74,7 @@ def draw_grasp(ax, surface: dict, pick: dict, hand: dict | None, color: str, tit
         for c in hand["capsules"]:
             a, b = np.asarray(c[:3]) @ basis.T, np.asarray(c[3:6]) @ basis.T
             ax.plot([a[0] * 1e3, b[0] * 1e3], [a[1] * 1e3, b[1] * 1e3], color=color, alpha=0.45,
-                    lw=max(1.0, c[6] * 900), solid_capstyle="round")
+                    lw=max(1.0, c[6] * CAPSULE_LW_PER_M), solid_capstyle="round")
         for e in hand["edges"]:
             a, b = np.asarray(e[:3]) @ basis.T, np.asarray(e[3:6]) @ basis.T
             ax.plot([a[0] * 1e3, b[0] * 1e3], [a[1] * 1e3, b[1] * 1e3], color=color, alpha=0.6, lw=1)

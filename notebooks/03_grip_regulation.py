@@ -26,7 +26,7 @@ import numpy as np
 
 from stages import report
 
-summary = report.load_summary(SWEEP_DIR)
+summary = report.sweep_summary(SWEEP_DIR)
 print(f"{len(summary)} run records in {SWEEP_DIR}")
 
 # %% [markdown]

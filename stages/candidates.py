@@ -12,10 +12,11 @@ Steps:
                         roll, joints), seeded
 3. ``optimise``         K grasps in one torch batch: annealed RMSProp steps, contact switching and
                         Metropolis acceptance on E = E_fc + E_dis + E_pen + E_self + E_joint (+ table)
-4. ``validate``         MuJoCo (the asset's collision model, object free at its real mass, the MJCF's
-                        actuators): place, squeeze, then the object's weight along ±x ±y ±z for
-                        disturbance_s each with gravity on; pass = within max_displacement_m and
-                        max_rotation_deg throughout and initial penetration < max_penetration_m
+4. ``validate``         MuJoCo (the asset's collision model, object free at its real mass standing
+                        on the table, gravity on, the MJCF's actuators and force ranges): place,
+                        squeeze, lift, then the object's weight along ±x ±y ±z for disturbance_s
+                        each; pass = within max_displacement_m and max_rotation_deg of a rigidly
+                        held pose throughout and initial penetration < max_penetration_m
 5. ``zone_of``          reporting only: the zone (object.json) holding most of a grasp's contacts,
                         ties to the lowest contact's zone. The force map and zone labels never enter
                         generation or validation.
@@ -90,8 +91,7 @@ class Problem:
     weights: dict
     pen_bound_m: float
     clearance_m: float
-    model_squeeze: Any       # MjModel, gravity off
-    model_hold: Any          # MjModel, gravity on
+    model_hold: Any          # MjModel: hand, object, table, gravity
     mass_kg: float
     device: str
     hand_cfg: Any
@@ -119,11 +119,11 @@ def build_problem(mesh, info: dict, collision_xml: Path, physics: dict, hand_cfg
     sim = dict(cfg.validation.sim)
     torch.set_num_threads(max(1, int(cfg.torch_threads)))
     model_hold = sh.grasp_scene_spec(collision_xml, physics, hand_cfg, {**sim, "gravity": True}).compile()
-    model_squeeze = sh.grasp_scene_spec(collision_xml, physics, hand_cfg, {**sim, "gravity": False}).compile()
     kin = sh.HandKinematics(model_hold, hand_cfg, device=device)
     scale = float(cfg.energy.fc_torque_length_m)
-    cloud = ge.object_cloud(mesh, int(cfg.object.n_points), int(cfg.object.n_pen_points), scale,
-                            int(cfg.seed), device=device)
+    # distances and penetrations against what MuJoCo collides (the inward-grown ring walls)
+    cloud = ge.collision_cloud(model_hold, sh.OBJECT_BODY, int(cfg.object.n_points),
+                               int(cfg.object.n_pen_points), scale, int(cfg.seed), device=device)
     fingers = kin.contacts["finger"].cpu().numpy()
     slot_fingers = [[str(f) for f in slot] for slot in cfg.contacts.slots]
     for slot in slot_fingers:
@@ -145,8 +145,7 @@ def build_problem(mesh, info: dict, collision_xml: Path, physics: dict, hand_cfg
                    j1=torch.as_tensor(j1, device=device), ratio=ratio, self_pairs=pairs,
                    weights={k: float(cfg.energy[f"w_{k}"]) for k in TERMS},
                    pen_bound_m=float(cfg.object.pen_bound_m),
-                   clearance_m=float(cfg.object.clearance_m), model_squeeze=model_squeeze,
-                   model_hold=model_hold, mass_kg=float(physics["mass_kg"]), device=device,
+                   clearance_m=float(cfg.object.clearance_m), model_hold=model_hold, mass_kg=float(physics["mass_kg"]), device=device,
                    hand_cfg=hand_cfg)
 
 
@@ -192,18 +191,27 @@ def energy(problem: Problem, pose, index):
         "table": ge.table_energy(spheres, kp["radius"], 0.0),
     }
     total = sum(problem.weights[k] * v for k, v in terms.items())
-    return total, terms, {"x": x, "normal": normal, "deepest": deepest, "frames": frames}
+    return total, terms, {"x": x, "normal": normal, "distance": distance, "deepest": deepest,
+                          "frames": frames}
 
 
 # -- 2. initialisation ----------------------------------------------------------------------------
 
 def initial_grasps(problem: Problem, mesh, cfg) -> dict:
-    """K seeded start grasps: hull point + gap, palm facing the hull, jittered tilt/roll/joints.
+    """K seeded start grasps around the object, palm facing it at a gap from the convex hull.
+
+    Two families (DexGraspNet's hull initialisation, with the approach spread over the object so
+    every part of it is tried): a share ``init.top_fraction`` comes from above (palm down over the
+    hull's top, roll uniform: rims), the rest from the side at heights uniform over the object
+    (walls, bowls, stems), the approach horizontal toward the symmetry axis and the thumb side of
+    the palm up or down (fingers wrapping around the axis). Every approach is tilted within
+    ``jitter_tilt_deg``, rolled within ``roll_jitter_deg``, and the palm point ``palm_point_m``
+    put ``gap_m`` off the hull; joints are the open pre-grasp ``theta_mu_rad`` with Gaussian
+    jitter.
 
     Returns {"pose": (K,33) float32 tensor, "index": (K,S) long contact choices}.
     """
     import torch
-    import trimesh
 
     from . import shadow_hand as sh
 
@@ -213,24 +221,33 @@ def initial_grasps(problem: Problem, mesh, cfg) -> dict:
     init = cfg.init
     rng = np.random.default_rng(int(cfg.seed))
     hull = mesh.convex_hull
-    points, faces = trimesh.sample.sample_surface(hull, 20 * k, seed=rng)
-    normals = hull.face_normals[faces]
-    keep = normals[:, 2] >= float(init.min_normal_z)
-    points, normals = points[keep][:k], normals[keep][:k]
-    if len(points) < k:
-        raise UserError("object.glb: too few hull points face sideways or up to place the hand")
-    # approach = -normal tilted within a cone; roll uniform about it
-    approach = -_tilt(normals, np.deg2rad(float(init.jitter_tilt_deg)), rng)
-    roll = rng.uniform(0.0, 2 * np.pi, size=k)
-    gap = rng.uniform(*[float(g) for g in init.gap_m], size=(k, 1))
-    centre = points - approach * gap
-    offset = np.asarray(init.grasp_centre_m, dtype=np.float64)
+    top = rng.uniform(size=k) < float(init.top_fraction)
+    gap = rng.uniform(*[float(g) for g in init.gap_m], size=k)
+    # side: a ray from the axis at a uniform height and azimuth meets the hull at its outer point
+    z_lo, z_hi = hull.bounds[0, 2], hull.bounds[1, 2]
+    height = rng.uniform(z_lo + float(init.side_margin_m), z_hi - float(init.side_margin_m), size=k)
+    azimuth = rng.uniform(0.0, 2 * np.pi, size=k)
+    radial = np.stack([np.cos(azimuth), np.sin(azimuth), np.zeros(k)], axis=1)
+    origins = np.stack([np.zeros(k), np.zeros(k), height], axis=1)
+    point = origins + radial * _hull_exit(hull, origins, radial)[:, None]
+    normal = radial.copy()
+    # top: above the hull's highest point, jittered sideways
+    jitter = rng.uniform(-1.0, 1.0, size=(k, 2)) * float(init.top_jitter_m)
+    point[top] = np.concatenate([jitter[top], np.full((top.sum(), 1), z_hi)], axis=1)
+    normal[top] = [0.0, 0.0, 1.0]
+    approach = -_tilt(normal, np.deg2rad(float(init.jitter_tilt_deg)), rng)
+    # roll 0 puts the palm's thumb side (+x of the root) up for side grasps
+    roll = np.where(rng.uniform(size=k) < 0.5, 0.0, np.pi)
+    roll = roll + np.deg2rad(float(init.roll_jitter_deg)) * rng.uniform(-1.0, 1.0, size=k)
+    roll[top] = rng.uniform(0.0, 2 * np.pi, size=top.sum())
     rot = _palm_facing(approach, roll)                                   # (K,3,3) object <- root
-    t = centre - np.einsum("kij,j->ki", rot, offset)
-    # a wrist below the table is unreachable: turn those hands round (roll + 180 deg)
-    low = t[:, 2] < float(init.min_wrist_height_m)
-    rot[low] = _palm_facing(approach[low], roll[low] + np.pi)
-    t = centre - np.einsum("kij,j->ki", rot, offset)
+    palm = np.asarray(init.palm_point_m, dtype=np.float64)
+    target = point - approach * gap[:, None]
+    t = target - np.einsum("kij,j->ki", rot, palm)
+    # a hand whose thumb side points at the table in a low side grasp is turned round
+    flip = ~top & (target[:, 2] < float(init.thumb_up_below_m)) & (rot[:, 2, 0] < 0)
+    rot[flip] = _palm_facing(approach[flip], roll[flip] + np.pi)
+    t = target - np.einsum("kij,j->ki", rot, palm)
     mu = np.asarray(init.theta_mu_rad, dtype=np.float64)
     sigma = np.full(24, float(init.theta_sigma_rad))
     sigma[:2] = float(init.wrist_sigma_rad)
@@ -241,6 +258,16 @@ def initial_grasps(problem: Problem, mesh, cfg) -> dict:
     index = torch.stack([s[torch.randint(len(s), (k,), generator=gen).to(s.device)]
                          for s in problem.slots], dim=1)
     return {"pose": torch.as_tensor(pose, dtype=torch.float32, device=problem.device), "index": index}
+
+
+def _hull_exit(hull, origins, directions) -> np.ndarray:
+    """(K,) m: distance along each ray (origins inside the convex hull) to where it leaves it."""
+    offsets = (hull.face_normals * hull.triangles[:, 0]).sum(axis=1)              # (F,)
+    along = directions @ hull.face_normals.T                                      # (K,F)
+    gaps = offsets[None, :] - origins @ hull.face_normals.T                       # (K,F) >= 0 inside
+    with np.errstate(divide="ignore", invalid="ignore"):
+        reach = np.where(along > 1e-9, gaps / along, np.inf)
+    return reach.min(axis=1)
 
 
 def _tilt(normals, max_angle, rng):
@@ -312,7 +339,34 @@ def optimise(problem: Problem, init: dict, cfg) -> dict:
             bar.set_postfix(acc=f"{accept.float().mean():.2f}", E=f"{e.median():.3f}", fc=f"{terms['fc'].median():.3f}",
                             dis=f"{terms['dis'].median() * 1e3:.1f}mm",
                             pen=f"{terms['pen'].median() * 1e3:.2f}mm")
+    pose = refine(problem, pose, index, opt)
     return finish(problem, pose, index)
+
+
+def refine(problem: Problem, pose, index, opt):
+    """Final low-temperature phase: contacts fixed, E_dis weighted refine_dis_factor times more,
+    plain RMSProp descent keeping only steps that lower the energy, so the chosen contacts end
+    on the surface (the annealing leaves them millimetres off, and the squeeze starts from there).
+    pose (B,33) -> (B,33)."""
+    import dataclasses
+
+    import torch
+
+    weights = dict(problem.weights)
+    weights["dis"] *= float(opt.refine_dis_factor)
+    sharp = dataclasses.replace(problem, weights=weights)
+    e, grad, _ = _energy_and_grad(sharp, pose, index)
+    ema = torch.zeros(pose.shape[1], device=problem.device)
+    for i in range(int(opt.refine_iterations)):
+        step = float(opt.refine_step_size) * float(opt.temperature_decay) ** (i // int(opt.stepsize_period))
+        ema = float(opt.mu) * ema + (1 - float(opt.mu)) * (grad ** 2).mean(0)
+        new_pose = pose - step * grad / (ema.sqrt() + float(opt.eps))
+        new_e, new_grad, _ = _energy_and_grad(sharp, new_pose, index)
+        better = new_e < e
+        pose = torch.where(better[:, None], new_pose, pose)
+        grad = torch.where(better[:, None], new_grad, grad)
+        e = torch.where(better, new_e, e)
+    return pose
 
 
 def _energy_and_grad(problem, pose, index):
@@ -336,6 +390,7 @@ def finish(problem: Problem, pose, index) -> dict:
     r6d = sh.r6d_from_rotation(sh.rotation_from_r6d(pose[:, 3:9]))
     out = {"t_m": pose[:, :3], "r6d": r6d, "theta_rad": pose[:, 9:], "tip_pos_m": tips,
            "contact_pos_m": extra["x"], "contact_normal": extra["normal"],
+           "contact_distance_m": extra["distance"],
            "contact_finger": problem.kin.contacts["finger"][index], "energy": total,
            "model_penetration_m": extra["deepest"]}
     out.update({f"e_{k}": v for k, v in terms.items()})
@@ -346,8 +401,9 @@ def finish(problem: Problem, pose, index) -> dict:
 # -- 4. validation in MuJoCo -----------------------------------------------------------------------
 
 def squeeze_targets(problem: Problem, grasps: dict, vcfg) -> np.ndarray:
-    """(K,24) joint targets that move every contact point squeeze_m further into the object
-    along -n (damped least squares on the batched kinematics; wrist joints held)."""
+    """(K,24) joint targets that move every contact point onto the surface and squeeze_m beyond it
+    along -n, i.e. its remaining distance + squeeze_m (DexGraspNet's validation; damped least
+    squares on the batched kinematics; wrist joints held)."""
     import torch
 
     from . import shadow_hand as sh
@@ -357,8 +413,8 @@ def squeeze_targets(problem: Problem, grasps: dict, vcfg) -> np.ndarray:
     t = torch.as_tensor(grasps["t_m"], dtype=dt, device=dev)
     rot = sh.rotation_from_r6d(torch.as_tensor(grasps["r6d"], dtype=dt, device=dev))
     theta = torch.as_tensor(grasps["theta_rad"], dtype=dt, device=dev)
-    target = torch.as_tensor(grasps["contact_pos_m"] - float(vcfg.squeeze_m) * grasps["contact_normal"],
-                             dtype=dt, device=dev)
+    depth = grasps["contact_distance_m"][..., None] + float(vcfg.squeeze_m)
+    target = torch.as_tensor(grasps["contact_pos_m"] - depth * grasps["contact_normal"], dtype=dt, device=dev)
     # contact candidates hit by each grasp: recover their indices from finger + position
     index = _contact_indices(problem, t, rot, theta, grasps)
     free = torch.ones(24, dtype=torch.bool, device=dev)
@@ -390,7 +446,13 @@ def _contact_indices(problem, t, rot, theta, grasps):
 
 
 def validate(problem: Problem, grasps: dict, vcfg) -> dict:
-    """Run the protocol for all K grasps with mujoco.rollout; per-candidate outcome arrays."""
+    """Run the protocol for all K grasps with mujoco.rollout; per-candidate outcome arrays.
+
+    The object stands on the table (gravity on); the hand is placed at the grasp, squeezes
+    (targets ramp to :func:`squeeze_targets`), lifts the object lift_m off the table, then the
+    object's weight is applied along each disturbance direction in turn. The object's pose is
+    compared with where a rigidly held object would be (its start pose moved by the lift).
+    """
     import mujoco
     from mujoco import rollout
 
@@ -398,52 +460,64 @@ def validate(problem: Problem, grasps: dict, vcfg) -> dict:
 
     k = len(grasps["t_m"])
     squeeze = squeeze_targets(problem, grasps, vcfg)
-    m_s, m_h = problem.model_squeeze, problem.model_hold
-    threads = max(1, int(vcfg.threads))
-    datas = [mujoco.MjData(m_s) for _ in range(threads)]
-    spec_full = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    model = problem.model_hold
+    datas = [mujoco.MjData(model) for _ in range(max(1, int(vcfg.threads)))]
+    full = mujoco.mjtState.mjSTATE_FULLPHYSICS
     states, penetration, ctrl0, mocap = [], np.zeros(k), [], []
     for i in range(k):
         data = datas[0]
-        mujoco.mj_resetData(m_s, data)
-        sh.set_grasp(m_s, data, grasps["t_m"][i], grasps["r6d"][i], grasps["theta_rad"][i])
-        penetration[i] = hand_object_penetration(m_s, data)
-        state = np.empty(mujoco.mj_stateSize(m_s, spec_full))
-        mujoco.mj_getState(m_s, data, state, spec_full)
+        mujoco.mj_resetData(model, data)
+        sh.set_grasp(model, data, grasps["t_m"][i], grasps["r6d"][i], grasps["theta_rad"][i])
+        penetration[i] = hand_object_penetration(model, data)
+        state = np.empty(mujoco.mj_stateSize(model, full))
+        mujoco.mj_getState(model, data, state, full)
         states.append(state)
         ctrl0.append(data.ctrl.copy())
         mocap.append(np.concatenate([data.mocap_pos[0], data.mocap_quat[0]]))
     states, ctrl0, mocap = np.array(states), np.array(ctrl0), np.array(mocap)
-    ctrl1 = np.array([sh.actuator_targets(m_s, th) for th in squeeze])
+    ctrl1 = np.array([sh.actuator_targets(model, th) for th in squeeze])
 
-    dt = m_s.opt.timestep
-    n_ramp = max(1, int(round(float(vcfg.squeeze_ramp_s) / dt)))
-    n_settle = int(round(float(vcfg.settle_s) / dt))
-    ramp = np.concatenate([np.linspace(0, 1, n_ramp), np.ones(n_settle)])             # (nA,)
-    ctrl_a = ctrl0[:, None] + ramp[None, :, None] * (ctrl1 - ctrl0)[:, None]
-    cs_a = mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_MOCAP_POS | mujoco.mjtState.mjSTATE_MOCAP_QUAT
-    control_a = np.concatenate([ctrl_a, np.repeat(mocap[:, None], len(ramp), axis=1)], axis=2)
-    state_a, _ = rollout.rollout(m_s, datas, states, control_a, control_spec=int(cs_a))
+    schedule = protocol_schedule(model, problem.mass_kg, vcfg)                      # per step
+    n = len(schedule["ramp"])
+    ctrl = ctrl0[:, None] + schedule["ramp"][None, :, None] * (ctrl1 - ctrl0)[:, None]
+    pos = mocap[:, None, :3] + schedule["lift"][None, :, None] * np.array([0.0, 0.0, 1.0])
+    quat = np.repeat(mocap[:, None, 3:], n, axis=1)
+    xfrc = np.repeat(schedule["xfrc"].reshape(1, n, -1), k, axis=0)
+    spec = (mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_MOCAP_POS
+            | mujoco.mjtState.mjSTATE_MOCAP_QUAT | mujoco.mjtState.mjSTATE_XFRC_APPLIED)
+    control = np.concatenate([ctrl, xfrc, pos, quat], axis=2)  # mjtState bit order
+    state_out, _ = rollout.rollout(model, datas, states, control, control_spec=int(spec))
 
-    obj = m_h.body(sh.OBJECT_BODY).id
-    weight = problem.mass_kg * float(vcfg.gravity_m_s2)
-    n_dist = int(round(float(vcfg.disturbance_s) / dt))
+    expected = object_pose(model, states[:, None]).repeat(n, axis=1)
+    expected[..., 2] += schedule["lift"][None, :]
+    disp, rot = pose_change(expected, object_pose(model, state_out))
+    return judge(penetration, disp, rot, schedule["phase"], vcfg) | {"squeeze_theta_rad": squeeze}
+
+
+def protocol_schedule(model, mass_kg: float, vcfg) -> dict:
+    """Per-step protocol: ramp (n,) 0..1 grasp->squeeze targets, lift (n,) m of the hand,
+    xfrc (n, nbody, 6) the disturbance on the object, phase (n,) int: -2 squeeze, -1 lift, d >= 0
+    disturbance direction d."""
+    from . import shadow_hand as sh
+
+    dt = model.opt.timestep
+    steps = lambda seconds: int(round(float(seconds) / dt))
+    n_ramp, n_settle, n_lift = max(1, steps(vcfg.squeeze_ramp_s)), steps(vcfg.settle_s), max(1, steps(vcfg.lift_s))
     directions = np.asarray(vcfg.disturbance_directions, dtype=np.float64)
-    xfrc = np.zeros((len(directions) * n_dist, m_h.nbody, 6))
+    n_dist = steps(vcfg.disturbance_s)
+    n = n_ramp + n_settle + n_lift + len(directions) * n_dist
+    ramp = np.minimum(1.0, np.arange(n) / n_ramp)
+    lift = float(vcfg.lift_m) * np.clip((np.arange(n) - n_ramp - n_settle) / n_lift, 0.0, 1.0)
+    phase = np.full(n, -2)
+    phase[n_ramp + n_settle:] = -1
+    xfrc = np.zeros((n, model.nbody, 6))
+    obj = model.body(sh.OBJECT_BODY).id
+    weight = mass_kg * float(vcfg.gravity_m_s2)
     for d, direction in enumerate(directions):
-        xfrc[d * n_dist:(d + 1) * n_dist, obj, :3] = weight * direction / np.linalg.norm(direction)
-    n_b = len(xfrc)
-    cs_b = cs_a | mujoco.mjtState.mjSTATE_XFRC_APPLIED
-    control_b = np.concatenate([np.repeat(ctrl1[:, None], n_b, axis=1), np.repeat(mocap[:, None], n_b, axis=1),
-                                np.repeat(xfrc.reshape(1, n_b, -1), k, axis=0)], axis=2)
-    state_b, _ = rollout.rollout(m_h, datas, state_a[:, -1], control_b, control_spec=int(cs_b))
-
-    pose0 = object_pose(m_s, states[:, None])                                           # (K,1,7)
-    pose_a, pose_b = object_pose(m_s, state_a), object_pose(m_h, state_b)
-    disp_a, rot_a = pose_change(pose0, pose_a)
-    disp_b, rot_b = pose_change(pose0, pose_b)
-    return judge(penetration, disp_a, rot_a, disp_b.reshape(k, len(directions), n_dist),
-                 rot_b.reshape(k, len(directions), n_dist), directions, vcfg) | {"squeeze_theta_rad": squeeze}
+        start = n_ramp + n_settle + n_lift + d * n_dist
+        phase[start:start + n_dist] = d
+        xfrc[start:start + n_dist, obj, :3] = weight * direction / np.linalg.norm(direction)
+    return {"ramp": ramp, "lift": lift, "xfrc": xfrc, "phase": phase, "directions": directions}
 
 
 def hand_object_penetration(model, data) -> float:
@@ -476,75 +550,61 @@ def pose_change(pose0, pose):
     return disp, np.rad2deg(2 * np.arccos(np.clip(dot, 0.0, 1.0)))
 
 
-def judge(penetration, disp_a, rot_a, disp_b, rot_b, directions, vcfg) -> dict:
-    """Pass/fail with a reason per candidate. disp_b/rot_b (K, D, steps)."""
-    k = len(penetration)
+def judge(penetration, disp, rot, phase, vcfg) -> dict:
+    """Pass/fail with the first reason per candidate; disp (K,n) m and rot (K,n) deg from the
+    rigidly-held pose, phase (n,) as in :func:`protocol_schedule`."""
     max_d, max_r = float(vcfg.max_displacement_m), float(vcfg.max_rotation_deg)
-    passed, reasons = np.zeros(k, dtype=bool), []
-    max_disp = np.maximum(disp_a.max(1), disp_b.max((1, 2)))
-    max_rot = np.maximum(rot_a.max(1), rot_b.max((1, 2)))
-    names = ["".join(f"{'+' if v > 0 else '-'}{a}" for v, a in zip(d, "xyz") if v != 0) for d in directions]
-    for i in range(k):
+    directions = np.asarray(vcfg.disturbance_directions, dtype=np.float64)
+    names = {-2: "squeeze", -1: "lift"} | {
+        d: "disturbance " + "".join(f"{'+' if v > 0 else '-'}{a}" for v, a in zip(vec, "xyz") if v != 0)
+        for d, vec in enumerate(directions)}
+    passed, reasons = np.zeros(len(penetration), dtype=bool), []
+    for i in range(len(penetration)):
         if penetration[i] >= float(vcfg.max_penetration_m):
             reasons.append(f"penetration {penetration[i] * 1e3:.2f} mm")
             continue
-        if disp_a[i].max() > max_d or rot_a[i].max() > max_r:
-            reasons.append(f"lost in squeeze ({disp_a[i].max() * 1e2:.1f} cm, {rot_a[i].max():.0f} deg)")
-            continue
-        bad = [d for d in range(len(directions)) if disp_b[i, d].max() > max_d or rot_b[i, d].max() > max_r]
-        if bad:
-            d = bad[0]
-            reasons.append(f"moved under {names[d]} ({disp_b[i, d].max() * 1e2:.1f} cm, {rot_b[i, d].max():.0f} deg)")
+        bad = np.flatnonzero((disp[i] > max_d) | (rot[i] > max_r))
+        if bad.size:
+            j = bad[0]
+            reasons.append(f"lost in {names[int(phase[j])]} ({disp[i, j:].max() * 1e2:.1f} cm, "
+                           f"{rot[i, j:].max():.0f} deg)")
             continue
         passed[i] = True
         reasons.append("")
     return {"passed": passed, "fail_reason": np.array(reasons), "penetration_m": penetration,
-            "max_displacement_m": max_disp, "max_rotation_deg": max_rot}
+            "max_displacement_m": disp.max(axis=1), "max_rotation_deg": rot.max(axis=1)}
 
 
-def replay(problem: Problem, grasp: dict, squeeze_theta, vcfg, fresh_models=None) -> dict:
-    """One grasp through the same protocol with plain mj_step (no rollout), e.g. in freshly compiled
-    models; returns {"penetration_m", "max_displacement_m", "max_rotation_deg", "passed"}."""
+def replay(problem: Problem, grasp: dict, squeeze_theta, vcfg, model=None) -> dict:
+    """One grasp through the same protocol with plain mj_step (no rollout), e.g. in a freshly
+    compiled model; returns {"penetration_m", "max_displacement_m", "max_rotation_deg", "passed"}."""
     import mujoco
 
     from . import shadow_hand as sh
 
-    m_s, m_h = fresh_models or (problem.model_squeeze, problem.model_hold)
-    data = mujoco.MjData(m_s)
-    sh.set_grasp(m_s, data, grasp["t_m"], grasp["r6d"], grasp["theta_rad"])
-    penetration = hand_object_penetration(m_s, data)
-    obj = m_s.body(sh.OBJECT_BODY)
-    p0, q0 = data.xpos[obj.id].copy(), data.xquat[obj.id].copy()
-    ctrl0, ctrl1 = data.ctrl.copy(), sh.actuator_targets(m_s, squeeze_theta)
-    dt = m_s.opt.timestep
-    n_ramp = max(1, int(round(float(vcfg.squeeze_ramp_s) / dt)))
-    worst = [0.0, 0.0]
-
-    def track(d):
-        disp, rot = pose_change(np.concatenate([p0, q0]), np.concatenate([d.xpos[obj.id], d.xquat[obj.id]]))
-        worst[0], worst[1] = max(worst[0], float(disp)), max(worst[1], float(rot))
-
-    for step in range(n_ramp + int(round(float(vcfg.settle_s) / dt))):
-        data.ctrl[:] = ctrl0 + min(1.0, step / max(1, n_ramp - 1)) * (ctrl1 - ctrl0)
-        mujoco.mj_step(m_s, data)
-        track(data)
-    hold = mujoco.MjData(m_h)
-    state = np.empty(mujoco.mj_stateSize(m_s, mujoco.mjtState.mjSTATE_FULLPHYSICS))
-    mujoco.mj_getState(m_s, data, state, mujoco.mjtState.mjSTATE_FULLPHYSICS)
-    mujoco.mj_setState(m_h, hold, state, mujoco.mjtState.mjSTATE_FULLPHYSICS)
-    hold.mocap_pos[:], hold.mocap_quat[:] = data.mocap_pos, data.mocap_quat
-    hold.ctrl[:] = ctrl1
-    weight = problem.mass_kg * float(vcfg.gravity_m_s2)
-    for direction in np.asarray(vcfg.disturbance_directions, dtype=np.float64):
-        hold.xfrc_applied[:] = 0.0
-        hold.xfrc_applied[obj.id, :3] = weight * direction / np.linalg.norm(direction)
-        for _ in range(int(round(float(vcfg.disturbance_s) / dt))):
-            mujoco.mj_step(m_h, hold)
-            track(hold)
-    ok = (penetration < float(vcfg.max_penetration_m) and worst[0] <= float(vcfg.max_displacement_m)
-          and worst[1] <= float(vcfg.max_rotation_deg))
-    return {"penetration_m": penetration, "max_displacement_m": worst[0], "max_rotation_deg": worst[1],
-            "passed": bool(ok)}
+    model = model or problem.model_hold
+    data = mujoco.MjData(model)
+    sh.set_grasp(model, data, grasp["t_m"], grasp["r6d"], grasp["theta_rad"])
+    penetration = hand_object_penetration(model, data)
+    adr = model.jnt_qposadr[model.joint(sh.OBJECT_JOINT).id]
+    start = data.qpos[adr:adr + 7].copy()
+    mocap0 = data.mocap_pos[0].copy()
+    ctrl0, ctrl1 = data.ctrl.copy(), sh.actuator_targets(model, squeeze_theta)
+    schedule = protocol_schedule(model, problem.mass_kg, vcfg)
+    disp, rot = [], []
+    for step in range(len(schedule["ramp"])):
+        data.ctrl[:] = ctrl0 + schedule["ramp"][step] * (ctrl1 - ctrl0)
+        data.mocap_pos[0] = mocap0 + np.array([0.0, 0.0, schedule["lift"][step]])
+        data.xfrc_applied[:] = schedule["xfrc"][step]
+        mujoco.mj_step(model, data)
+        expected = start.copy()
+        expected[2] += schedule["lift"][step]
+        d, r = pose_change(expected, data.qpos[adr:adr + 7])
+        disp.append(float(d))
+        rot.append(float(r))
+    verdict = judge(np.array([penetration]), np.array([disp]), np.array([rot]), schedule["phase"], vcfg)
+    return {"penetration_m": penetration, "max_displacement_m": max(disp), "max_rotation_deg": max(rot),
+            "passed": bool(verdict["passed"][0]), "reason": str(verdict["fail_reason"][0])}
 
 
 # -- 5. zones (reporting only) ---------------------------------------------------------------------
@@ -615,9 +675,11 @@ def protocol(cfg, physics: dict, problem: Problem) -> dict:
     return {"validation": v, "friction_static": float(physics["friction_static"]),
             "object_mass_kg": problem.mass_kg,
             "disturbance_force_n": problem.mass_kg * float(cfg.validation.gravity_m_s2),
-            "gravity": "off while squeezing, on during the disturbances",
+            "sequence": "object standing on the table, gravity on: place hand, squeeze, lift, "
+                        "then the object's weight along each disturbance direction in turn",
             "hand": "gymnasium-robotics Shadow Hand MJCF, mocap root, position actuators and force ranges as in the MJCF",
-            "reference_pose": "the object's pose at placement; displacement and rotation are the worst over the whole run",
+            "reference_pose": "the object's pose at placement moved by the lift (a rigidly held "
+                              "object); displacement and rotation are the worst over the whole run",
             "optimiser": OmegaConf.to_container(cfg.optimiser, resolve=True),
             "energy_weights": OmegaConf.to_container(cfg.energy, resolve=True),
             "contact_slots": problem.slot_fingers, "num_candidates": int(cfg.num_candidates),

@@ -43,6 +43,132 @@ def object_cloud(mesh, n_points: int, n_pen_points: int, scale_m: float, seed: i
     return ObjectCloud(points=t(points), normals=t(normals), pen_points=t(pen), scale_m=float(scale_m))
 
 
+def collision_cloud(model, body_name: str, n_points: int, n_pen_points: int, scale_m: float,
+                    seed: int, dtype=None, device="cpu") -> ObjectCloud:
+    """Surface samples of what MuJoCo collides: the object body's geoms (boxes, cylinders,
+    convex meshes), object frame = the body's frame at qpos0 of ``model``.
+
+    The asset stage grows thin walls inward (a ring of >= 2 mm boxes), so the optimiser must see
+    those boxes, not the 0.4 mm mesh wall, for its distances and penetrations to be MuJoCo's.
+    Points are spread over the geoms' faces in proportion to their area (seeded); points on a face
+    that lies inside or on another geom of the body (ring overlaps, stacked bands) are dropped,
+    so only the outer surface of the union remains. Normals are the faces' outward normals.
+    """
+    import mujoco
+    import torch
+
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    body = model.body(body_name).id
+    geoms = [g for g in range(model.ngeom) if model.geom_bodyid[g] == body]
+    frame_pos, frame_rot = data.xpos[body].copy(), data.xmat[body].reshape(3, 3).copy()
+    shapes = [_geom_faces(model, data, g, frame_pos, frame_rot) for g in geoms]
+    areas = np.array([sum(f[3] for f in faces) for faces in shapes])
+    rng = np.random.default_rng(seed)
+    # oversample: overlaps remove a share of the points
+    counts = rng.multinomial(int(2 * n_points), areas / areas.sum())
+    points, normals = [], []
+    for faces, count in zip(shapes, counts):
+        face_area = np.array([f[3] for f in faces])
+        per_face = rng.multinomial(count, face_area / face_area.sum())
+        for (sample, _, _, _), c in zip(faces, per_face):
+            if c:
+                p, n = sample(rng, c)
+                points.append(p)
+                normals.append(n)
+    points, normals = np.concatenate(points), np.concatenate(normals)
+    sd = np.stack([_geom_sdf(model, data, g, frame_pos, frame_rot, points) for g in geoms], axis=1)
+    # a point is on the union's surface if it is inside no geom, its own included (sd ~ 0 there)
+    outside = (sd > -1e-6).all(axis=1) & ((sd < 1e-6).sum(axis=1) == 1)
+    points, normals = points[outside], normals[outside]
+    keep = rng.permutation(len(points))[:n_points]
+    points, normals = points[keep], normals[keep]
+    pen = points[rng.choice(len(points), size=min(n_pen_points, len(points)), replace=False)]
+    t = lambda a: torch.as_tensor(np.asarray(a), dtype=dtype or torch.float32, device=device)
+    return ObjectCloud(points=t(points), normals=t(normals), pen_points=t(pen), scale_m=float(scale_m))
+
+
+def _geom_frame(data, g, frame_pos, frame_rot):
+    """Geom pose in the object body's frame: (pos (3,), rot (3,3))."""
+    rot = frame_rot.T @ data.geom_xmat[g].reshape(3, 3)
+    return frame_rot.T @ (data.geom_xpos[g] - frame_pos), rot
+
+
+def _geom_faces(model, data, g, frame_pos, frame_rot) -> list:
+    """Faces of a collision geom as (sampler(rng, n) -> (points (n,3), normals (n,3)), -, -, area)."""
+    import mujoco
+
+    pos, rot = _geom_frame(data, g, frame_pos, frame_rot)
+    size, kind = model.geom_size[g], model.geom_type[g]
+    to_obj = lambda p, n: (p @ rot.T + pos, n @ rot.T)
+    faces = []
+    if kind == mujoco.mjtGeom.mjGEOM_BOX:
+        for axis in range(3):
+            u, v = [k for k in range(3) if k != axis]
+            for sign in (-1.0, 1.0):
+                def sample(rng, n, axis=axis, u=u, v=v, sign=sign):
+                    p = np.zeros((n, 3))
+                    p[:, axis] = sign * size[axis]
+                    p[:, u] = rng.uniform(-size[u], size[u], n)
+                    p[:, v] = rng.uniform(-size[v], size[v], n)
+                    normal = np.zeros((n, 3))
+                    normal[:, axis] = sign
+                    return to_obj(p, normal)
+                faces.append((sample, None, None, 4 * size[u] * size[v]))
+    elif kind == mujoco.mjtGeom.mjGEOM_CYLINDER:
+        r, h = size[0], size[1]
+        def side(rng, n):
+            phi, z = rng.uniform(0, 2 * np.pi, n), rng.uniform(-h, h, n)
+            normal = np.stack([np.cos(phi), np.sin(phi), np.zeros(n)], axis=1)
+            return to_obj(normal * r + np.stack([0 * z, 0 * z, z], axis=1), normal)
+        faces.append((side, None, None, 2 * np.pi * r * 2 * h))
+        for sign in (-1.0, 1.0):
+            def cap(rng, n, sign=sign):
+                rho, phi = r * np.sqrt(rng.uniform(0, 1, n)), rng.uniform(0, 2 * np.pi, n)
+                p = np.stack([rho * np.cos(phi), rho * np.sin(phi), np.full(n, sign * h)], axis=1)
+                return to_obj(p, np.tile([0.0, 0.0, sign], (n, 1)))
+            faces.append((cap, None, None, np.pi * r * r))
+    elif kind == mujoco.mjtGeom.mjGEOM_MESH:
+        hull = _mesh_hull(model, g)
+        def surface(rng, n):
+            import trimesh
+            p, f = trimesh.sample.sample_surface(hull, n, seed=rng)
+            return to_obj(p, hull.face_normals[f])
+        faces.append((surface, None, None, float(hull.area)))
+    else:
+        raise ValueError(f"object geom {model.geom(g).name}: type {int(kind)} not supported "
+                         "(expected box, cylinder or mesh)")
+    return faces
+
+
+def _mesh_hull(model, g):
+    """The convex hull MuJoCo collides for a mesh geom, in the geom's frame (trimesh)."""
+    import trimesh
+
+    m = model.geom_dataid[g]
+    vert = model.mesh_vert[model.mesh_vertadr[m]:model.mesh_vertadr[m] + model.mesh_vertnum[m]]
+    return trimesh.convex.convex_hull(np.asarray(vert, dtype=np.float64))
+
+
+def _geom_sdf(model, data, g, frame_pos, frame_rot, points) -> np.ndarray:
+    """(N,) signed distance (m, negative inside) of object-frame points to one geom."""
+    import mujoco
+
+    pos, rot = _geom_frame(data, g, frame_pos, frame_rot)
+    q = (points - pos) @ rot
+    size, kind = model.geom_size[g], model.geom_type[g]
+    if kind == mujoco.mjtGeom.mjGEOM_BOX:
+        d = np.abs(q) - size
+        return np.linalg.norm(np.maximum(d, 0), axis=1) + np.minimum(d.max(axis=1), 0)
+    if kind == mujoco.mjtGeom.mjGEOM_CYLINDER:
+        d = np.stack([np.linalg.norm(q[:, :2], axis=1) - size[0], np.abs(q[:, 2]) - size[1]], axis=1)
+        return np.linalg.norm(np.maximum(d, 0), axis=1) + np.minimum(d.max(axis=1), 0)
+    hull = _mesh_hull(model, g)  # convex: the largest plane distance (exact inside, a bound outside)
+    planes = hull.face_normals
+    offsets = (planes * hull.triangles[:, 0]).sum(axis=1)
+    return (q @ planes.T - offsets).max(axis=1)
+
+
 def nearest_surface(cloud: ObjectCloud, x):
     """Nearest surface sample to each query point.
 

@@ -379,6 +379,7 @@ class Approach:
     min_distance_m: float
     tried: int
     planner: str
+    pre_tip_m: np.ndarray = None   # (5, 3) tip sites at s_T (object frame): where closing starts
 
 
 def plan_approach(model, index: SceneIndex, grasp: Grasp, hand_cfg, cfg) -> Approach:
@@ -395,6 +396,8 @@ def plan_approach(model, index: SceneIndex, grasp: Grasp, hand_cfg, cfg) -> Appr
     palm = scratch.xpos[index.palm_body].copy()
     axis = _unit(grasp.tip_m[grasp.grip].mean(axis=0) - palm)
     theta_pre = pre_contact_posture(model, scratch, index, grasp, cfg)
+    place(model, scratch, index, grasp.pose, theta_pre)
+    pre_tip = scratch.site_xpos[index.tip_site].copy()
     flat = flat_fingers(model, grasp.theta)
     best = None
     tried = 0
@@ -409,6 +412,7 @@ def plan_approach(model, index: SceneIndex, grasp: Grasp, hand_cfg, cfg) -> Appr
             candidate = Approach(pose_pre, grasp.pose, theta_open, theta_pre, axis, float(retreat),
                                  float(opening), distance >= -float(cfg.approach.collision_tolerance_m),
                                  distance, tried, str(cfg.approach.planner))
+            candidate.pre_tip_m = pre_tip
             if candidate.collision_free:
                 return candidate
             if best is None or distance > best.min_distance_m:
@@ -575,6 +579,7 @@ class Targets:
     feasible_reason: str | None
     adaptive: bool
     lam: float
+    planned_bound_n: np.ndarray = None   # (5,) F* at the planned contacts (nan off contact)
 
 
 def finger_force_limits(model, index: SceneIndex, grasp: Grasp, approach: Approach) -> np.ndarray:
@@ -641,14 +646,18 @@ def grip_targets(condition: str, lam: float, grasp: Grasp, f_max_n: float, limit
         f"min over grip fingers of min(lambda*F*, hand limit) = {worst:.4g} N < f_hold = "
         f"{f_hold['f_hold_n']:.4g} N: no grip inside the bound can hold")
     return Targets(condition, target, limit_n, saturated, factor, k_base, f_max_n, bool(feasible), reason,
-                   condition == "adaptive", lam)
+                   condition == "adaptive", lam, bound)
 
 
 def adaptive_target(targets: Targets, k: int, bound_now_n: float, cfg) -> float:
-    """F_tar of finger k at run time: adaptive follows the critical contact's F*; the others are fixed."""
+    """F_tar of finger k at run time: adaptive follows the critical contact's F* where it is lower
+    than the planned contact's (a finger whose link brushes a strong rim never targets the rim's
+    F* while its pad is on the wall); the other conditions are fixed."""
     if not targets.adaptive or not np.isfinite(bound_now_n):
         return float(targets.target_n[k])
-    wanted = float(cfg.targets.adaptive_fraction) * targets.lam * bound_now_n
+    planned = targets.planned_bound_n[k]
+    bound = min(bound_now_n, planned) if np.isfinite(planned) else bound_now_n
+    wanted = float(cfg.targets.adaptive_fraction) * targets.lam * bound
     usable = float(cfg.targets.force_limit_fraction) * targets.limit_n[k]
     return min(wanted, usable) if np.isfinite(usable) else wanted
 
@@ -708,95 +717,128 @@ def smoothstep(s: float) -> float:
 
 
 class FingerImpedance:
-    """The adaptive Cartesian impedance of one finger (paper eq. 8-10), updated every control step.
+    """The adaptive Cartesian impedance of one finger (paper eq. 8-10): closing, touch, grip.
 
-    Before contact the set-point leads the fingertip along the planned normal by the depth of a
-    small preload (``closing_force_n``); at first contact it freezes at the tip (in the palm frame) with the
-    measured normal. The normal set-point depth is delta = ramp * F_tar / k + the integral of
-    (f_ref - f) / (k T_i): the measured force closes the loop (f_ref = ramp * F_tar).
+    closing (before contact): a guarded move -- the joint servos (the MJCF's own gains) follow the
+    least-squares IK of a point moving from ``start_w`` (the planned pre-contact tip) along the planned inward normal at
+    ``closing.speed_m_s`` (at most ``closing.travel_m``); the contact sensor is read every physics
+    step and the first contact switches the finger to the impedance at once (``touch``).
+    touch / grip: the three site actuators hold the tip at the reference (frozen at first contact,
+    palm frame) tangentially and push along the contact normal with k = gamma F_tar / delta_max,
+    d = 2 zeta sqrt(m k); the joint servos turn weak and follow the IK of the Cartesian target.
+    The normal set-point depth integrates (f_ref - f) / (k T_i): the measured force closes the loop
+    (the finger's stiffness in contact -- impedance, posture servos and contact in series -- is not
+    k, so a feed-forward f_ref / k would miss). f_ref is set by the episode: ``touch.force_n``
+    until every grip finger touches, then a smoothstep ramp to F_tar.
     """
 
-    def __init__(self, model, data, index: SceneIndex, k: int, normal_w: np.ndarray, cfg):
+    def __init__(self, model, data, index: SceneIndex, k: int, normal_w: np.ndarray, start_w: np.ndarray,
+                 t_s: float, cfg):
         self.k, self.cfg = k, cfg
         self.touched_at = None
         self.integral_m = 0.0
-        self.onset_n = 0.0
+        self.started_at = t_s
         palm_rot, palm_pos = self._palm(data, index)
-        self.start_palm = (data.site_xpos[index.tip_site[k]] - palm_pos) @ palm_rot
+        self.start_palm = (np.asarray(start_w) - palm_pos) @ palm_rot
         self.normal_palm = _unit(np.asarray(normal_w) @ palm_rot)
         self.ref_palm = self.start_palm.copy()
+        self.normal_fixed = False
+        self.ref_quat = None
         self.depth_m = 0.0
         self.target_n = 0.0
         self.k_n_per_m = 0.0
+        self.disable(model, index)
 
     @staticmethod
     def _palm(data, index: SceneIndex):
         return data.xmat[index.palm_body].reshape(3, 3), data.xpos[index.palm_body]
 
-    def update(self, model, data, index: SceneIndex, t_s: float, dt_s: float, f_n: float,
-               touching: bool, normal_w, target_n: float) -> None:
+    @property
+    def closing(self) -> bool:
+        return self.touched_at is None
+
+    def close(self, model, data, index: SceneIndex, t_s: float) -> None:
+        """Guarded move, control rate: servo targets = IK of the advancing closing point."""
+        c = self.cfg.closing
+        travel = min(float(c.speed_m_s) * (t_s - self.started_at), float(c.travel_m))
+        palm_rot, palm_pos = self._palm(data, index)
+        goal_w = palm_pos + palm_rot @ (self.start_palm + travel * self.normal_palm)
+        self._servo_to(model, data, index, goal_w)
+
+    def touch(self, model, data, index: SceneIndex, t_s: float) -> None:
+        """First contact (the physics step it happens): freeze the reference at the tip, weak servos."""
+        self.touched_at = t_s
+        palm_rot, palm_pos = self._palm(data, index)
+        self.ref_palm = (data.site_xpos[index.tip_site[self.k]] - palm_pos) @ palm_rot
+        self.integral_m = 0.0
+        imp = self.cfg.impedance
+        set_servo_gains(model, index.posture_act[self.k], float(imp.posture_kp_nm_per_rad),
+                        float(imp.posture_kv_nms_per_rad))
+        acts = index.posture_act[self.k]
+        data.ctrl[acts] = data.qpos[index.posture_qpos[self.k]]
+
+    def update(self, model, data, index: SceneIndex, dt_s: float, f_n: float, touching: bool,
+               normal_w, f_ref_n: float, target_n: float) -> None:
+        """Control rate, after touch: gains from F_tar, integral on the force error, IK for the servos."""
+        import mujoco
+
         imp = self.cfg.impedance
         k = self.k
         palm_rot, palm_pos = self._palm(data, index)
-        tip_palm = (data.site_xpos[index.tip_site[k]] - palm_pos) @ palm_rot
+        if touching and not self.normal_fixed:  # the measured normal of the first contact
+            self.normal_palm = _unit(np.asarray(normal_w) @ palm_rot)
+            self.normal_fixed, self.ref_quat = True, None
         m = apparent_mass(model, data, index.tip_site[k], index.finger_dof[k], palm_rot @ self.normal_palm)
         kn, dn = impedance_gains(max(target_n, 1e-9), m, self.cfg)
         kt = float(imp.tangential_stiffness_n_per_m)
         dt_ = 2.0 * float(imp.tangential_zeta) * math.sqrt(m * kt)
         limit = float(imp.depth_limit_factor) * float(imp.delta_max_m) / float(imp.gamma)
-        if touching and self.touched_at is None:  # first contact: freeze the reference at the tip
-            self.touched_at = t_s
-            self.ref_palm = tip_palm.copy()
-            self.normal_palm = _unit(np.asarray(normal_w) @ palm_rot)
-            self.onset_n = min(self.depth_m * kn, target_n)  # the force the set-point asked for
-            self.integral_m = self.depth_m  # the set-point depth stays continuous
-        if self.touched_at is None:
-            # closing: the set-point leads the tip along n by a depth worth at most closing_force_n,
-            # so the finger meets the surface with a bounded preload (the hand's joint damping sets
-            # the speed), and never beyond closing_travel_m past the planned contact
-            lead = min(0.5 * target_n, float(imp.closing_force_n)) / kn
-            travelled = float((tip_palm - self.start_palm) @ self.normal_palm)
-            self.ref_palm = tip_palm.copy()  # tangentially free while closing
-            self.depth_m = lead if travelled < self.closing_limit_m else 0.0
-        else:
-            ramp = smoothstep((t_s - self.touched_at) / float(imp.ramp_s))
-            f_ref = self.onset_n + ramp * (target_n - self.onset_n)
-            # the set-point depth integrates the force error: the finger's stiffness in contact
-            # (impedance + hand + contact) is not k, so a feed-forward f_ref / k would overshoot
-            self.integral_m += dt_s * (f_ref - f_n) / (kn * float(imp.integral_time_s))
-            self.integral_m = float(np.clip(self.integral_m, -limit, limit))
-            self.depth_m = self.integral_m
+        self.integral_m += dt_s * (f_ref_n - f_n) / (kn * float(imp.integral_time_s))
+        if not touching:  # anti-windup: a finger off the surface seeks it with at most f_ref
+            limit = min(limit, f_ref_n / kn)
+        self.integral_m = float(np.clip(self.integral_m, -limit, limit))
+        self.depth_m = self.integral_m
         self.target_n, self.k_n_per_m = target_n, kn
         # the reference site: origin at the reference point, z along the inward normal
-        rot = frame_from_normal(self.normal_palm)
+        if self.ref_quat is None:
+            self.ref_quat = np.empty(4)
+            mujoco.mju_mat2Quat(self.ref_quat, frame_from_normal(self.normal_palm).reshape(-1))
         model.site_pos[index.ref_site[k]] = self.ref_palm
-        quat = np.empty(4)
-        import mujoco
-        mujoco.mju_mat2Quat(quat, rot.reshape(-1))
-        model.site_quat[index.ref_site[k]] = quat
+        model.site_quat[index.ref_site[k]] = self.ref_quat
         acts = index.imp_act[k]
-        for a, kp, kv in zip(acts, (kt, kt, kn), (dt_, dt_, dn)):
-            model.actuator_gainprm[a, 0] = kp
-            model.actuator_biasprm[a, 1] = -kp
-            model.actuator_biasprm[a, 2] = -kv
+        model.actuator_gainprm[acts, 0] = (kt, kt, kn)
+        model.actuator_biasprm[acts, 1] = (-kt, -kt, -kn)
+        model.actuator_biasprm[acts, 2] = (-dt_, -dt_, -dn)
         data.ctrl[acts] = (0.0, 0.0, self.depth_m)
-        # joint commands: least-squares IK of the Cartesian target for the weak posture servos
         goal_w = palm_pos + palm_rot @ (self.ref_palm + self.depth_m * self.normal_palm)
-        dq = ik_step(model, data, index, k, goal_w, float(imp.ik_damping_m))
+        self._servo_to(model, data, index, goal_w)
+
+    def _servo_to(self, model, data, index: SceneIndex, goal_w: np.ndarray) -> None:
+        """Joint commands: one damped least-squares IK step of the tip towards goal_w (world, m)."""
+        k = self.k
+        dq = ik_step(model, data, index, k, goal_w, float(self.cfg.impedance.ik_damping_m))
         q_goal = data.qpos[index.finger_qpos[k]] + dq
         where = {int(q): i for i, q in enumerate(index.finger_qpos[k])}
         acts = index.posture_act[k]
         cmd = np.array([q_goal[where[int(q)]] for q in index.posture_qpos[k]])
         limited = model.actuator_ctrllimited[acts].astype(bool)
-        cmd = np.where(limited, np.clip(cmd, model.actuator_ctrlrange[acts, 0], model.actuator_ctrlrange[acts, 1]), cmd)
+        cmd = np.where(limited, np.clip(cmd, model.actuator_ctrlrange[acts, 0],
+                                        model.actuator_ctrlrange[acts, 1]), cmd)
         data.ctrl[acts] = cmd
-
-    closing_limit_m = np.inf
 
     def disable(self, model, index: SceneIndex) -> None:
         acts = index.imp_act[self.k]
         model.actuator_gainprm[acts, 0] = 0.0
         model.actuator_biasprm[acts, 1:3] = 0.0
+
+
+def force_reference(targets_n: np.ndarray, ramp_from_s: float | None, t_s: float, cfg) -> np.ndarray:
+    """(F,) f_ref: ``touch.force_n`` until every grip finger touches, then a smoothstep ramp to F_tar."""
+    touch = np.minimum(float(cfg.touch.force_n), targets_n)
+    if ramp_from_s is None:
+        return touch
+    s = smoothstep((t_s - ramp_from_s) / float(cfg.impedance.ramp_s))
+    return touch + s * (targets_n - touch)
 
 
 # -- 5. the episode -----------------------------------------------------------------------------
@@ -829,9 +871,13 @@ class Trace:
     fingers: tuple = sh.FINGERS
     control_dt_s: float = 0.0
     window_ticks: int = 1
+    touch_s: list = field(default_factory=list)   # (F,) first touch of each grip finger (nan: never)
+    ramp_s: float | None = None                   # when the force ramp to F_tar began
+    lift_s: float | None = None                   # when the lift began
 
     def arrays(self) -> "Trace":
-        out = Trace(fingers=self.fingers, control_dt_s=self.control_dt_s, window_ticks=self.window_ticks)
+        out = Trace(fingers=self.fingers, control_dt_s=self.control_dt_s, window_ticks=self.window_ticks,
+                    touch_s=list(self.touch_s), ramp_s=self.ramp_s, lift_s=self.lift_s)
         for name in ("t_s", "phase", "force_n", "raw_force_n", "bound_n", "ratio", "target_n",
                      "stiffness_n_per_m", "in_contact", "normal_w", "tip_pos", "tip_quat",
                      "object_pos", "object_quat", "root_pos"):
@@ -853,16 +899,28 @@ class WindowAverage:
 
 
 def schedule(cfg) -> dict:
-    """Phase start times (s) and the physics steps per control tick."""
+    """Phase start times (s) and the physics steps per control tick.
+
+    settle and approach are fixed; the squeeze ends (the lift starts) ``squeeze.settle_s`` after the
+    force ramp is done, at the latest ``squeeze.timeout_s`` after it began; the ramp starts when every
+    grip finger touches, at the latest ``closing.timeout_s`` into the squeeze. ``lift``, ``hold`` and
+    ``end`` are set during the episode (``start_lift``).
+    """
     dt = float(cfg.sim.timestep_s)
     t_settle = float(cfg.approach.settle_s)
     t_approach = t_settle + float(cfg.approach.duration_s)
-    t_squeeze = t_approach + float(cfg.squeeze_s)
-    t_lift = t_squeeze + float(cfg.lift.duration_s)
-    t_end = t_lift + float(cfg.hold_s)
     sub = max(1, int(round(1.0 / (float(cfg.control_rate_hz) * dt))))
-    return {"dt": dt, "sub": sub, "approach": t_settle, "squeeze": t_approach, "lift": t_squeeze,
-            "hold": t_lift, "end": t_end, "pd_period": 1.0 / float(cfg.approach.pd_rate_hz)}
+    sched = {"dt": dt, "sub": sub, "approach": t_settle, "squeeze": t_approach,
+             "pd_period": 1.0 / float(cfg.approach.pd_rate_hz), "ramp": None}
+    start_lift(sched, t_approach + float(cfg.squeeze.timeout_s), cfg)
+    return sched
+
+
+def start_lift(sched: dict, t_s: float, cfg) -> None:
+    """Set the lift to begin at t_s (and the hold and the end after it)."""
+    sched["lift"] = t_s
+    sched["hold"] = t_s + float(cfg.lift.duration_s)
+    sched["end"] = sched["hold"] + float(cfg.hold_s)
 
 
 def hand_root_pose(t_s: float, sched: dict, approach: Approach, cfg) -> np.ndarray:
@@ -884,11 +942,47 @@ def phase_at(t_s: float, sched: dict) -> int:
     return 0
 
 
+def plain_config(cfg):
+    """A read-only copy of a config node as nested SimpleNamespace (lists stay lists)."""
+    from types import SimpleNamespace
+
+    from omegaconf import DictConfig, OmegaConf
+
+    def convert(value):
+        if isinstance(value, dict):
+            return SimpleNamespace(**{k: convert(v) for k, v in value.items()})
+        return value
+
+    if isinstance(cfg, DictConfig):
+        cfg = OmegaConf.to_container(cfg, resolve=True)
+    return convert(cfg) if isinstance(cfg, dict) else cfg
+
+
+def touch_sensor_addresses(model, fingers) -> np.ndarray:
+    """(F,) sensordata address of each finger's contact sensor (found, force xyz), -1 without one."""
+    adr = np.full(len(fingers), -1)
+    for k, finger in enumerate(fingers):
+        name = sh.CONTACT_SENSORS.get(finger, f"contact_{finger}")
+        sid = next((i for i in range(model.nsensor) if model.sensor(i).name == name), None)
+        if sid is not None:
+            adr[k] = int(model.sensor_adr[sid])
+    return adr
+
+
+def touched_now(data, sensor_adr: np.ndarray, fingers: np.ndarray, min_force_n: float) -> np.ndarray:
+    """Of ``fingers`` (indices), those whose contact sensor reports a net object force >= min_force_n."""
+    adr = sensor_adr[fingers]
+    values = data.sensordata[adr[:, None] + np.arange(4)]
+    force = np.linalg.norm(values[:, 1:], axis=1)
+    return fingers[(values[:, 0] > 0) & (force >= min_force_n)]
+
+
 def simulate(model, data, index: SceneIndex, grasp: Grasp, approach: Approach, targets: Targets,
              forcemap: ForceMap, cfg) -> Trace:
     """Run settle -> approach -> squeeze -> lift -> hold; return the per-control-step trace."""
     import mujoco
 
+    cfg = plain_config(cfg)  # attribute access without OmegaConf's per-access cost in the loop
     sched = schedule(cfg)
     dt, sub = sched["dt"], sched["sub"]
     control_dt = dt * sub
@@ -902,8 +996,9 @@ def simulate(model, data, index: SceneIndex, grasp: Grasp, approach: Approach, t
     avg_force, avg_ratio = WindowAverage(window, n_f), WindowAverage(window, n_f)
     trace = Trace(fingers=index.fingers, control_dt_s=control_dt, window_ticks=window)
     grip_fingers = np.flatnonzero(grasp.grip)
+    sensor_adr = touch_sensor_addresses(model, index.fingers)
+    min_force = float(cfg.contact.min_force_n)
     controllers: dict[int, FingerImpedance] = {}
-    n_steps = int(round(sched["end"] / dt))
     next_pd = sched["approach"]
     mocap = index.root_mocap
     quat = np.empty(4)
@@ -911,7 +1006,8 @@ def simulate(model, data, index: SceneIndex, grasp: Grasp, approach: Approach, t
     data.mocap_quat[mocap] = quat
     stiffness = np.zeros(n_f)
     target_now = np.zeros(n_f)
-    for step in range(0, n_steps, sub):
+    step = 0
+    while step * dt < sched["end"] - 1e-12:
         t = step * dt
         phase = phase_at(t, sched)
         if phase <= 1 and t + 1e-12 >= next_pd:  # joint-space PD targets at the approach rate
@@ -920,27 +1016,43 @@ def simulate(model, data, index: SceneIndex, grasp: Grasp, approach: Approach, t
             data.ctrl[index.approach_act] = sh.actuator_targets(
                 model, (1 - s) * approach.theta_open + s * approach.theta_pre)[index.approach_act]
             next_pd += sched["pd_period"]
-        state = contact_state(model, data, index, bound_fn, float(cfg.contact.min_force_n))
+        state = contact_state(model, data, index, bound_fn, min_force)
         if phase >= 2:
-            if not controllers:  # the grip begins: grip fingers switch to the impedance
+            if not controllers:  # the grip begins: grip fingers close (guarded move)
                 for k in grip_fingers:
                     controllers[k] = FingerImpedance(model, data, index, k,
-                                                     _rotate(grasp.pose, grasp.normal_in[k]), cfg)
-                    controllers[k].closing_limit_m = (float(cfg.approach.clearance_m)
-                                                      + float(cfg.impedance.closing_travel_m))
-                    set_servo_gains(model, index.posture_act[k], float(cfg.impedance.posture_kp_nm_per_rad),
-                                    float(cfg.impedance.posture_kv_nms_per_rad))
-            for k, ctl in controllers.items():
+                                                     _rotate(grasp.pose, grasp.normal_in[k]),
+                                                     approach.pre_tip_m[k], t, cfg)
+            closing = [k for k, c in controllers.items() if c.closing]
+            if sched["ramp"] is None and (not closing or t >= sched["squeeze"] + float(cfg.closing.timeout_s)):
+                sched["ramp"] = t  # every grip finger touches (or the closing timed out): ramp to F_tar
+                start_lift(sched, min(sched["lift"], t + float(cfg.impedance.ramp_s)
+                                      + float(cfg.squeeze.settle_s)), cfg)
+                phase = phase_at(t, sched)
+            for k in grip_fingers:
                 target_now[k] = adaptive_target(targets, k, state.bound_n[k], cfg)
-                ctl.update(model, data, index, t, control_dt, state.force_n[k], bool(state.in_contact[k]),
-                           state.normal_w[k] if state.in_contact[k] else
-                           _rotate(data_pose(data, index.object_body), grasp.normal_in[k]), target_now[k])
+            f_ref = force_reference(target_now, sched["ramp"], t, cfg)
+            for k, ctl in controllers.items():
+                if ctl.closing:
+                    ctl.close(model, data, index, t)
+                    continue
+                ctl.update(model, data, index, control_dt, state.force_n[k], bool(state.in_contact[k]),
+                           state.normal_w[k], f_ref[k], target_now[k])
                 stiffness[k] = ctl.k_n_per_m
         record_tick(trace, data, index, t, phase, state, avg_force, avg_ratio, target_now, stiffness)
+        closing = np.array([k for k, c in controllers.items() if c.closing], int)
         for i in range(sub):
             pose = hand_root_pose((step + i + 1) * dt, sched, approach, cfg)
             data.mocap_pos[mocap] = pose[:3, 3]
             mujoco.mj_step(model, data)
+            if len(closing):  # guarded move: a touching finger switches at this physics step
+                for k in touched_now(data, sensor_adr, closing, min_force):
+                    controllers[int(k)].touch(model, data, index, (step + i + 1) * dt)
+                closing = np.array([k for k in closing if controllers[int(k)].closing], int)
+        step += sub
+    trace.touch_s = [np.nan if k not in controllers or controllers[k].touched_at is None
+                     else controllers[k].touched_at for k in range(n_f)]
+    trace.ramp_s, trace.lift_s = sched["ramp"], sched["lift"]
     return trace.arrays()
 
 

@@ -198,11 +198,6 @@ def _write_atomically(path: Path, write) -> None:
         tmp.unlink(missing_ok=True)
 
 
-def load_summary(sweep_dir: Path):
-    """The sweep's summary, rebuilt from its run records (always current)."""
-    return sweep_summary(sweep_dir)
-
-
 # -- 2. reading artifacts of a row ---------------------------------------------------------------
 def artifact(row, stage: str, name: str) -> Path | None:
     """Path of file ``name`` of ``stage``'s artifact used by a summary row, or None."""

@@ -133,7 +133,8 @@ def grasp_scene_spec(collision_xml: Path, physics: dict, hand_cfg: Any, sim_cfg:
     sim_cfg : mapping with ``timestep_s``, ``cone`` (``elliptic``/``pyramidal``), ``impratio``,
         ``speculative`` (bool), ``gravity`` (bool), ``table`` (bool), ``torsional_friction``,
         ``rolling_friction``, ``table_friction``, ``solref`` ([timeconst_s, dampratio]) and
-        ``solimp`` (5 floats) for hand-object contacts; optional ``exclude_object_contacts``
+        ``solimp`` (5 floats) for hand-object contacts; optional ``memory_mb`` (MuJoCo's arena,
+        default 64); optional ``exclude_object_contacts``
         (hand body names whose contacts with the object are excluded).
 
     Returns
@@ -152,6 +153,10 @@ def grasp_scene_spec(collision_xml: Path, physics: dict, hand_cfg: Any, sim_cfg:
     spec.option.cone = {"elliptic": mujoco.mjtCone.mjCONE_ELLIPTIC,
                         "pyramidal": mujoco.mjtCone.mjCONE_PYRAMIDAL}[str(sim_cfg["cone"])]
     spec.option.impratio = float(sim_cfg["impratio"])
+    # arena for contacts and constraints: the MJCF's nstack is too small for a hand pressed into
+    # a collider made of hundreds of boxes (a start pose may touch thousands of them)
+    spec.nstack = -1
+    spec.memory = int(float(sim_cfg.get("memory_mb", 64)) * 2 ** 20)
     if bool(sim_cfg["speculative"]):
         spec.option.enableflags |= int(mujoco.mjtEnableBit.mjENBL_SPECULATIVE)
     if not bool(sim_cfg["gravity"]):

@@ -280,12 +280,13 @@ function camera() {   // rotation object -> camera (x right, y down, z into the 
   const cy = Math.cos(view.yaw), sy = Math.sin(view.yaw), cp = Math.cos(view.pitch), sp = Math.sin(view.pitch);
   return [[cy, sy, 0], [sy * sp, -cy * sp, -cp], [-sy * cp, cy * cp, -sp]];
 }
-const dist = 3.0;   // camera distance in object radii
+const dist = 3.0;   // camera distance from the centre, in object radii (mild perspective)
 function project(x, y, z, out, o) {
   const px = x - centre[0], py = y - centre[1], pz = z - centre[2];
   const cx = R[0][0] * px + R[0][1] * py + R[0][2] * pz;
   const cy = R[1][0] * px + R[1][1] * py + R[1][2] * pz;
   const cz = R[2][0] * px + R[2][1] * py + R[2][2] * pz + dist * radius;
+  // focal scale: at zoom 1 the object's bounding sphere fills 90% of the canvas's shorter side
   const f = view.zoom * 0.9 * Math.min(W, H) / (2 * radius) * (dist - 1) * radius / Math.max(cz, 1e-9);
   out[o] = W / 2 + f * cx; out[o + 1] = H / 2 + f * cy; out[o + 2] = cz;
   return f;
@@ -295,7 +296,7 @@ function rasterize() {
   for (let i = 0; i < nV; i++) {
     project(P[3 * i], P[3 * i + 1], P[3 * i + 2], S, 3 * i);
     const d = R[2][0] * N[3 * i] + R[2][1] * N[3 * i + 1] + R[2][2] * N[3 * i + 2];
-    shade[i] = 0.35 + 0.65 * Math.abs(d);   // headlight; both sides of a thin wall lit
+    shade[i] = 0.35 + 0.65 * Math.abs(d);   // ambient 0.35 + headlight; both sides of a wall lit
   }
   let drawn = 0;
   for (let f = 0; f < nF; f++) {

@@ -14,6 +14,7 @@ This module knows nothing about grasps or cups; the pipeline order lives in ``st
 from __future__ import annotations
 
 import importlib
+import json
 import logging
 import time
 from dataclasses import dataclass, field
@@ -212,8 +213,6 @@ RESULT_FILE = "result.json"
 
 def _compute(stage: Stage, module: ModuleType, cfg: DictConfig, view: dict, inputs: dict,
              tmp: Path, upstream: dict[str, Artifact], user_paths: dict[str, Path]) -> dict:
-    import json
-
     started = time.perf_counter()
     ctx = Context(stage=stage, cfg=OmegaConf.create(select_config(cfg, stage.config)), out=tmp,
                   upstream={n: a.path for n, a in upstream.items()}, user_paths=user_paths)
@@ -222,14 +221,17 @@ def _compute(stage: Stage, module: ModuleType, cfg: DictConfig, view: dict, inpu
     missing = [name for name in stage.writes if not (tmp / name).exists()]
     if missing:
         raise RuntimeError(f"stage {stage.name} did not write {', '.join(missing)}")
-    (tmp / RESULT_FILE).write_text(json.dumps(result if result is not None else {}, indent=2,
-                                              sort_keys=True, default=float))
+    result = dict(result or {})
+    # Timings vary run to run: kept in the manifest, out of the hashed files (early cut-off).
+    timings = {k: result.pop(k) for k in list(result) if k.startswith("seconds")}
+    (tmp / RESULT_FILE).write_text(json.dumps(result, indent=2, sort_keys=True, default=float))
     return {"code_version": stage.code_version, "config": view, "inputs": inputs,
-            "seconds": time.perf_counter() - started, "versions": package_versions()}
+            "seconds": time.perf_counter() - started, "timings": timings,
+            "versions": package_versions()}
 
 
 def _read_result(artifact: Artifact):
-    import json
-
     path = artifact.file(RESULT_FILE)
-    return json.loads(path.read_text()) if path.is_file() else None
+    if not path.is_file():
+        return None
+    return {**json.loads(path.read_text()), **artifact.manifest.get("timings", {})}

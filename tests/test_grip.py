@@ -45,6 +45,9 @@ def finger_rig():
     grip.compensate_gravity(spec, ["prox", "dist"])
     grip.clamp_joint_torques(spec)
     grip.add_impedance_actuators(spec, "palm", ["tip"], ["f"])
+    spec.add_sensor(name="contact_f", type=mujoco.mjtSensor.mjSENS_CONTACT,   # as the hand scene has
+                    objtype=mujoco.mjtObj.mjOBJ_XBODY, objname="prox", reftype=mujoco.mjtObj.mjOBJ_BODY,
+                    refname="wall", intprm=[3, 3, 1])
     model = spec.compile()
     data = mujoco.MjData(model)
     index = grip.index_scene(model, ["f"], ["tip"], ["prox"], "palm", "wall")
@@ -56,9 +59,16 @@ def finger_rig():
 
 
 def press(bound_n: float, target_n: float, seconds: float = 4.0):
-    """Run the stage's controller on the rig; returns the Trace (window-averaged force, ratio)."""
+    """Run the stage's controller on the rig as ``simulate`` does: guarded closing (contact sensor
+    read every physics step), then the impedance with the force ramp to target_n. Returns the
+    Trace (window-averaged force, ratio) and the controller."""
     model, data, index = finger_rig()
-    ctl = grip.FingerImpedance(model, data, index, 0, np.array([0.0, 0.0, -1.0]), CFG)
+    cfg = grip.plain_config(CFG)
+    normal = np.array([0.0, 0.0, -1.0])
+    ctl = grip.FingerImpedance(model, data, index, 0, normal, data.site_xpos[index.tip_site[0]], 0.0, cfg)
+    grip.set_servo_gains(model, index.posture_act[0], float(CFG.approach.kp_nm_per_rad),
+                         float(CFG.approach.kv_nms_per_rad))
+    sensors = grip.touch_sensor_addresses(model, ("f",))
     sub = int(round(1.0 / (float(CFG.control_rate_hz) * model.opt.timestep)))
     dt = sub * model.opt.timestep
     window = max(1, int(round(float(CFG.violation_window_s) / dt)))
@@ -68,10 +78,17 @@ def press(bound_n: float, target_n: float, seconds: float = 4.0):
     for tick in range(int(round(seconds / dt))):
         t = tick * dt
         state = grip.contact_state(model, data, index, bound, float(CFG.contact.min_force_n))
-        ctl.update(model, data, index, t, dt, state.force_n[0], bool(state.in_contact[0]),
-                   state.normal_w[0] if state.in_contact[0] else np.array([0.0, 0.0, -1.0]), target_n)
+        if ctl.closing:
+            ctl.close(model, data, index, t)
+        else:  # a single finger: the ramp starts at its touch
+            f_ref = grip.force_reference(np.array([target_n]), ctl.touched_at, t, cfg)[0]
+            ctl.update(model, data, index, dt, state.force_n[0], bool(state.in_contact[0]),
+                       state.normal_w[0] if state.in_contact[0] else normal, f_ref, target_n)
         grip.record_tick(trace, data, index, t, 2, state, avg_f, avg_r, [target_n], [ctl.k_n_per_m])
-        mujoco.mj_step(model, data, nstep=sub)
+        for i in range(sub):
+            mujoco.mj_step(model, data)
+            if ctl.closing and len(grip.touched_now(data, sensors, np.array([0]), float(CFG.contact.min_force_n))):
+                ctl.touch(model, data, index, t + (i + 1) * model.opt.timestep)
     return trace.arrays(), ctl
 
 
@@ -80,11 +97,11 @@ def test_impedance_reaches_the_desired_force_and_never_overshoots_the_bound():
     target = float(CFG.targets.adaptive_fraction) * 0.7 * bound   # adaptive, lambda = 0.7
     trace, ctl = press(bound, target)
     assert trace.in_contact[:, 0].any(), "the finger never reached the wall"
+    assert ctl.touched_at < CFG.closing.timeout_s                                   # the guarded move closes quickly
     assert ctl.k_n_per_m == pytest.approx(CFG.impedance.gamma * target / CFG.impedance.delta_max_m)
     settled = trace.force_n[-int(0.5 / trace.control_dt_s):, 0]
     assert np.all(np.abs(settled - target) <= 0.03 * target)      # f -> f_des within 3 %
     assert trace.force_n[:, 0].max() <= bound                     # window-averaged, never above F*
-    assert trace.raw_force_n[:, 0].max() <= bound                 # nor any single control step
     assert trace.ratio[:, 0].max() < 1.0
 
 

@@ -133,7 +133,7 @@ def test_cup_stands_on_the_table_and_a_pressing_finger_is_sensed(scene):
     assert all(data.sensor(sh.CONTACT_SENSORS[f]).data[0] == 0 for f in sh.FINGERS)
 
     # hand above the cup, pointing down (root +z -> world -z), fingers straight: place it so the
-    # middle finger's distal capsule presses 1 mm into the cup's outer wall near the rim
+    # middle finger's distal capsule presses 1.5 mm into the cup's outer wall near the rim
     rot = np.array([[1.0, 0, 0], [0, -1.0, 0], [0, 0, -1.0]])
     mujoco.mj_resetData(model, data)
     sh.set_grasp(model, data, [0.0, 0.0, 0.5], sh.r6d_from_rotation(rot), np.zeros(24))

@@ -216,3 +216,36 @@ def test_two_processes_racing_for_one_key_build_once(tmp_path):
     assert len((tmp_path / "marker").read_text().split()) == 1
     art = ArtifactStore(tmp_path / "art").lookup("stage", "k1")
     assert art is not None and set(art.manifest["files"]) == {"a.bin", "b.bin"}
+
+
+def test_timings_stay_out_of_the_hashed_files(tmp_path, compose):
+    """Two builds of one stage that differ only in their timings write identical bytes."""
+    module = standin("perceive", (), ("object",))
+    inner = module.run
+
+    def run_with_timing(ctx):
+        return {**inner(ctx), "seconds_work": time.perf_counter()}
+
+    module.run = run_with_timing
+    store = ArtifactStore(tmp_path / "art")
+    first = run_pipeline(compose(BASE), [module], store)[0]
+    assert "seconds_work" in first.result and first.result["stage"] == "perceive"
+    result_file = Path(first.dir) / "result.json"
+    assert "seconds_work" not in json.loads(result_file.read_text())
+    second = run_pipeline(compose(BASE), [module], ArtifactStore(tmp_path / "art2"))[0]
+    assert (Path(second.dir) / "result.json").read_bytes() == result_file.read_bytes()
+
+
+def test_real_stage_declarations_follow_the_design():
+    """The real stages declare what DESIGN §1 says they read (so the matrix above holds for them)."""
+    from stages.pipeline import PIPELINE
+    from stages.workflow import load_stage
+
+    declared = {name: load_stage(name)[0] for name in PIPELINE}
+    assert list(declared) == list(DECLARED)
+    for name, stage in declared.items():
+        reads, config = DECLARED[name]
+        assert stage.name == name and stage.reads == reads
+        assert set(stage.config) == set(config), name
+    assert not any(k.startswith("material") for k in declared["perceive"].config)
+    assert {"object.path", "object.image", "object.mask"} <= set(declared["perceive"].user_files)

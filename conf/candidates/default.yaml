@@ -30,21 +30,25 @@ energy:
   w_table: 100.0             # hand keypoints below the table plane z = 0 (the object's base)
 
 init:
-  # Hand placed on the object's convex hull inflated by a gap, palm facing the hull.
-  gap_m: [0.01, 0.03]        # distance of the grasp centre from the hull, uniform
-  min_normal_z: -0.3         # hull points whose outward normal points further down are skipped
-  # point between thumb and fingers in the hand root frame, put at the sampled hull point + gap
-  grasp_centre_m: [0.015, -0.05, 0.13]
-  min_wrist_height_m: 0.05   # hands whose wrist would start lower are turned round (roll + 180)
-  jitter_tilt_deg: 20.0      # approach direction tilted by up to this (uniform cone)
-  # roll about the approach direction is uniform in [0, 360) degrees
-  theta_mu_rad:              # canonical open pre-grasp, JOINT_NAMES order (J0 = ratio*J1 anyway)
-    [0.0, 0.0,
-     0.0, 0.3, 0.3, 0.34,
-     0.0, 0.3, 0.3, 0.34,
-     0.0, 0.3, 0.3, 0.34,
-     0.0, 0.0, 0.3, 0.3, 0.34,
-     0.9, 0.9, 0.0, 0.2, -0.2]
+  # Hand placed around the object's convex hull, palm facing it (DexGraspNet's hull start), the
+  # approach spread over the object: from above (rims) and from the side at uniform heights.
+  top_fraction: 0.3          # share of hands coming from above (palm down); the rest from the side
+  gap_m: [0.01, 0.03]        # distance of the palm point from the hull along the approach, uniform
+  # point on the palm surface, between its centre and the knuckles, in the hand root frame (the
+  # palm box C_palm0 spans x -0.021..0.043, its face is y = -0.011, z 0.023..0.121)
+  palm_point_m: [0.011, -0.011, 0.09]
+  side_margin_m: 0.01        # side approaches at heights within the hull's height less this margin
+  top_jitter_m: 0.01         # top approaches: palm point offset sideways from the axis, up to this
+  thumb_up_below_m: 0.06     # side hands whose palm point starts lower than this keep the thumb up
+  jitter_tilt_deg: 15.0      # approach direction tilted by up to this (uniform cone)
+  roll_jitter_deg: 30.0      # side grasps: roll about the approach within this of thumb up/down
+  theta_mu_rad:              # open pre-grasp, JOINT_NAMES order (J0 = ratio*J1 anyway): fingers
+    [0.0, 0.0,               # nearly straight, thumb rotated into opposition but lifted off the
+     0.0, 0.1, 0.1, 0.11,    # palm, so that a palm at the hull gap starts free of the object
+     0.0, 0.1, 0.1, 0.11,
+     0.0, 0.1, 0.1, 0.11,
+     0.0, 0.0, 0.1, 0.1, 0.11,
+     0.9, 0.2, 0.0, 0.0, 0.0]
   theta_sigma_rad: 0.15      # Gaussian joint jitter, truncated to the limits
   wrist_sigma_rad: 0.05      # smaller jitter for WRJ1, WRJ0
 
@@ -54,13 +58,17 @@ optimiser:
   # T0 18, decay 0.95 every 30 steps (step every 50), switch 0.5, mu 0.98.
   iterations: 800
   step_size: 0.005
-  stepsize_period: 50
+  stepsize_period: 7          # step decays 0.95 every 7 (DexGraspNet: 50 over 6000 iterations)
   starting_temperature: 18.0
   temperature_decay: 0.95
-  annealing_period: 8         # 800 iterations end at T ~ 0.1 (DexGraspNet: 30 over 6000)
-  switch_possibility: 0.5
+  annealing_period: 4         # 800 iterations end at T ~ 0.001 (DexGraspNet: 30 over 6000)
+  switch_possibility: 0.2     # per slot per step (DexGraspNet 0.5 over 7.5x more steps)
   mu: 0.98
   eps: 1.0e-6
+  # then a descent-only phase with the contacts fixed and E_dis sharpened (contacts onto the surface)
+  refine_iterations: 100
+  refine_step_size: 0.002     # decays like step_size
+  refine_dis_factor: 10.0     # w_dis multiplied by this in the refinement
 
 validation:
   # MuJoCo protocol (issue 5), written to protocol.json.
@@ -69,7 +77,7 @@ validation:
     cone: elliptic
     impratio: 10.0
     speculative: true
-    table: false             # the object is held by the hand alone
+    table: true              # the object starts standing on the table and is lifted off it
     torsional_friction: 0.005
     rolling_friction: 0.0
     table_friction: 0.5
@@ -78,12 +86,15 @@ validation:
     # hand bodies not collided with the object: the forearm's mesh hull against hundreds of ring
     # boxes is 80% of a step; the optimiser keeps it off the object with its bounding box (E_pen)
     exclude_object_contacts: ["robot0:forearm"]
-  squeeze_m: 0.01            # contact points' targets moved this far into the object along -n
+    memory_mb: 64            # MuJoCo arena per MjData (contacts + constraints)
+  squeeze_m: 0.02            # contact targets: the remaining distance + this far into the object along -n
   squeeze_ramp_s: 0.1        # targets ramp from the grasp to the squeeze over this time
-  settle_s: 0.2              # squeeze held (gravity off) before the disturbances
+  settle_s: 0.2              # squeeze held before the lift
+  lift_m: 0.05               # the hand (mocap) then rises this far ...
+  lift_s: 0.3                # ... over this time, lifting the object off the table
   squeeze_iterations: 10     # damped least-squares steps solving the squeeze targets
   squeeze_damping: 0.001     # Levenberg-Marquardt damping, m^2
-  # then gravity on and a force = the object's weight along each direction in turn
+  # then a force = the object's weight along each direction in turn (gravity on throughout)
   disturbance_directions: [[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]]
   disturbance_s: 1.0
   gravity_m_s2: 9.81

@@ -21,13 +21,11 @@ impedance:                 # M dx'' + D dx' + K dx = f - f_des per finger (paper
   zeta: 1.0                # zeta_n in d = 2 zeta sqrt(m k) (m = the finger's own apparent mass along n)
   tangential_stiffness_n_per_m: 100.0  # holds the fingertip on its contact point tangentially
   tangential_zeta: 1.0     # damping ratio of the tangential axes
-  integral_time_s: 0.4     # closed-loop force correction: the set-point depth integrates
+  integral_time_s: 0.15    # closed-loop force correction: the set-point depth integrates
                            # (f_ref - f) / (K * integral_time_s); slower than the impedance transient
-  depth_limit_factor: 3.0  # |set-point depth| <= factor * delta_max / gamma (anti-windup)
+  depth_limit_factor: 1.5  # |set-point depth| <= factor * delta_max / gamma, i.e. k * depth <= 1.5 F_tar
+                           # (anti-windup; the depth also stops growing while the finger has no contact)
   ramp_s: 0.4              # after first contact the force reference ramps to F_tar (smoothstep)
-  closing_force_n: 0.05   # before contact the set-point leads the tip by at most this force's depth
-                           # (and at most half of F_tar): the preload a finger meets the surface with
-  closing_travel_m: 0.02   # how far past the planned contact the reference may go looking for contact
   posture_kp_nm_per_rad: 0.02   # weak joint servos towards the least-squares IK of the Cartesian target
   posture_kv_nms_per_rad: 0.002
   ik_damping_m: 0.005      # damped least squares: J^T (J J^T + mu^2 I)^-1 dx
@@ -47,7 +45,21 @@ approach:                  # pre-grasp s_0 -> s_T (paper §III-E.1)
   settle_s: 0.1            # physics before the approach starts (object settles on the table)
 
 control_rate_hz: 100       # grip controller, contact state and logging rate (one MCAP message per tick)
-squeeze_s: 1.0             # closing + squeezing before the lift
+closing:                   # guarded move of each grip finger from its pre-contact posture (squeeze phase)
+  speed_m_s: 0.002         # the closing point advances along the planned inward normal at this speed;
+                           # the MJCF's own joint servos follow it. Slow because the fingertip's
+                           # reflected inertia (joint armature) is ~0.1-0.4 kg: stopping it at
+                           # v is an impact that scales with v (test rig, 0.37 kg: 0.49 N peak at 5 mm/s,
+                           # 0.22 N at 2 mm/s against a 0.2 N target)
+  travel_m: 0.025          # and at most this far (the planned contact lies ~clearance_m ahead)
+  timeout_s: 1.5           # the force ramp starts when every grip finger touches, at the latest this
+                           # long into the squeeze (fingers still closing keep closing)
+touch:
+  force_n: 0.005           # f_ref of a finger that touches while others are still closing: a light
+                           # touch, so the first finger does not push the object before it is enclosed
+squeeze:
+  settle_s: 0.5            # the lift starts this long after the force ramp (impedance.ramp_s) is done
+  timeout_s: 3.0           # and at the latest this long into the squeeze
 lift:
   height_m: 0.05           # hand root raised this much (minimum jerk)
   duration_s: 0.8
@@ -71,7 +83,9 @@ sim:                       # MuJoCo settings (shadow_hand.grasp_scene_spec; DESI
   cone: elliptic
   impratio: 10.0
   integrator: implicitfast # implicit actuator damping: stiff impedance gains stay stable at 2 ms
-  speculative: true        # against tunnelling through thin collision walls
+  speculative: false       # speculative contacts cost 8x per step here (1.5 ms vs 0.18 ms); the hand
+                           # moves <= 0.25 mm per step (closing 2 cm/s, lift peak 0.12 m/s) against
+                           # 2 mm collision walls, so nothing tunnels without them
   gravity: true
   table: true
   torsional_friction: 0.005  # finger pads (condim 4)
@@ -79,6 +93,8 @@ sim:                       # MuJoCo settings (shadow_hand.grasp_scene_spec; DESI
   table_friction: 0.5
   solref: [0.004, 1.0]     # hand-object contacts: time constant >= 2x the timestep, critical damping
   solimp: [0.95, 0.99, 0.001, 0.5, 2.0]
+  exclude_object_contacts: ["robot0:forearm"]   # the forearm's mesh hull against hundreds of ring
+                           # boxes dominated a step; the approach planner keeps it off the object
 
 picture:
   dpi: 110

@@ -1,8 +1,10 @@
 """Benchmark: simulated seconds per wall second of the grip stage's simulation loop (goal >= 20x).
 
 Builds the stage's own scene (Shadow Hand + a test cup on the table, tests/candidates_fixtures.py)
-and runs its per-physics-step loop (mocap update + mj_step) with the per-tick contact state
-(mj_contactForce + nearest-vertex F*) at grip.control_rate_hz. Prints the median of 3 runs.
+and times (a) bare physics: mocap update + mj_step, with the per-tick contact state (mj_contactForce
++ nearest-vertex F*) at grip.control_rate_hz, and (b) the stage's whole episode ``grip.simulate``
+(approach PD, guarded closing with the per-physics-step touch check, impedance + IK per finger,
+lift, hold) on a side grasp of the cup. Prints medians of 3 runs.
 Run: python tests/benchmarks/bench_grip.py
 """
 
@@ -52,8 +54,21 @@ def main(sim_seconds: float = 2.0) -> None:
                 data.mocap_pos[index.root_mocap] = pose[:3, 3]
                 mujoco.mj_step(model, data)
         rates.append(sim_seconds / (time.perf_counter() - start))
-    print(f"grip loop (hand + cup on table, {model.ngeom} geoms): median {statistics.median(rates):.1f}x real time "
-          f"(runs: {', '.join(f'{r:.1f}' for r in rates)}); goal >= 20x")
+    print(f"bare physics + contact state (hand + cup on table, {model.ngeom} geoms): median "
+          f"{statistics.median(rates):.1f}x real time (runs: {', '.join(f'{r:.1f}' for r in rates)})")
+    grasp = grip.Grasp(pose, np.zeros(24), data.site_xpos[index.tip_site].copy(),
+                       data.site_xpos[index.tip_site] + [0.0, 0.005, 0.0], np.tile([0.0, 1.0, 0.0], (5, 1)),
+                       np.array([True, True, True, False, False]), np.array([0.3, 0.3, 0.3, np.nan, np.nan]), 0)
+    approach = grip.plan_approach(model, index, grasp, hand_cfg, cfg)
+    targets = grip.grip_targets("adaptive", 0.7, grasp, 0.3, np.full(5, 10.0), {"f_hold_n": 0.01}, cfg)
+    episode = []
+    for _ in range(3):
+        start = time.perf_counter()
+        trace = grip.simulate(model, data, index, grasp, approach, targets, fmap, cfg)
+        episode.append((trace.t_s[-1] + trace.control_dt_s) / (time.perf_counter() - start))
+    print(f"whole episode grip.simulate ({trace.t_s[-1] + trace.control_dt_s:.2f} s simulated): median "
+          f"{statistics.median(episode):.1f}x real time (runs: {', '.join(f'{r:.1f}' for r in episode)}); "
+          "goal >= 20x")
 
 
 if __name__ == "__main__":

@@ -2,7 +2,7 @@
 """Benchmark: wall time of the full 3 objects × 3 modes sweep, cold and warm, serial and joblib.
 
     python tests/benchmarks/bench_sweep.py [--launchers basic,joblib] [--warm-repeats 3]
-                                           [--root DIR] [OVERRIDE ...]
+                                           [--objects-inner] [--root DIR] [OVERRIDE ...]
 
 For each launcher (basic = serial; joblib = hydra-joblib-launcher with 2 workers) the sweep
 ``python run.py -m object=paper_cup,plastic_cup,glass_goblet mode=gently,default,firmly`` runs
@@ -10,6 +10,10 @@ once on an empty artifact root (cold: 3 × perceive..candidates, 9 × select + g
 ``--warm-repeats`` times on the same root (warm: everything reused). Prints the medians, the
 joblib / serial ratios, and per stage how many jobs computed it (from the run records: 3 and 9
 are the sweep's caching claim) with the summed compute seconds.
+
+``--objects-inner`` orders the sweep ``mode=... object=...`` (Hydra's first override varies
+slowest), so that jobs running side by side under joblib are different objects: with objects
+outermost, two workers start on the same object and one waits on the other's candidates lock.
 """
 
 from __future__ import annotations
@@ -30,9 +34,11 @@ SWEEP = ["object=paper_cup,plastic_cup,glass_goblet", "mode=gently,default,firml
 LAUNCHERS = {"basic": [], "joblib": ["hydra/launcher=joblib", "hydra.launcher.n_jobs=2"]}
 
 
-def run_sweep(root: Path, sweep_dir: Path, launcher: str, overrides: list[str]) -> float:
+def run_sweep(root: Path, sweep_dir: Path, launcher: str, overrides: list[str],
+              objects_inner: bool = False) -> float:
     """Wall seconds of one sweep; raises when the sweep fails."""
-    command = [sys.executable, str(REPO / "run.py"), "-m", *SWEEP, *LAUNCHERS[launcher], *overrides,
+    sweep = SWEEP[::-1] if objects_inner else SWEEP
+    command = [sys.executable, str(REPO / "run.py"), "-m", *sweep, *LAUNCHERS[launcher], *overrides,
                f"artifacts.root={root}", f"hydra.sweep.dir={sweep_dir}", "progress=false"]
     started = time.perf_counter()
     result = subprocess.run(command, cwd=REPO, capture_output=True, text=True)
@@ -57,6 +63,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--launchers", default="basic,joblib")
     parser.add_argument("--warm-repeats", type=int, default=3)
+    parser.add_argument("--objects-inner", action="store_true", help="sweep mode=... object=...")
     parser.add_argument("--root", type=Path, default=None, help="scratch folder (default: a temp dir)")
     parser.add_argument("overrides", nargs="*", help="extra Hydra overrides for every job")
     args = parser.parse_args()
@@ -67,13 +74,13 @@ def main() -> None:
         shutil.rmtree(root, ignore_errors=True)
         cold_dir = scratch / launcher / "cold"
         shutil.rmtree(cold_dir, ignore_errors=True)
-        cold = run_sweep(root, cold_dir, launcher, args.overrides)
+        cold = run_sweep(root, cold_dir, launcher, args.overrides, args.objects_inner)
         counts, seconds = stage_counts(cold_dir)
         warm = []
         for i in range(args.warm_repeats):
             warm_dir = scratch / launcher / f"warm{i}"
             shutil.rmtree(warm_dir, ignore_errors=True)
-            warm.append(run_sweep(root, warm_dir, launcher, args.overrides))
+            warm.append(run_sweep(root, warm_dir, launcher, args.overrides, args.objects_inner))
             assert not stage_counts(warm_dir)[0], "a warm sweep recomputed a stage"
         results[launcher] = {"cold_s": cold, "warm_s": statistics.median(warm)}
         print(f"{launcher:<7} cold {cold:8.1f} s   warm (median of {len(warm)}) "

@@ -1,0 +1,84 @@
+"""Benchmark of the candidates stage (issue 5): wall time for K grasps incl. validation, validated
+grasps per second, and the pass rate against the iteration count, per built-in object.
+
+    python tests/benchmarks/bench_candidates.py [--objects paper_cup,plastic_cup,glass_goblet]
+        [--iterations 0,200,800] [--k 50] [--repeats 1] [--root /tmp/bench_candidates_art]
+
+Upstream artifacts (perceive, asset) are built with run.py into --root first. Prints one line per
+(object, iterations) with the median over repeats.
+"""
+
+from __future__ import annotations
+
+import argparse
+import glob
+import json
+import statistics
+import subprocess
+import sys
+import time
+import warnings
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(REPO))
+
+
+def upstream(obj: str, root: str) -> tuple[Path, Path]:
+    subprocess.run([sys.executable, "run.py", f"object={obj}", "until=asset", f"artifacts.root={root}"],
+                   cwd=REPO, check=True, capture_output=True)
+    record = sorted(glob.glob(f"{root}/asset/*/manifest.json"), key=lambda p: Path(p).stat().st_mtime)
+    asset = Path(record[-1]).parent
+    inputs = json.loads((asset / "manifest.json").read_text())["inputs"]
+    for folder in glob.glob(f"{root}/perceive/*/"):
+        from stages.store import sha256_json
+        manifest = json.loads((Path(folder) / "manifest.json").read_text())
+        if sha256_json(manifest["files"]) == inputs["perceive"]:
+            return Path(folder), asset
+    raise RuntimeError("perceive artifact of the asset not found")
+
+
+def main() -> None:
+    import trimesh
+    from omegaconf import OmegaConf
+
+    from stages import candidates as C
+
+    warnings.filterwarnings("ignore")
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--objects", default="paper_cup,plastic_cup,glass_goblet")
+    ap.add_argument("--iterations", default="0,200,800")
+    ap.add_argument("--k", type=int, default=50)
+    ap.add_argument("--repeats", type=int, default=1)
+    ap.add_argument("--root", default="/tmp/bench_candidates_art")
+    args = ap.parse_args()
+    print(f"{'object':14s} {'iters':>5s} {'K':>3s} {'optimise_s':>10s} {'validate_s':>10s} {'total_s':>8s} "
+          f"{'pass_rate':>9s} {'validated':>9s} {'valid/s':>7s} {'E_median':>8s}")
+    for obj in args.objects.split(","):
+        perceive, asset = upstream(obj, args.root)
+        info = json.loads((perceive / "object.json").read_text())
+        physics = json.loads((asset / "physics.json").read_text())
+        mesh = trimesh.load(perceive / "object.glb", force="mesh")
+        for iterations in [int(i) for i in args.iterations.split(",")]:
+            cfg = OmegaConf.create({"candidates": OmegaConf.load(REPO / "conf/candidates/default.yaml"),
+                                    "hand": OmegaConf.load(REPO / "conf/hand/shadow.yaml")})
+            cfg.candidates.num_candidates = args.k
+            cfg.candidates.progress = False
+            cfg.candidates.optimiser.iterations = iterations
+            rows = []
+            for _ in range(args.repeats):
+                problem = C.build_problem(mesh, info, asset / "collision.xml", physics, cfg.hand, cfg.candidates)
+                t0 = time.perf_counter()
+                grasps = C.optimise(problem, C.initial_grasps(problem, mesh, cfg.candidates), cfg.candidates)
+                t1 = time.perf_counter()
+                outcome = C.validate(problem, grasps, cfg.candidates.validation)
+                t2 = time.perf_counter()
+                rows.append((t1 - t0, t2 - t1, outcome["passed"].mean(), int(outcome["passed"].sum()),
+                             float(statistics.median(grasps["energy"]))))
+            opt, val, rate, n, e = (statistics.median(r[i] for r in rows) for i in range(5))
+            print(f"{obj:14s} {iterations:5d} {args.k:3d} {opt:10.1f} {val:10.1f} {opt + val:8.1f} "
+                  f"{rate:9.2f} {n:9.0f} {n / (opt + val):7.2f} {e:8.2f}", flush=True)
+
+
+if __name__ == "__main__":
+    main()

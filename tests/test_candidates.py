@@ -1,0 +1,167 @@
+"""The candidates stage: energy terms, optimisation, MuJoCo validation and its files, on a small cup
+built here (tests/candidates_fixtures.py)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from omegaconf import OmegaConf
+
+from candidates_fixtures import CUP, cup_profile, write_cup_collision, write_cup_mesh
+
+CONF = Path(__file__).resolve().parents[1] / "conf"
+
+
+def _cfg(**overrides):
+    cfg = OmegaConf.create({"candidates": OmegaConf.load(CONF / "candidates" / "default.yaml"),
+                            "hand": OmegaConf.load(CONF / "hand" / "shadow.yaml"),
+                            "material": {"friction_static": CUP["friction"]}})
+    cfg.candidates.progress = False
+    cfg.merge_with_dotlist([f"candidates.{k}={v}" for k, v in overrides.items()])
+    return cfg
+
+
+@pytest.fixture(scope="module")
+def cup(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("cup")
+    write_cup_mesh(folder)
+    write_cup_collision(folder)
+    return folder
+
+
+@pytest.fixture(scope="module")
+def problem(cup):
+    import trimesh
+
+    from stages import candidates as C
+
+    cfg = _cfg(num_candidates=6)
+    mesh = trimesh.load(cup / "object.glb", force="mesh")
+    info = json.loads((cup / "object.json").read_text())
+    physics = json.loads((cup / "physics.json").read_text())
+    return C.build_problem(mesh, info, cup / "collision.xml", physics, cfg.hand, cfg.candidates), mesh, cfg
+
+
+def test_force_closure_zero_when_balanced_positive_otherwise():
+    import torch
+
+    from stages.grasp_energy import force_closure_energy
+
+    # four contacts on a square around the z axis, normals pointing to the centre: forces and
+    # torques balance
+    x = torch.tensor([[[0.03, 0, 0], [-0.03, 0, 0], [0, 0.03, 0], [0, -0.03, 0]]], dtype=torch.float64)
+    n = -x / x.norm(dim=-1, keepdim=True)
+    assert force_closure_energy(x, n, 1.0).item() == pytest.approx(0.0, abs=1e-12)
+    # opposite normals but offset along y: net force zero, net torque not
+    x2 = torch.tensor([[[0.03, 0.01, 0], [-0.03, -0.01, 0]]], dtype=torch.float64)
+    n2 = torch.tensor([[[-1.0, 0, 0], [1.0, 0, 0]]], dtype=torch.float64)
+    assert force_closure_energy(x2, n2, 1.0).item() > 1e-5
+    # all normals the same way: net force
+    n3 = torch.tensor([[[-1.0, 0, 0]] * 4], dtype=torch.float64)
+    assert force_closure_energy(x, n3, 1.0).item() == pytest.approx(16.0)
+
+
+def test_penetration_positive_for_a_finger_inside_the_wall_zero_outside(problem):
+    import torch
+
+    from stages import candidates as C
+    from stages import grasp_energy as ge
+    from stages import shadow_hand as sh
+
+    prob, _, _ = problem
+    rot = torch.tensor([[[1.0, 0, 0], [0, -1.0, 0], [0, 0, -1.0]]])  # hand pointing down
+    theta = torch.zeros(1, 24)
+    frames = prob.kin.forward(torch.zeros(1, 3), rot, theta)
+    tip = prob.kin.tip_positions(frames)[0, sh.FINGERS.index("mf")]
+    wall_x = -cup_profile()(0.06)
+    energies = []
+    for tip_x in (wall_x, wall_x - 0.15):  # middle fingertip in the wall; the whole hand outside
+        t = torch.tensor([[tip_x, 0.0, 0.06]]) - tip
+        frames = prob.kin.forward(t, rot, theta)
+        e, deepest = ge.penetration_energy(prob.cloud, prob.kin.geoms, frames, prob.pen_bound_m)
+        energies.append((e.item(), deepest.item()))
+    assert energies[0][0] > 0 and energies[0][1] > 0.003
+    assert energies[1] == (0.0, 0.0)
+
+
+def test_contact_distance_and_normal_face_the_finger_on_a_thin_wall(problem):
+    """Unsigned distance with the normal turned to the query side: right on both sides of a
+    0.4 mm wall."""
+    import torch
+
+    from stages import grasp_energy as ge
+
+    prob, _, _ = problem
+    r = cup_profile()(0.05)
+    x = torch.tensor([[[r + 0.005, 0.0, 0.05], [r - CUP["wall_m"] - 0.005, 0.0, 0.05]]])
+    d, _, n = ge.nearest_surface(prob.cloud, x)
+    assert torch.allclose(d, torch.tensor([[0.005, 0.005]]), atol=1.5e-3)
+    assert n[0, 0, 0] > 0.9 and n[0, 1, 0] < -0.9  # outside: +x; inside the cup: -x
+
+
+def test_optimisation_lowers_the_energy_and_respects_limits_and_coupling(problem):
+    from stages import candidates as C
+
+    prob, mesh, cfg = problem
+    init = C.initial_grasps(prob, mesh, cfg.candidates)
+    before = C.finish(prob, init["pose"], init["index"])
+    cfg2 = cfg.copy()
+    cfg2.candidates.optimiser.iterations = 60
+    after = C.optimise(prob, init, cfg2.candidates)
+    assert np.median(after["energy"]) < np.median(before["energy"])
+    lower, upper = prob.lower.numpy(), prob.upper.numpy()
+    assert (after["theta_rad"] >= lower - 1e-6).all() and (after["theta_rad"] <= upper + 1e-6).all()
+    j0, j1 = prob.j0.numpy(), prob.j1.numpy()
+    assert np.allclose(after["theta_rad"][:, j0], prob.ratio * after["theta_rad"][:, j1], atol=1e-6)
+    assert after["tip_pos_m"].shape == (6, 5, 3) and after["contact_pos_m"].shape == (6, 4, 3)
+    # reproducible: same seed, same grasps
+    again = C.optimise(prob, C.initial_grasps(prob, mesh, cfg.candidates), cfg2.candidates)
+    assert np.array_equal(after["t_m"], again["t_m"])
+
+
+def test_validation_is_not_lenient_and_replay_agrees_with_rollout(problem, cup):
+    """Unoptimised start grasps pass < 20 %; a candidate re-run with plain mj_step in a freshly
+    compiled model reproduces the rollout's verdict and worst displacement."""
+    from stages import candidates as C
+
+    prob, mesh, cfg = problem
+    init = C.initial_grasps(prob, mesh, cfg.candidates)
+    grasps = C.finish(prob, init["pose"], init["index"])
+    outcome = C.validate(prob, grasps, cfg.candidates.validation)
+    assert outcome["passed"].mean() < 0.2
+    assert all(r for r, p in zip(outcome["fail_reason"], outcome["passed"]) if not p)
+
+    from stages import shadow_hand as sh
+
+    i = int(np.argmin(outcome["max_displacement_m"]))
+    physics = json.loads((cup / "physics.json").read_text())
+    fresh = sh.grasp_scene_spec(cup / "collision.xml", physics, cfg.hand,
+                                {**cfg.candidates.validation.sim, "gravity": True}).compile()
+    result = C.replay(prob, {k: v[i] for k, v in grasps.items()}, outcome["squeeze_theta_rad"][i],
+                      cfg.candidates.validation, model=fresh)
+    assert result["passed"] == bool(outcome["passed"][i])
+    assert result["max_displacement_m"] == pytest.approx(outcome["max_displacement_m"][i], abs=2e-3)
+
+
+def test_zone_is_the_majority_of_contacts_ties_to_the_lowest():
+    from stages.candidates import zone_of
+
+    zones = {"base": [0.0, 0.01], "wall": [0.01, 0.08], "rim": [0.08, 0.09]}
+    c = lambda *z: np.array([[0.0, 0.0, v] for v in z])
+    assert zone_of(c(0.085, 0.086, 0.087, 0.02), zones) == "rim"
+    assert zone_of(c(0.085, 0.086, 0.05, 0.02), zones) == "wall"  # 2 rim, 2 wall: lowest is wall
+    assert zone_of(c(0.085), {}) == ""
+
+
+def test_npz_bytes_are_deterministic(tmp_path):
+    from stages.candidates import save_npz
+
+    arrays = {"a": np.arange(5.0), "b": np.array(["x", "yy"])}
+    save_npz(tmp_path / "1.npz", arrays)
+    save_npz(tmp_path / "2.npz", arrays)
+    assert (tmp_path / "1.npz").read_bytes() == (tmp_path / "2.npz").read_bytes()
+    loaded = np.load(tmp_path / "1.npz")
+    assert np.array_equal(loaded["a"], arrays["a"]) and list(loaded["b"]) == ["x", "yy"]
