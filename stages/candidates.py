@@ -93,6 +93,7 @@ class Problem:
     clearance_m: float
     model_hold: Any          # MjModel: hand, object, table, gravity
     mass_kg: float
+    friction: float          # the material's static friction (hand-object contacts)
     device: str
     hand_cfg: Any
 
@@ -123,7 +124,8 @@ def build_problem(mesh, info: dict, collision_xml: Path, physics: dict, hand_cfg
     scale = float(cfg.energy.fc_torque_length_m)
     # distances and penetrations against what MuJoCo collides (the inward-grown ring walls)
     cloud = ge.collision_cloud(model_hold, sh.OBJECT_BODY, int(cfg.object.n_points),
-                               int(cfg.object.n_pen_points), scale, int(cfg.seed), device=device)
+                               int(cfg.object.n_pen_points), scale, int(cfg.seed),
+                               float(cfg.object.seam_m), device=device)
     fingers = kin.contacts["finger"].cpu().numpy()
     slot_fingers = [[str(f) for f in slot] for slot in cfg.contacts.slots]
     for slot in slot_fingers:
@@ -145,7 +147,8 @@ def build_problem(mesh, info: dict, collision_xml: Path, physics: dict, hand_cfg
                    j1=torch.as_tensor(j1, device=device), ratio=ratio, self_pairs=pairs,
                    weights={k: float(cfg.energy[f"w_{k}"]) for k in TERMS},
                    pen_bound_m=float(cfg.object.pen_bound_m),
-                   clearance_m=float(cfg.object.clearance_m), model_hold=model_hold, mass_kg=float(physics["mass_kg"]), device=device,
+                   clearance_m=float(cfg.object.clearance_m), model_hold=model_hold, mass_kg=float(physics["mass_kg"]),
+                   friction=float(physics["friction_static"]), device=device,
                    hand_cfg=hand_cfg)
 
 
@@ -401,9 +404,17 @@ def finish(problem: Problem, pose, index) -> dict:
 # -- 4. validation in MuJoCo -----------------------------------------------------------------------
 
 def squeeze_targets(problem: Problem, grasps: dict, vcfg) -> np.ndarray:
-    """(K,24) joint targets that move every contact point onto the surface and squeeze_m beyond it
-    along -n, i.e. its remaining distance + squeeze_m (DexGraspNet's validation; damped least
-    squares on the batched kinematics; wrist joints held)."""
+    """(K,24) joint targets of the squeeze: reach, then press with a force sized by the weight.
+
+    1. reach: damped least squares on the batched kinematics moves every contact point onto the
+       surface and squeeze_m beyond it along -n (its remaining distance + squeeze_m; wrist held,
+       J0 following J1);
+    2. press: each contact should push f = grip_safety * 2 m g / (mu S) along -n -- S contacts
+       whose friction carries the weight plus a disturbance of the same size --, so the targets
+       move on by tau / kp with tau = J^T f (the position actuators' gains kp, N m/rad): at rest
+       against the object each actuator then pushes that joint torque. An unbalanced squeeze of
+       a few newtons would throw a cup of a few grams; this one stays proportionate.
+    """
     import torch
 
     from . import shadow_hand as sh
@@ -413,6 +424,7 @@ def squeeze_targets(problem: Problem, grasps: dict, vcfg) -> np.ndarray:
     t = torch.as_tensor(grasps["t_m"], dtype=dt, device=dev)
     rot = sh.rotation_from_r6d(torch.as_tensor(grasps["r6d"], dtype=dt, device=dev))
     theta = torch.as_tensor(grasps["theta_rad"], dtype=dt, device=dev)
+    normal = torch.as_tensor(grasps["contact_normal"], dtype=dt, device=dev)
     depth = grasps["contact_distance_m"][..., None] + float(vcfg.squeeze_m)
     target = torch.as_tensor(grasps["contact_pos_m"] - depth * grasps["contact_normal"], dtype=dt, device=dev)
     # contact candidates hit by each grasp: recover their indices from finger + position
@@ -421,18 +433,45 @@ def squeeze_targets(problem: Problem, grasps: dict, vcfg) -> np.ndarray:
     free[:2] = False  # the wrist holds
     free[problem.j0] = False  # J0 follows J1
     damping = float(vcfg.squeeze_damping)
+
+    def points(th):
+        return contact_points(problem, kin.forward(t, rot, coupled(problem, th)), index)
+
+    def jacobian(th):  # (K,3S,F)
+        jac = torch.autograd.functional.jacobian(lambda q: points(q).sum(0), th)  # (S,3,K,24)
+        return jac.permute(2, 0, 1, 3).reshape(th.shape[0], -1, 24)[:, :, free]
+
     for _ in range(int(vcfg.squeeze_iterations)):
-        def points(th):
-            return contact_points(problem, kin.forward(t, rot, coupled(problem, th)), index)
-        jac = torch.autograd.functional.jacobian(lambda th: points(th).sum(0), theta)  # (S,3,K,24)
-        jac = jac.permute(2, 0, 1, 3).reshape(theta.shape[0], -1, 24)[:, :, free]      # (K,3S,F)
+        jac = jacobian(theta)
         err = (target - points(theta)).reshape(theta.shape[0], -1, 1)
         jt = jac.transpose(1, 2)
         delta = torch.linalg.solve(jt @ jac + damping * torch.eye(jac.shape[2], device=dev), jt @ err)
         theta = theta.clone()
         theta[:, free] = theta[:, free] + delta.squeeze(-1)
         theta = coupled(problem, torch.maximum(torch.minimum(theta, problem.upper), problem.lower))
+    slots = normal.shape[1]
+    force_n = float(vcfg.grip_safety) * 2 * problem.mass_kg * float(vcfg.gravity_m_s2) / (problem.friction * slots)
+    push = (-normal * force_n).reshape(theta.shape[0], -1, 1)                        # (K,3S,1) N
+    torque = (jacobian(theta).transpose(1, 2) @ push).squeeze(-1)                    # (K,F) N m
+    gain = torch.as_tensor(joint_gains(problem.model_hold), dtype=dt, device=dev)[free]
+    theta = theta.clone()
+    theta[:, free] = theta[:, free] + torque / gain
+    theta = coupled(problem, torch.maximum(torch.minimum(theta, problem.upper), problem.lower))
     return theta.detach().cpu().numpy().astype(np.float64)
+
+
+def joint_gains(model) -> np.ndarray:
+    """(24,) N m/rad: the position gain of the actuator driving each of JOINT_NAMES (1 where
+    none drives it: the J0 joints follow their J1 by tendon)."""
+    import mujoco
+
+    from . import shadow_hand as sh
+
+    gains = np.ones(len(sh.JOINT_NAMES))
+    for a in range(model.nu):
+        if model.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_JOINT:
+            gains[sh.JOINT_NAMES.index(model.joint(model.actuator_trnid[a, 0]).name)] = model.actuator_gainprm[a, 0]
+    return gains
 
 
 def _contact_indices(problem, t, rot, theta, grasps):

@@ -14,7 +14,7 @@ Writes  forcemap.npz   thickness_m (L, A) the field T, force_n (L, A), height_m 
 Config  forcemap.* · material.* (strength_pa, brittle, safety_factor, k_m, poisson_ratio)
 
 Steps (paper §III-C):
-    principal_frame(mesh)          1. PCA frame (c, e_u, e_v, e_h); e_h the distinct moment, open end up
+    principal_frame(mesh)          1. symmetry frame (c, e_u, e_v, e_h): stages/symmetry.py
     probe_rays(frame)              2. L × A cells, stratified probes, refined at both ends (§III-C.3)
     measure_sections(mesh, probes) 2. two-stage rays: p1, n1 from outside, then along -n1 to p2
     cell_thickness(...)            2. probes → raw map (L, A), handles and holes discarded
@@ -33,11 +33,13 @@ from pathlib import Path
 
 import numpy as np
 
+from . import symmetry
+from .artifact_io import save_npz_deterministic
 from .errors import UserError
 from .workflow import Context, Stage
 
 STAGE = Stage(name="forcemap", reads=("perceive", "asset"), config=("forcemap", "material"),
-              code_version=1, writes=("forcemap.npz", "zones.json", "forcemap.usda", "forcemap.png"))
+              code_version=2, writes=("forcemap.npz", "zones.json", "forcemap.usda", "forcemap.png"))
 
 FORCE_PRIMVAR = "graspsense:admissible_force_n"
 GEOM_PATH = "/Object/Geom"
@@ -112,6 +114,8 @@ def load_mesh(path: Path):
     mesh = trimesh.load(path, force="mesh", process=False)
     if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
         raise UserError(f"{path}: expected a triangle surface with at least one face")
+    if not float(mesh.area) > 0:
+        raise UserError(f"{path}: the surface has zero area (expected a triangle surface)")
     return mesh
 
 
@@ -170,169 +174,42 @@ class Frame:
         return np.cos(angle_rad)[:, None] * self.axes[0] + np.sin(angle_rad)[:, None] * self.axes[1]
 
 
-def surface_moments(mesh) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Area-weighted centroid (3,), covariance (3, 3) and per-face data of the surface.
-
-    Exact triangle second moments, so the frame does not depend on how densely a region is
-    tessellated (the paper's vertex PCA would lean towards finely meshed parts such as a rim bead).
-    Returns (centroid_m (3,), covariance_m2 (3, 3), face areas (F,)).
-    """
-    tri = np.asarray(mesh.triangles, float)
-    area = np.asarray(mesh.area_faces, float)
-    total = area.sum()
-    if not total > 0:
-        raise UserError("object.glb: the surface has zero area (expected a triangle surface)")
-    s = tri.sum(axis=1)
-    centroid = (area[:, None] * s).sum(axis=0) / (3 * total)
-    second = (np.einsum("f,fki,fkj->ij", area, tri, tri) + np.einsum("f,fi,fj->ij", area, s, s)) / (
-        12 * total)
-    return centroid, second - np.outer(centroid, centroid), area
-
-
 def principal_frame(mesh, cfg) -> Frame:
-    """PCA frame (paper §III-C.1); e_h = the principal axis whose moment stands apart (DESIGN §6).
+    """The force map's frame (paper §III-C.1): the surface's symmetry-axis frame (DESIGN §6).
 
-    Where the moments do not single one out clearly (their two gaps alike within
-    ``axis_gap_contrast``), or another principal axis is far rounder (``axis_rounder_factor``: a
-    handle can make a mug's moments stand apart about the wrong axis), the roundest principal axis
-    is taken. The axis line is then refitted through robust slice centres (a handle pulls the
-    centroid and tilts the moments). Oriented so the open (or top) end is +e_h: axial rays from
-    each end go deeper into an open end; where both ends look alike, the surface's skewness along
-    the axis puts the heavier end down. e_u: the larger cross-sectional axis, signed by the
-    third moment.
+    stages/symmetry.py: e_h the principal axis of the exact surface moments whose moment stands
+    apart (or a principal axis clearly rounder than it: a mug's handle can tilt the moments),
+    refitted through robust circle centres per height slice, oriented so the open (or top) end
+    is +e_h; e_u the in-plane direction of largest spread (a handle on +e_u). The parameters are
+    forcemap's own keys (``axis_*``, ``orient_*``, ``occluder_radius_tol``,
+    ``frame_isotropic_spread``); on perceive's output the frame is perceive's object frame.
     """
-    centroid, cov, area = surface_moments(mesh)
-    moments, vectors = np.linalg.eigh(cov)              # ascending
-    moments = np.maximum(moments, 1e-30)
-    gap_low, gap_high = np.log(moments[1] / moments[0]), np.log(moments[2] / moments[1])
-    if max(gap_low, gap_high) < cfg.axis_isotropy_tol:
-        axis_index = int(np.argmax(np.abs(vectors[2, :])))   # no distinct axis: the input's +z
-    else:
-        axis_index = 0 if gap_low > gap_high else 2
-    contrast = abs(gap_low - gap_high) / max(gap_low, gap_high, 1e-12)
-    samples = _surface_samples(mesh, cfg)
-    roundness = [_roundness(samples, centroid, vectors[:, k], cfg) for k in range(3)]
-    rounder = int(np.argmin(roundness))
-    origin, e_h = centroid, vectors[:, axis_index]
-    if (contrast < float(cfg.axis_gap_contrast)
-            or roundness[rounder] < float(cfg.axis_rounder_factor) * roundness[axis_index]):
-        axis_index = rounder            # the moments are not to be trusted: refit the line too
-        origin, e_h = _refine_axis(samples, centroid, vectors[:, axis_index], cfg)
-    e_h = e_h * _axial_orientation(mesh, origin, area, e_h, cfg)
-    others = [k for k in range(3) if k != axis_index]
-    e_u = vectors[:, others[1]] - (vectors[:, others[1]] @ e_h) * e_h
-    e_u /= np.linalg.norm(e_u)
+    sym = symmetry.symmetry_frame(mesh, axis_fit(cfg), open_end(cfg),
+                                  float(cfg.frame_isotropic_spread))
+    origin, e_h = sym.origin_m, sym.axes[2]
     rel = np.asarray(mesh.vertices, float) - origin
-    if np.mean((rel @ e_u) ** 3) < 0:
-        e_u = -e_u
-    e_v = np.cross(e_h, e_u)
-    axes = np.stack([e_u, e_v, e_h])
     w = rel @ e_h
     radius = np.linalg.norm(rel - np.outer(w, e_h), axis=1)
-    return Frame(center_m=origin, axes=axes, w_min_m=float(w.min()), w_max_m=float(w.max()),
+    return Frame(center_m=origin, axes=sym.axes, w_min_m=float(w.min()), w_max_m=float(w.max()),
                  r_max_m=float(radius.max()), layers=int(cfg.layers), angles=int(cfg.angles))
 
 
-def _plane_basis(axis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Two unit vectors completing ``axis`` to an orthonormal basis."""
-    helper = np.array([1.0, 0, 0]) if abs(axis[0]) < 0.9 else np.array([0, 1.0, 0])
-    a = np.cross(axis, helper)
-    a /= np.linalg.norm(a)
-    return a, np.cross(axis, a)
+def axis_fit(cfg) -> symmetry.AxisFit:
+    """forcemap's axis keys as the symmetry module's parameters (occluder_radius_tol: the same
+    off-the-circle tolerance that rejects a handle in front of the wall)."""
+    return symmetry.AxisFit(
+        iterations=int(cfg.axis_refine_iterations), slices=int(cfg.axis_roundness_slices),
+        min_points=int(cfg.axis_min_points), lateral_max_cos=float(cfg.axis_lateral_max_cos),
+        outlier_radius_fraction=float(cfg.occluder_radius_tol),
+        trim_iterations=int(cfg.axis_trim_iterations), sectors=int(cfg.axis_sectors),
+        rounder_factor=float(cfg.axis_rounder_factor))
 
 
-def _refine_axis(samples: np.ndarray, origin: np.ndarray, axis: np.ndarray, cfg):
-    """Refit the axis line through circle centres fitted per height slice (algebraic fit, then
-    refit without the points farther than ``occluder_radius_tol`` × R off the circle: a handle).
-    Returns (a point on the axis (3,), unit direction (3,)), in the sense of ``axis``."""
-    slices = int(cfg.axis_roundness_slices)
-    for _ in range(int(cfg.axis_refine_iterations)):
-        a, b = _plane_basis(axis)
-        rel = samples - origin
-        w = rel @ axis
-        index = np.minimum(((w - w.min()) / max(np.ptp(w), 1e-12) * slices).astype(int), slices - 1)
-        centres = []
-        for k in range(slices):
-            xy = np.stack([rel[index == k] @ a, rel[index == k] @ b], axis=1)
-            centre = _robust_circle_centre(xy, float(cfg.occluder_radius_tol))
-            if centre is not None:
-                centres.append(origin + centre[0] * a + centre[1] * b + np.mean(w[index == k]) * axis)
-        if len(centres) < 3:
-            break
-        centres = np.array(centres)
-        mean = centres.mean(axis=0)
-        direction = np.linalg.svd(centres - mean)[2][0]
-        origin, axis = mean, direction * (1.0 if direction @ axis >= 0 else -1.0)
-    return origin, axis / np.linalg.norm(axis)
-
-
-def _robust_circle_centre(xy: np.ndarray, tol: float) -> np.ndarray | None:
-    """Centre (2,) of the circle through 2-D points (Kåsa least squares), refitted once without
-    the points off it by more than ``tol`` × R; None for fewer than 8 points."""
-    keep = np.ones(len(xy), bool)
-    centre = None
-    for _ in range(2):
-        if keep.sum() < 8:
-            return centre
-        p = xy[keep]
-        design = np.column_stack([2 * p, np.ones(len(p))])
-        sol = np.linalg.lstsq(design, (p ** 2).sum(axis=1), rcond=None)[0]
-        centre = sol[:2]
-        radius = np.sqrt(max(sol[2] + centre @ centre, 0.0))
-        keep = np.abs(np.linalg.norm(xy - centre, axis=1) - radius) <= tol * max(radius, 1e-12)
-    return centre
-
-
-def _surface_samples(mesh, cfg) -> np.ndarray:
-    """(N, 3) points spread evenly over the surface by area (seeded: the same barycentric samples
-    of the same faces for a moved copy, so the frame stays invariant)."""
-    import trimesh
-
-    points, _ = trimesh.sample.sample_surface(mesh, int(cfg.axis_roundness_samples),
-                                              seed=int(cfg.sample_seed))
-    return np.asarray(points, float)
-
-
-def _roundness(samples: np.ndarray, centroid: np.ndarray, axis: np.ndarray, cfg) -> float:
-    """How far the surface is from round about an axis through the centroid: the median over
-    ``axis_roundness_slices`` height slices of (median absolute deviation / median) of the
-    surface samples' distance from the axis. 0 for a surface of revolution; handles barely count."""
-    rel = samples - centroid
-    w = rel @ axis
-    radius = np.linalg.norm(rel - np.outer(w, axis), axis=1)
-    slices = int(cfg.axis_roundness_slices)
-    index = np.minimum(((w - w.min()) / max(np.ptp(w), 1e-12) * slices).astype(int), slices - 1)
-    spread = []
-    for k in range(slices):
-        r = radius[index == k]
-        if len(r) >= 3 and np.median(r) > 0:
-            spread.append(np.median(np.abs(r - np.median(r))) / np.median(r))
-    return float(np.median(spread)) if spread else np.inf
-
-
-def _axial_orientation(mesh, centroid: np.ndarray, area: np.ndarray, e_h: np.ndarray, cfg) -> float:
-    """+1 if +e_h already points to the open/top end, else -1 (see principal_frame)."""
-    rel = np.asarray(mesh.vertices, float) - centroid
-    w = rel @ e_h
-    radius = np.linalg.norm(rel - np.outer(w, e_h), axis=1)
-    height = float(w.max() - w.min())
-    a, b = _plane_basis(e_h)
-    angles = 2 * np.pi * np.arange(int(cfg.orient_probe_angles)) / int(cfg.orient_probe_angles)
-    offsets = np.concatenate([
-        [np.zeros(3)] if f == 0 else f * np.median(radius) * (
-            np.cos(angles)[:, None] * a + np.sin(angles)[:, None] * b)
-        for f in cfg.orient_probe_radii])
-    margin = float(cfg.ray_margin_rel) * float(mesh.scale)
-    depth = []
-    for sign, w_end in ((1.0, w.max()), (-1.0, w.min())):    # from the top down, from the bottom up
-        origins = centroid + offsets + (w_end + sign * margin) * e_h
-        dist = _first_hit_distance(mesh, origins, np.tile(-sign * e_h, (len(origins), 1)))
-        depth.append(np.nanmean(np.where(np.isfinite(dist), dist - margin, height)))
-    if abs(depth[0] - depth[1]) > float(cfg.orient_tie_rel) * height:
-        return 1.0 if depth[0] > depth[1] else -1.0
-    wc = (np.asarray(mesh.triangles_center, float) - centroid) @ e_h
-    skew = float(np.sum(area * (wc - np.average(wc, weights=area)) ** 3))
-    return 1.0 if skew >= 0 else -1.0
+def open_end(cfg) -> symmetry.OpenEnd:
+    """forcemap's orient_* keys as the symmetry module's parameters."""
+    return symmetry.OpenEnd(rays=int(cfg.orient_rays), probe_radius=float(cfg.orient_probe_radius),
+                            start_margin=float(cfg.orient_start_margin),
+                            min_depth=float(cfg.orient_tie_rel))
 
 
 # --------------------------------------------------------------------------------------------
@@ -340,17 +217,18 @@ def _axial_orientation(mesh, centroid: np.ndarray, area: np.ndarray, e_h: np.nda
 # --------------------------------------------------------------------------------------------
 
 def _intersector(mesh):
-    """The embree ray structure of a mesh (cached on the mesh object)."""
+    """The embree ray structure of a mesh: trimesh's own ``mesh.ray`` (cached on the mesh, so the
+    frame's open-end rays and the sections share one structure)."""
     import trimesh
 
     if not trimesh.ray.has_embree:
         raise RuntimeError("forcemap needs embree (pip install embreex): trimesh.ray.has_embree is "
                            "False and the pure-Python ray tracer is ~300× slower (DESIGN §5)")
-    if "_graspsense_rays" not in mesh.__dict__:
-        from trimesh.ray.ray_pyembree import RayMeshIntersector
+    from trimesh.ray.ray_pyembree import RayMeshIntersector
 
-        mesh.__dict__["_graspsense_rays"] = RayMeshIntersector(mesh)
-    return mesh.__dict__["_graspsense_rays"]
+    if not isinstance(mesh.ray, RayMeshIntersector):
+        raise RuntimeError(f"forcemap needs embree rays, trimesh gave {type(mesh.ray).__name__}")
+    return mesh.ray
 
 
 def _first_hit(mesh, origins: np.ndarray, directions: np.ndarray):
@@ -370,10 +248,6 @@ def _first_hit(mesh, origins: np.ndarray, directions: np.ndarray):
         dist[hit] = np.where(np.isfinite(t), np.maximum(t, 0.0), np.nan)
     face[~np.isfinite(dist)] = -1
     return face, dist
-
-
-def _first_hit_distance(mesh, origins, directions) -> np.ndarray:
-    return _first_hit(mesh, np.asarray(origins, float), np.asarray(directions, float))[1]
 
 
 @dataclass
@@ -775,23 +649,12 @@ def mid_wall_thickness(thickness_m: np.ndarray) -> float:
 
 def write_npz(path: Path, frame: Frame, raw_m, valid, thickness_m, radius_m, force: Force,
               vertex_force_n) -> None:
-    """forcemap.npz with deterministic bytes (fixed zip timestamps; np.savez stamps the clock)."""
-    import io
-    import zipfile
-
-    arrays = {"thickness_m": thickness_m, "force_n": force.force_n,
-              "height_m": frame.layer_heights_m(), "angle_rad": frame.bin_angles_rad(),
-              "raw_thickness_m": raw_m, "valid": valid, "radius_m": radius_m,
-              "base_force_n": force.base_force_n, "bonus_n": force.bonus_n,
-              "vertex_force_n": vertex_force_n, "frame_center_m": frame.center_m,
-              "frame_axes": frame.axes}
-    with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED) as archive:
-        for name, value in arrays.items():
-            buffer = io.BytesIO()
-            np.lib.format.write_array(buffer, np.ascontiguousarray(value), allow_pickle=False)
-            info = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
-            info.compress_type = zipfile.ZIP_DEFLATED
-            archive.writestr(info, buffer.getvalue())
+    """forcemap.npz (stages/README.md), byte-deterministic (stages/artifact_io.py)."""
+    save_npz_deterministic(
+        path, thickness_m=thickness_m, force_n=force.force_n, height_m=frame.layer_heights_m(),
+        angle_rad=frame.bin_angles_rad(), raw_thickness_m=raw_m, valid=valid, radius_m=radius_m,
+        base_force_n=force.base_force_n, bonus_n=force.bonus_n, vertex_force_n=vertex_force_n,
+        frame_center_m=frame.center_m, frame_axes=frame.axes)
 
 
 def read_asset_mesh(usda_path: Path) -> tuple[np.ndarray, np.ndarray]:

@@ -44,7 +44,7 @@ def object_cloud(mesh, n_points: int, n_pen_points: int, scale_m: float, seed: i
 
 
 def collision_cloud(model, body_name: str, n_points: int, n_pen_points: int, scale_m: float,
-                    seed: int, dtype=None, device="cpu") -> ObjectCloud:
+                    seed: int, seam_m: float, dtype=None, device="cpu") -> ObjectCloud:
     """Surface samples of what MuJoCo collides: the object body's geoms (boxes, cylinders,
     convex meshes), object frame = the body's frame at qpos0 of ``model``.
 
@@ -78,8 +78,9 @@ def collision_cloud(model, body_name: str, n_points: int, n_pen_points: int, sca
                 normals.append(n)
     points, normals = np.concatenate(points), np.concatenate(normals)
     sd = np.stack([_geom_sdf(model, data, g, frame_pos, frame_rot, points) for g in geoms], axis=1)
-    # a point is on the union's surface if it is inside no geom, its own included (sd ~ 0 there)
-    outside = (sd > -1e-6).all(axis=1) & ((sd < 1e-6).sum(axis=1) == 1)
+    # a point is on the union's surface if it is inside no geom (its own gives sd ~ 0) and no
+    # other geom comes within seam_m of it
+    outside = (sd > -1e-6).all(axis=1) & ((sd < seam_m).sum(axis=1) == 1)
     points, normals = points[outside], normals[outside]
     keep = rng.permutation(len(points))[:n_points]
     points, normals = points[keep], normals[keep]

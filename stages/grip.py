@@ -28,11 +28,15 @@ Steps (all in MuJoCo, world = object frame at the start, table z = 0):
    finger geom: the MuJoCo contacts between that geom and the object, normal forces by
    mj_contactForce), F* by nearest-vertex lookup at each contact (the patch takes the smallest),
    the critical patch = the highest load ratio f / F*.
-4. adaptive impedance per finger: m dx'' + d dx' + k dx = f - f_des along the contact normal, with
-   k = gamma F_tar / delta_max, d = 2 zeta sqrt(m k), m the finger's apparent mass; the set-point
-   depth is corrected by the measured force (closed loop); the Cartesian target goes to joint
-   commands by damped least-squares IK (mj_jacSite). F_tar per condition (DESIGN §6), clipped to
-   the finger's own force limit.
+4. guarded closing, then adaptive impedance per finger: each grip finger closes along its planned
+   normal at ``closing.speed_m_s`` (joint servos on the IK of the closing point); its contact
+   sensor is read every physics step and the first touch switches it to the impedance
+   m dx'' + d dx' + k dx = f - f_des along the contact normal, k = gamma F_tar / delta_max,
+   d = 2 zeta sqrt(m k), m the finger's apparent mass; a light touch force until every grip finger
+   touches, then a ramp to F_tar; the set-point depth integrates the measured force error (closed
+   loop); the Cartesian target goes to joint commands by damped least-squares IK (mj_jacSite).
+   F_tar per condition (DESIGN §6), clipped to the finger's own force limit; the lift starts when
+   the ramp has settled.
 5. lift and hold: the hand root rises ``lift.height_m``, then holds ``hold_s``; no weld and no
    scripted force on the object: it feels gravity and contacts only.
 6. bookkeeping: window-averaged force and ratio per finger, violations, held, margin, f_hold.
@@ -52,7 +56,7 @@ from .errors import UserError
 from .workflow import Context, Stage
 
 STAGE = Stage(name="grip", reads=("select", "forcemap", "asset"), config=("grip", "hand", "task.lambda"),
-              code_version=1, writes=("grip.mcap", "grip.json", "grip.png"))
+              code_version=2, writes=("grip.mcap", "grip.json", "grip.png"))
 
 CONDITIONS = ("adaptive", "nominal", "under", "over")
 GRASPS = ("ours", "baseline")

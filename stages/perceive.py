@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import objects
+from . import objects, symmetry
 from .errors import UserError
 from .workflow import Context, Stage
 
@@ -241,146 +241,13 @@ def fill_holes(mesh, max_size_m: float) -> int:
     return filled
 
 
-def surface_moments(mesh) -> tuple[np.ndarray, np.ndarray]:
-    """Area centroid (3,) and exact second central moments (3, 3) of the triangle surface, m⁴.
-
-    Per triangle ∫ x xᵀ dA = A/12 (Σᵢ vᵢvᵢᵀ + 9 c cᵀ); the surface, not the solid, so that open
-    meshes get a frame too (for thin walls the two coincide).
-    """
-    tri = mesh.triangles
-    area = mesh.area_faces
-    center = tri.mean(axis=1)
-    mean = (area[:, None] * center).sum(axis=0) / area.sum()
-    rel, c = tri - mean, center - mean
-    second = np.einsum("f,fij->ij", area / 12,
-                       np.einsum("fki,fkj->fij", rel, rel) + 9 * np.einsum("fi,fj->fij", c, c))
-    return mean, second
-
-
 def check_not_flat(mesh, cfg, path: Path) -> None:
     """UserError when the surface has (nearly) no spread in one direction: no volume."""
-    _, second = surface_moments(mesh)
+    _, second = symmetry.surface_moments(mesh)
     spread = np.sqrt(np.clip(np.linalg.eigvalsh(second), 0, None))
     if spread[0] < float(cfg.min_thickness) * spread[-1]:
         raise UserError(f"object.path={path}: the mesh is flat and encloses no volume "
                         "(expected a solid object)")
-
-
-def apart_axis(second: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The principal axis whose moment stands apart from the other two (DESIGN §6).
-
-    Returns the axes (3, 3) as rows, the apart one first: for a cup it is the largest spread
-    (tall), for a bowl the smallest (wide); the other two are nearly equal either way.
-    """
-    values, vectors = np.linalg.eigh(second)          # ascending
-    if values[1] - values[0] < values[2] - values[1]:
-        order = [2, 0, 1]
-    else:
-        order = [0, 1, 2]
-    return vectors[:, order].T, values[order]
-
-
-def fit_axis(mesh, direction: np.ndarray, origin: np.ndarray, cfg, fit_direction: bool):
-    """Refine the symmetry axis by circle fits to the side walls in height slices.
-
-    Faces whose normal is within acos(lateral_max_cos) of the axis are caps and skipped; in each
-    of ``layers`` slices an area-weighted algebraic circle fit is repeated without the points
-    farther than ``outlier_radius_fraction`` × radius from the circle (a handle, scan debris).
-    The line through the slice centres is the axis (only its position when not fit_direction).
-
-    Returns (direction (3,), origin (3,), roundness): the area-weighted median over slices of
-    their ``sector_roundness`` (0 for a perfect body of revolution).
-    """
-    centers_all = mesh.triangles_center
-    normals, areas = mesh.face_normals, mesh.area_faces
-    roundness = np.inf
-    for _ in range(int(cfg.iterations)):
-        u, v = plane_basis(direction)
-        lateral = np.abs(normals @ direction) < float(cfg.lateral_max_cos)
-        rel = centers_all[lateral] - origin
-        h, xy = rel @ direction, np.stack([rel @ u, rel @ v], axis=1)
-        w = areas[lateral]
-        if len(h) < int(cfg.min_points):
-            break
-        edges = np.linspace(h.min(), h.max(), int(cfg.layers) + 1)
-        slice_of = np.clip(np.searchsorted(edges, h, side="right") - 1, 0, int(cfg.layers) - 1)
-        centers, weights, residuals, residual_w = [], [], [], []
-        for layer in range(int(cfg.layers)):
-            pick = slice_of == layer
-            if pick.sum() < int(cfg.min_points):
-                continue
-            fit = robust_circle(xy[pick], w[pick], cfg)
-            if fit is None:
-                continue
-            center, radius, inliers = fit
-            centers.append(origin + center[0] * u + center[1] * v
-                           + (edges[layer] + edges[layer + 1]) / 2 * direction)
-            weights.append(w[pick][inliers].sum())
-            residuals.append(sector_roundness(xy[pick][inliers] - center, int(cfg.sectors)))
-            residual_w.append(weights[-1])
-        if len(centers) < 2:
-            break
-        centers, weights = np.array(centers), np.array(weights)
-        new_origin = (weights[:, None] * centers).sum(axis=0) / weights.sum()
-        if fit_direction and len(centers) >= 3:
-            spread = (weights[:, None] * (centers - new_origin)).T @ (centers - new_origin)
-            new_direction = np.linalg.eigh(spread)[1][:, -1]
-            direction = new_direction * np.sign(new_direction @ direction)
-        origin = new_origin
-        roundness = weighted_median(np.array(residuals), np.array(residual_w))
-    return direction, origin, float(roundness)
-
-
-def sector_roundness(xy: np.ndarray, sectors: int) -> float:
-    """Out-of-roundness of one slice: (max − min) / mean of the outermost radius per angular
-    sector, over the sectors holding points (inf when fewer than 3/4 of them do). Inner walls and
-    sloped walls do not count, only variation with angle. xy: (n, 2) metres about the centre."""
-    angle = np.arctan2(xy[:, 1], xy[:, 0])
-    sector = np.minimum(((angle + np.pi) / (2 * np.pi) * sectors).astype(int), sectors - 1)
-    outer = np.full(sectors, -np.inf)
-    np.maximum.at(outer, sector, np.linalg.norm(xy, axis=1))
-    outer = outer[np.isfinite(outer)]
-    if len(outer) < 0.75 * sectors:
-        return float("inf")
-    return float((outer.max() - outer.min()) / outer.mean())
-
-
-def robust_circle(xy: np.ndarray, w: np.ndarray, cfg):
-    """Area-weighted algebraic (Kåsa) circle fit to (n, 2) points, refit without outliers.
-
-    Returns (center (2,), radius, inlier mask (n,)) or None when the points are degenerate.
-    """
-    inliers = np.ones(len(xy), bool)
-    center, radius = None, None
-    for _ in range(int(cfg.trim_iterations) + 1):
-        p, q = xy[inliers], w[inliers]
-        if len(p) < 3:
-            return None
-        a = np.column_stack([p, np.ones(len(p))]) * np.sqrt(q)[:, None]
-        b = -(p ** 2).sum(axis=1) * np.sqrt(q)
-        (d, e, f), *_ = np.linalg.lstsq(a, b, rcond=None)
-        center = np.array([-d / 2, -e / 2])
-        r2 = center @ center - f
-        if not np.isfinite(r2) or r2 <= 0:
-            return None
-        radius = float(np.sqrt(r2))
-        inliers = np.abs(np.linalg.norm(xy - center, axis=1) - radius) \
-            <= float(cfg.outlier_radius_fraction) * radius
-    return center, radius, inliers
-
-
-def weighted_median(values: np.ndarray, weights: np.ndarray) -> float:
-    order = np.argsort(values)
-    cum = np.cumsum(weights[order])
-    return float(values[order][np.searchsorted(cum, cum[-1] / 2)])
-
-
-def plane_basis(axis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Two unit vectors completing ``axis`` to a right-handed orthonormal frame (u, v, axis)."""
-    helper = np.eye(3)[int(np.argmin(np.abs(axis)))]
-    u = np.cross(helper, axis)
-    u /= np.linalg.norm(u)
-    return u, np.cross(axis, u)
 
 
 UP_AXES = {"x": 0, "y": 1, "z": 2}
@@ -401,86 +268,32 @@ def parse_up(up) -> np.ndarray | None:
 def object_frame(mesh, cfg, up=None) -> dict:
     """The rigid transform taking the file's frame to the object frame (DESIGN §6).
 
-    z: the symmetry axis (the apart principal axis, or a clearly rounder principal axis, or the
-    file's ``up`` axis when given), refined to pass through the body's axis (circle fits, so an
-    off-centre file or a handle does not shift it), pointing towards the open end; x: the
+    z: the symmetry axis (stages/symmetry.py: the apart principal axis, or a clearly rounder one,
+    or the file's ``up`` axis when given) through the body's axis, towards the open end; x: the
     in-plane direction of largest spread (a handle on +x), else the file's axis nearest the plane.
 
     Returns {"transform": (4, 4), "up": [3 floats, file frame], "roundness": float}.
     """
-    mean, second = surface_moments(mesh)
-    axis_cfg = cfg.axis
-    given = parse_up(up)
-    if given is not None:
-        direction, origin, roundness = fit_axis(mesh, given, mean, axis_cfg, fit_direction=False)
-    else:
-        axes, _ = apart_axis(second)
-        fits = [fit_axis(mesh, a, mean, axis_cfg, fit_direction=True) for a in axes]
-        best = 0
-        for i in (1, 2):   # another principal axis only when it is clearly rounder (cfg)
-            if fits[i][2] < float(axis_cfg.rounder_factor) * fits[best][2]:
-                best = i
-        direction, origin, roundness = fits[best]
-        direction = direction * open_end_sign(mesh, direction, origin, cfg.open_end)
-    u = in_plane_x(mesh, direction, mean, cfg)
-    rotation = np.stack([u, np.cross(direction, u), direction])
-    transform = np.eye(4)
-    transform[:3, :3] = rotation
-    transform[:3, 3] = -rotation @ origin
-    return {"transform": transform, "up": [float(x) for x in direction], "roundness": roundness}
+    frame = symmetry.symmetry_frame(mesh, axis_fit(cfg.axis), open_end(cfg.open_end),
+                                    float(cfg.isotropic_spread), up=parse_up(up))
+    return {"transform": frame.transform(), "up": [float(x) for x in frame.axes[2]],
+            "roundness": frame.roundness}
 
 
-def open_end_sign(mesh, direction: np.ndarray, origin: np.ndarray, cfg) -> float:
-    """+1 if the open end lies along +direction, -1 if along -direction (DESIGN: open end up).
-
-    Rays parallel to the axis, near it, enter from each end: from an open end they travel deep
-    before the first hit (the cavity), from the closed end they hit at once. When the two depths
-    differ by less than ``min_depth`` of the height, the sign keeps the file's own up sense.
-    """
-    rel = mesh.vertices - origin
-    h = rel @ direction
-    radius = np.linalg.norm(rel - np.outer(h, direction), axis=1).max()
-    u, v = plane_basis(direction)
-    n = int(cfg.rays)
-    golden = np.pi * (3 - np.sqrt(5))                 # a sunflower of probe points near the axis
-    rho = float(cfg.probe_radius) * radius * np.sqrt((np.arange(n) + 0.5) / n)
-    phi = golden * np.arange(n)
-    disk = origin + np.outer(rho * np.cos(phi), u) + np.outer(rho * np.sin(phi), v)
-    height = h.max() - h.min()
-    margin = float(cfg.start_margin) * height
-    depths = []
-    for sign, end in ((1.0, h.max()), (-1.0, h.min())):
-        starts = disk + (end + sign * margin) * direction
-        rays = np.tile(-sign * direction, (n, 1))
-        locations, index_ray, _ = mesh.ray.intersects_location(starts, rays, multiple_hits=False)
-        depth = np.full(n, height)
-        depth[index_ray] = np.linalg.norm(locations - starts[index_ray], axis=1) - margin
-        depths.append(float(np.median(depth)))
-    if abs(depths[0] - depths[1]) >= float(cfg.min_depth) * height:
-        return 1.0 if depths[0] > depths[1] else -1.0
-    file_axis = np.eye(3)[int(np.argmax(np.abs(direction)))]
-    return 1.0 if direction @ file_axis >= 0 else -1.0
+def axis_fit(cfg) -> symmetry.AxisFit:
+    """perceive.mesh.axis as the symmetry module's parameters."""
+    return symmetry.AxisFit(
+        iterations=int(cfg.iterations), slices=int(cfg.layers), min_points=int(cfg.min_points),
+        lateral_max_cos=float(cfg.lateral_max_cos),
+        outlier_radius_fraction=float(cfg.outlier_radius_fraction),
+        trim_iterations=int(cfg.trim_iterations), sectors=int(cfg.sectors),
+        rounder_factor=float(cfg.rounder_factor))
 
 
-def in_plane_x(mesh, direction: np.ndarray, mean: np.ndarray, cfg) -> np.ndarray:
-    """The object frame's x: in-plane direction of largest surface spread, its skew (a handle)
-    on +x; for a round body (anisotropy below ``isotropic_spread``), the file axis nearest the
-    plane, projected into it. (3,) unit vector ⟂ direction."""
-    u, v = plane_basis(direction)
-    rel = mesh.triangles_center - mean
-    xy = np.stack([rel @ u, rel @ v], axis=1)
-    w = mesh.area_faces
-    cov = (w[:, None] * xy).T @ xy / w.sum()
-    values, vectors = np.linalg.eigh(cov)
-    if (values[1] - values[0]) > float(cfg.isotropic_spread) * values.sum():
-        x2 = vectors[:, 1]
-        skew = np.sum(w * (xy @ x2) ** 3)
-        x2 = x2 if skew >= 0 else -x2
-        x = x2[0] * u + x2[1] * v
-    else:
-        file_axis = np.eye(3)[int(np.argmin(np.abs(direction)))]
-        x = file_axis - (file_axis @ direction) * direction
-    return x / np.linalg.norm(x)
+def open_end(cfg) -> symmetry.OpenEnd:
+    """perceive.mesh.open_end as the symmetry module's parameters."""
+    return symmetry.OpenEnd(rays=int(cfg.rays), probe_radius=float(cfg.probe_radius),
+                            start_margin=float(cfg.start_margin), min_depth=float(cfg.min_depth))
 
 
 def to_object_frame(mesh, frame: np.ndarray, cfg, scale) -> tuple[np.ndarray, float, str]:

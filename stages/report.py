@@ -308,7 +308,7 @@ def table_i(table):
                          "paper_n": paper.get(zone), "ratio": _ratio(ours, paper.get(zone)),
                          "thickness_mm": zone_thickness_mm(row, zone)})
         ours_rows = {r["zone"]: r for r in rows if r["object"] == obj}
-        notes += _notes_table_i(obj, ours_rows, weak)
+        notes += _notes_table_i(obj, ours_rows, weak, _value(row, "forcemap.f_max_n"))
     return pd.DataFrame(rows), notes
 
 
@@ -317,7 +317,7 @@ def _zones_of(row) -> list[str]:
                    and c.endswith(".force_n") and _value(row, c) is not None})
 
 
-def _notes_table_i(obj: str, rows: dict, weak: str | None) -> list[str]:
+def _notes_table_i(obj: str, rows: dict, weak: str | None, f_max_n: float | None) -> list[str]:
     notes = []
     weak_row = rows.get(weak) if weak else None
     for zone, r in rows.items():
@@ -337,10 +337,13 @@ def _notes_table_i(obj: str, rows: dict, weak: str | None) -> list[str]:
         else:
             ours_x = r["ours_n"] / weak_row["ours_n"] if weak_row and weak_row["ours_n"] else None
             paper_x = r["paper_n"] / PAPER_TABLE_I[obj][weak]
+            ceiling = (f" — at the map's ceiling F_max = {f_max_n:.4g} N, the clamp F_clamp of "
+                       f"conf/forcemap, which the zone's thickness ({t}) would exceed,"
+                       if f_max_n and r["ours_n"] >= (1 - 1e-6) * f_max_n else
+                       f" — a reinforced zone (measured thickness {t}): its force comes from the "
+                       f"thickness there and the reinforcement bonus of conf/forcemap,")
             notes.append(
-                f"{obj} {zone}: {r['ours_n']:.3g} N vs {r['paper_n']:g} N ({r['ratio']:.2f}×) — a "
-                f"reinforced zone (measured thickness {t}): its force comes from the thickness "
-                f"there and the reinforcement bonus/clamp of conf/forcemap, giving "
+                f"{obj} {zone}: {r['ours_n']:.3g} N vs {r['paper_n']:g} N ({r['ratio']:.2f}×){ceiling} giving "
                 f"{fmt(ours_x)}× the {weak} against the paper's {paper_x:.3g}×"
                 + (" and inheriting the weak zone's calibration difference." if weak_row else "."))
     return notes

@@ -88,18 +88,47 @@ def test_penetration_positive_for_a_finger_inside_the_wall_zero_outside(problem)
 
 
 def test_contact_distance_and_normal_face_the_finger_on_a_thin_wall(problem):
-    """Unsigned distance with the normal turned to the query side: right on both sides of a
-    0.4 mm wall."""
+    """Unsigned distance to the collision model with the normal turned to the query side: right
+    on both sides of the wall MuJoCo collides (outer face = the real surface, inner face grown
+    collision_wall_m inward), not the 0.4 mm mesh wall."""
     import torch
 
     from stages import grasp_energy as ge
 
     prob, _, _ = problem
     r = cup_profile()(0.05)
-    x = torch.tensor([[[r + 0.005, 0.0, 0.05], [r - CUP["wall_m"] - 0.005, 0.0, 0.05]]])
+    inner = r - CUP["collision_wall_m"]
+    x = torch.tensor([[[r + 0.005, 0.0, 0.05], [inner - 0.005, 0.0, 0.05]]])
     d, _, n = ge.nearest_surface(prob.cloud, x)
     assert torch.allclose(d, torch.tensor([[0.005, 0.005]]), atol=1.5e-3)
     assert n[0, 0, 0] > 0.9 and n[0, 1, 0] < -0.9  # outside: +x; inside the cup: -x
+
+
+def test_collision_cloud_samples_only_the_outer_surface_of_the_geoms(problem):
+    """Every sample lies on the surface of the union of the object's collision geoms: on one geom's
+    face and inside none (ring overlaps and stacked band faces are dropped), with the wall's
+    inner face at the grown thickness."""
+    import mujoco
+
+    from stages import grasp_energy as ge
+    from stages import shadow_hand as sh
+
+    prob, _, _ = problem
+    model = prob.model_hold
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    body = model.body(sh.OBJECT_BODY).id
+    geoms = [g for g in range(model.ngeom) if model.geom_bodyid[g] == body]
+    pts = prob.cloud.points.numpy().astype(np.float64)
+    sd = np.stack([ge._geom_sdf(model, data, g, data.xpos[body], data.xmat[body].reshape(3, 3), pts)
+                   for g in geoms], axis=1)
+    assert (sd.min(axis=1) > -1e-5).all() and (np.abs(sd).min(axis=1) < 1e-5).all()
+    radius = np.linalg.norm(pts[:, :2], axis=1)
+    band = (np.abs(pts[:, 2] - 0.05) < 0.005)
+    outer, inner = cup_profile()(pts[:, 2]), cup_profile()(pts[:, 2]) - CUP["collision_wall_m"]
+    on_outer = np.abs(radius - outer) < 1.5e-3
+    on_inner = np.abs(radius - inner) < 1.5e-3
+    assert (on_outer | on_inner)[band].all() and on_outer[band].any() and on_inner[band].any()
 
 
 def test_optimisation_lowers_the_energy_and_respects_limits_and_coupling(problem):

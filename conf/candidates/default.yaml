@@ -8,9 +8,12 @@ torch_threads: 1            # batch 50 is too small to gain from threads on 2 sh
 
 object:
   n_points: 6000            # surface samples for distances and normals (~1.5 mm apart on a cup)
-  n_pen_points: 2000        # of those, probed against the hand's geoms for penetration
+  n_pen_points: 6000        # all of them probed against the hand's geoms (sparser lets a capsule sink between points)
+  # collision-model samples closer than this to another geom of the object are seams inside the
+  # wall (faces between stacked ring bands, ring overlaps), not surface: dropped
+  seam_m: 0.001
   pen_bound_m: 0.004        # slack of the bounding-sphere pre-filter on penetration pairs
-  clearance_m: 0.001        # E_pen keeps the surface this far off the hand's geoms
+  clearance_m: 0.0015       # E_pen keeps the surface this far off the hand's geoms
 
 contacts:
   # Contact slots: each slot takes one candidate point on one of the listed fingers; slots with one
@@ -32,7 +35,7 @@ energy:
 init:
   # Hand placed around the object's convex hull, palm facing it (DexGraspNet's hull start), the
   # approach spread over the object: from above (rims) and from the side at uniform heights.
-  top_fraction: 0.3          # share of hands coming from above (palm down); the rest from the side
+  top_fraction: 0.6          # share of hands coming from above (palm down); the rest from the side
   gap_m: [0.01, 0.03]        # distance of the palm point from the hull along the approach, uniform
   # point on the palm surface, between its centre and the knuckles, in the hand root frame (the
   # palm box C_palm0 spans x -0.021..0.043, its face is y = -0.011, z 0.023..0.121)
@@ -56,12 +59,12 @@ optimiser:
   # DexGraspNet's annealing (MALA-like): RMSProp-normalised gradient steps, contact switching and a
   # Metropolis test at a falling temperature. DexGraspNet: 6000 iterations, step 0.005,
   # T0 18, decay 0.95 every 30 steps (step every 50), switch 0.5, mu 0.98.
-  iterations: 800
+  iterations: 400
   step_size: 0.005
-  stepsize_period: 7          # step decays 0.95 every 7 (DexGraspNet: 50 over 6000 iterations)
+  stepsize_period: 7          # step decays 0.95 every 7: x0.05 after 400 (DexGraspNet: 50 over 6000)
   starting_temperature: 18.0
   temperature_decay: 0.95
-  annealing_period: 4         # 800 iterations end at T ~ 0.001 (DexGraspNet: 30 over 6000)
+  annealing_period: 4         # 400 iterations end at T ~ 0.1 (DexGraspNet: 30 over 6000)
   switch_possibility: 0.2     # per slot per step (DexGraspNet 0.5 over 7.5x more steps)
   mu: 0.98
   eps: 1.0e-6
@@ -87,7 +90,8 @@ validation:
     # boxes is 80% of a step; the optimiser keeps it off the object with its bounding box (E_pen)
     exclude_object_contacts: ["robot0:forearm"]
     memory_mb: 64            # MuJoCo arena per MjData (contacts + constraints)
-  squeeze_m: 0.02            # contact targets: the remaining distance + this far into the object along -n
+  squeeze_m: 0.0             # reach targets: the remaining distance + this far into the object along -n
+  grip_safety: 2.0           # press: each contact pushes grip_safety x 2 m g / (mu S) (weight + disturbance)
   squeeze_ramp_s: 0.1        # targets ramp from the grasp to the squeeze over this time
   settle_s: 0.2              # squeeze held before the lift
   lift_m: 0.05               # the hand (mocap) then rises this far ...

@@ -10,16 +10,16 @@ CoACD decomposition with the default conf (cached in the artifact, so paid once 
 from __future__ import annotations
 
 import argparse
-import statistics
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
 
 TESTS = Path(__file__).resolve().parents[1]
 sys.path[:0] = [str(TESTS.parent), str(TESTS)]
+
+from _timing import time_runs  # noqa: E402  (tests/benchmarks/_timing.py)
 
 import test_asset as fx  # noqa: E402  (the test's input builders)
 from stages import asset  # noqa: E402
@@ -36,15 +36,6 @@ def dense_cup(sections: int = 360):
     return trimesh.creation.revolve(profile, sections=sections)
 
 
-def median_s(fn, repeats: int) -> float:
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return statistics.median(times)
-
-
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--repeats", type=int, default=5)
@@ -56,21 +47,23 @@ def main() -> None:
     print(f"dense cup: {len(mesh.faces)} faces")
     with tempfile.TemporaryDirectory() as tmp:
         runs = iter(range(10 ** 6))
-        whole = median_s(lambda: fx.run_asset(Path(tmp) / str(next(runs)), mesh), args.repeats)
+        whole = time_runs(lambda: fx.run_asset(Path(tmp) / str(next(runs)), mesh),
+                          args.repeats).median_s
         out = Path(tmp) / "0" / "out"
-        rings = median_s(lambda: asset.collision_model(mesh, {"axisymmetric": True}, cfg.asset),
-                         args.repeats)
-        usda = median_s(lambda: asset.object_usda(mesh, 0.007, np.zeros(3), np.eye(3) * 1e-6,
-                                                  cfg.material, cfg.asset), args.repeats)
-        validate = median_s(lambda: asset.usd_validation_errors(out / "object.usda"), args.repeats)
+        rings = time_runs(lambda: asset.collision_model(mesh, {"axisymmetric": True}, cfg.asset),
+                         args.repeats).median_s
+        usda = time_runs(lambda: asset.object_usda(mesh, 0.007, np.zeros(3), np.eye(3) * 1e-6,
+                                                  cfg.material, cfg.asset), args.repeats).median_s
+        validate = time_runs(lambda: asset.usd_validation_errors(out / "object.usda"),
+                             args.repeats).median_s
     geoms = len(asset.collision_model(mesh, {"axisymmetric": True}, cfg.asset).geoms)
     print(f"asset.run            median {whole * 1e3:8.1f} ms")
     print(f"  ring collision     median {rings * 1e3:8.1f} ms  ({geoms} geoms)")
     print(f"  object.usda text   median {usda * 1e3:8.1f} ms")
     print(f"  UsdValidation      median {validate * 1e3:8.1f} ms")
     handled, models = fx.handled_box_mesh(), []
-    coacd_s = median_s(lambda: models.append(asset.collision_model(handled, {}, cfg.asset)),
-                       args.coacd_repeats)
+    coacd_s = time_runs(lambda: models.append(asset.collision_model(handled, {}, cfg.asset)),
+                       args.coacd_repeats).median_s
     hulls = len(models[0].geoms)
     print(f"CoACD (default conf) median {coacd_s:8.2f} s   ({hulls} hulls, "
           f"{len(handled.faces)} faces)")

@@ -26,7 +26,9 @@ sys.path[:0] = [str(REPO), str(REPO / "tests")]
 
 from omegaconf import OmegaConf  # noqa: E402
 
+from _timing import time_runs  # noqa: E402  (tests/benchmarks/_timing.py)
 from stages import forcemap  # noqa: E402
+from stages.workflow import Context  # noqa: E402
 
 # The paper's Table I (N): weak zone, strong zones (DESIGN §6 / paper §IV-A).
 PAPER = {"paper_cup": {"wall": 4.8, "rim": 41.2, "base": 88.8},
@@ -90,16 +92,15 @@ def embree_raw(mesh, n_rays: int) -> float:
     return n_rays / (time.perf_counter() - started)
 
 
-def whole_stage(mesh, cfg, root: Path, run: int) -> float:
+def stage_input(mesh, cfg, root: Path, runs) -> Context:
+    """A fresh perceive + asset upstream under root and the forcemap context writing next to it."""
     from test_forcemap import upstream
-    from stages.workflow import Context
 
+    run = next(runs)
     ups = upstream(root / f"r{run}", mesh)
     out = root / f"r{run}" / "forcemap" / "key.tmp-0"
     out.mkdir(parents=True)
-    started = time.perf_counter()
-    forcemap.run(Context(stage=forcemap.STAGE, cfg=cfg, out=out, upstream=ups, user_paths={}))
-    return time.perf_counter() - started
+    return Context(stage=forcemap.STAGE, cfg=cfg, out=out, upstream=ups, user_paths={})
 
 
 def speed(repeats: int) -> None:
@@ -108,22 +109,24 @@ def speed(repeats: int) -> None:
     print(f"mesh: {len(mesh.faces)} faces, {len(mesh.vertices)} vertices, L={cfg.forcemap.layers}, "
           f"A={cfg.forcemap.angles}")
     compute(mesh.copy(), cfg)                                          # warm imports
-    times, ray_times, rays = [], [], 0
-    for _ in range(repeats):
-        fresh = mesh.copy()                                            # ray structure rebuilt too
-        started = time.perf_counter()
+    ray_times, rays = [], 0
+
+    def computation(fresh):
+        nonlocal rays
         rays, ray_s = compute(fresh, cfg)
-        times.append(time.perf_counter() - started)
         ray_times.append(ray_s)
+
+    timing = time_runs(computation, repeats, setup=mesh.copy)          # ray structure rebuilt too
     raw = statistics.median(embree_raw(mesh, rays) for _ in range(repeats))
-    t, tr = statistics.median(times), statistics.median(ray_times)
+    t, tr = timing.median_s, statistics.median(ray_times)
     print(f"computation: median {t:.3f} s over {repeats} runs (goal <= 0.5 s)  "
-          f"[min {min(times):.3f}, max {max(times):.3f}]")
+          f"[min {timing.min_s:.3f}, max {timing.max_s:.3f}]")
     print(f"raycasting : {rays} rays, median {tr:.3f} s -> {rays / tr / 1e6:.2f} M rays/s; "
           f"embree raw first-hit {raw / 1e6:.2f} M rays/s (ratio {rays / tr / raw:.2f})")
     with tempfile.TemporaryDirectory() as tmp:
-        stage = [whole_stage(mesh, cfg, Path(tmp), k) for k in range(repeats)]
-    print(f"whole stage (glb load, npz, USD layer, png): median {statistics.median(stage):.3f} s")
+        runs = iter(range(repeats))
+        stage = time_runs(forcemap.run, repeats, setup=lambda: stage_input(mesh, cfg, Path(tmp), runs))
+    print(f"whole stage (glb load, npz, USD layer, png): median {stage.median_s:.3f} s")
 
 
 def acceptance() -> bool:

@@ -11,10 +11,8 @@ off-centre, holed: clean-up, frame, units) and for an image + mask and an image 
 from __future__ import annotations
 
 import argparse
-import statistics
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
@@ -22,16 +20,9 @@ import numpy as np
 TESTS = Path(__file__).resolve().parents[1]
 sys.path[:0] = [str(TESTS.parent), str(TESTS)]
 
+from _timing import time_runs  # noqa: E402  (tests/benchmarks/_timing.py)
+
 import test_perceive as fx  # noqa: E402  (the test's input builders)
-
-
-def median_s(fn, repeats: int) -> float:
-    times = []
-    for _ in range(repeats):
-        started = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - started)
-    return statistics.median(times)
 
 
 def main() -> None:
@@ -44,7 +35,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         for name in fx.PAPER_MASS_G:
-            seconds = median_s(lambda: fx.run_stage(tmp, name), args.repeats)
+            seconds = time_runs(lambda: fx.run_stage(tmp, name), args.repeats).median_s
             print(f"parametric {name:13s} {seconds * 1000:8.1f} ms")
 
         reference, _ = fx.built_in_surface("paper_cup", segments=192)
@@ -52,7 +43,7 @@ def main() -> None:
         hole = np.linalg.norm(reference.triangles_center - [0.0335, 0, 0.05], axis=1) < 0.003
         path = tmp / "scan.ply"
         trimesh.Trimesh(vertices, reference.faces[~hole], process=False).export(path)
-        seconds = median_s(lambda: fx.mesh_run(tmp, path), args.repeats)
+        seconds = time_runs(lambda: fx.mesh_run(tmp, path), args.repeats).median_s
         print(f"mesh       {len(reference.faces)} faces  {seconds * 1000:8.1f} ms")
 
         goblet, _ = fx.built_in_surface("glass_goblet", segments=192)
@@ -60,12 +51,13 @@ def main() -> None:
         cv2.imwrite(str(tmp / "view.png"), fx.photo(mask))
         cv2.imwrite(str(tmp / "mask.png"), mask.astype(np.uint8) * 255)
         files = {"object.image": tmp / "view.png", "object.mask": tmp / "mask.png"}
-        seconds = median_s(lambda: fx.run_stage(tmp, "image", files, height_m=0.175), args.repeats)
+        seconds = time_runs(lambda: fx.run_stage(tmp, "image", files, height_m=0.175),
+                            args.repeats).median_s
         print(f"image+mask {mask.shape[1]}x{mask.shape[0]} px  {seconds * 1000:8.1f} ms")
         rows, cols = np.nonzero(mask)
         point = [int(np.median(cols)), int(np.median(rows))]
-        seconds = median_s(lambda: fx.run_stage(tmp, "image", {"object.image": tmp / "view.png"},
-                                                prompt_point=point, height_m=0.175), args.repeats)
+        seconds = time_runs(lambda: fx.run_stage(tmp, "image", {"object.image": tmp / "view.png"},
+                                                prompt_point=point, height_m=0.175), args.repeats).median_s
         print(f"image+point (GrabCut)     {seconds * 1000:8.1f} ms")
 
 

@@ -9,16 +9,16 @@ and of its two heaviest steps: the closest-point projection and the K Ferrari-Ca
 from __future__ import annotations
 
 import argparse
-import statistics
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
 
 TESTS = Path(__file__).resolve().parents[1]
 sys.path[:0] = [str(TESTS.parent), str(TESTS)]
+
+from _timing import time_runs  # noqa: E402  (tests/benchmarks/_timing.py)
 
 import test_select as fx  # noqa: E402  (the test's input builders)
 from stages import objects, select  # noqa: E402
@@ -36,15 +36,6 @@ def random_grasps(k: int, rng):
         phi = rng.uniform(-0.6, 0.6, 5) + np.array([np.pi, 0, 0, 0, 0])
         grasps.append(fx.grasp([(fx.outer_radius(zi) + fx.TIP_OFFSET, zi, p) for zi, p in zip(z, phi)]))
     return grasps
-
-
-def median_s(fn, repeats: int) -> float:
-    times = []
-    for _ in range(repeats):
-        started = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - started)
-    return statistics.median(times)
 
 
 def main() -> None:
@@ -65,12 +56,12 @@ def main() -> None:
     contacts = select.locate_contacts(mesh, tips, 0.012)
     center = mesh.center_mass
 
-    t_run = median_s(lambda: select.run(ctx), args.repeats)
-    t_proj = median_s(lambda: select.locate_contacts(trimesh.Trimesh(vertices, faces, process=False),
-                                                     tips, 0.012), args.repeats)
-    t_fc = median_s(lambda: [select.ferrari_canny_epsilon(contacts.point_m[i], -contacts.normal_out[i],
+    t_run = time_runs(lambda: select.run(ctx), args.repeats).median_s
+    t_proj = time_runs(lambda: select.locate_contacts(trimesh.Trimesh(vertices, faces, process=False),
+                                                     tips, 0.012), args.repeats).median_s
+    t_fc = time_runs(lambda: [select.ferrari_canny_epsilon(contacts.point_m[i], -contacts.normal_out[i],
                                                           center, 0.05, 0.5, 8)
-                             for i in range(args.k)], args.repeats)
+                             for i in range(args.k)], args.repeats).median_s
     print(f"faces {len(faces)}, K {args.k}")
     print(f"select.run            median {t_run * 1e3:8.1f} ms")
     print(f"closest-point + bary  median {t_proj * 1e3:8.1f} ms (incl. the rtree build)")
