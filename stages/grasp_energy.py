@@ -77,10 +77,10 @@ def collision_cloud(model, body_name: str, n_points: int, n_pen_points: int, sca
                 points.append(p)
                 normals.append(n)
     points, normals = np.concatenate(points), np.concatenate(normals)
-    sd = np.stack([_geom_sdf(model, data, g, frame_pos, frame_rot, points) for g in geoms], axis=1)
-    # a point is on the union's surface if it is inside no geom (its own gives sd ~ 0) and no
-    # other geom comes within seam_m of it
-    outside = (sd > -1e-6).all(axis=1) & ((sd < seam_m).sum(axis=1) == 1)
+    sdf = lambda q: np.stack([_geom_sdf(model, data, g, frame_pos, frame_rot, q) for g in geoms], axis=1)
+    # on the union's surface: inside no geom, and a step seam_m out along the normal leaves
+    # every geom (a face between stacked bands or ring neighbours looks into the next geom)
+    outside = (sdf(points) > -1e-6).all(axis=1) & (sdf(points + seam_m * normals) > 0).all(axis=1)
     points, normals = points[outside], normals[outside]
     keep = rng.permutation(len(points))[:n_points]
     points, normals = points[keep], normals[keep]

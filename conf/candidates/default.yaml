@@ -9,8 +9,8 @@ torch_threads: 1            # batch 50 is too small to gain from threads on 2 sh
 object:
   n_points: 6000            # surface samples for distances and normals (~1.5 mm apart on a cup)
   n_pen_points: 6000        # all of them probed against the hand's geoms (sparser lets a capsule sink between points)
-  # collision-model samples closer than this to another geom of the object are seams inside the
-  # wall (faces between stacked ring bands, ring overlaps), not surface: dropped
+  # collision-model samples whose face meets another geom of the object within this distance along
+  # its normal are seams inside the wall (faces between stacked ring bands), not surface: dropped
   seam_m: 0.001
   pen_bound_m: 0.004        # slack of the bounding-sphere pre-filter on penetration pairs
   clearance_m: 0.0015       # E_pen keeps the surface this far off the hand's geoms
