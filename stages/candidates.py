@@ -7,16 +7,21 @@ Writes  candidates.npz (stages/README.md) · candidates.csv (one row per candida
 Config  hand.* · candidates.* · material.friction_static
 
 Steps:
-1. ``object_cloud``     dense surface samples + normals of object.glb (grasp_energy.py)
-2. ``initial_grasps``   hand on the inflated convex hull, palm facing it, jittered (approach tilt,
-                        roll, joints), seeded
+1. ``collision_cloud``  samples of what MuJoCo collides (the asset's collision.xml geoms: ring
+                        walls grown inward), with the mesh's surface normals (grasp_energy.py)
+2. ``initial_grasps``   hand around the convex hull, palm facing it at a gap: from above (rims)
+                        and from the side at uniform heights, jittered (tilt, roll, joints), seeded
 3. ``optimise``         K grasps in one torch batch: annealed RMSProp steps, contact switching and
-                        Metropolis acceptance on E = E_fc + E_dis + E_pen + E_self + E_joint (+ table)
+                        Metropolis acceptance on E = E_fc + E_dis + E_pen + E_self + E_joint (+ table),
+                        then ``refine``: descent only, contacts fixed, E_dis sharpened
 4. ``validate``         MuJoCo (the asset's collision model, object free at its real mass standing
-                        on the table, gravity on, the MJCF's actuators and force ranges): place,
-                        squeeze, lift, then the object's weight along ±x ±y ±z for disturbance_s
-                        each; pass = within max_displacement_m and max_rotation_deg of a rigidly
-                        held pose throughout and initial penetration < max_penetration_m
+                        on the table, gravity on, the MJCF's actuators and force ranges): place
+                        (penetration measured at the grasp), fingers backed off, reach and a
+                        closed-loop guarded squeeze from the fingers' contact sensors
+                        (``squeeze_plan``, ``grip_update``), lift, then the object's weight along
+                        ±x ±y ±z for disturbance_s each; pass = within max_displacement_m and
+                        max_rotation_deg of a rigidly held pose throughout and initial
+                        penetration < max_penetration_m
 5. ``zone_of``          reporting only: the zone (object.json) holding most of a grasp's contacts,
                         ties to the lowest contact's zone. The force map and zone labels never enter
                         generation or validation.
@@ -40,7 +45,7 @@ from .errors import UserError
 from .workflow import Stage
 
 STAGE = Stage(name="candidates", reads=("perceive", "asset"),
-              config=("hand", "candidates", "material.friction_static"), code_version=1,
+              config=("hand", "candidates", "material.friction_static"), code_version=2,
               writes=("candidates.npz", "candidates.csv", "protocol.json", "best.png"))
 
 log = logging.getLogger("graspsense.candidates")
@@ -90,7 +95,7 @@ class Problem:
     self_pairs: Any          # (2,Q) long: keypoint pairs on different fingers
     weights: dict
     pen_bound_m: float
-    clearance_m: float
+    clearance_m: Any         # (G,) m per hand geom: contact links clearance_m, others link_clearance_m
     model_hold: Any          # MjModel: hand, object, table, gravity
     mass_kg: float
     friction: float          # the material's static friction (hand-object contacts)
@@ -125,7 +130,7 @@ def build_problem(mesh, info: dict, collision_xml: Path, physics: dict, hand_cfg
     # distances and penetrations against what MuJoCo collides (the inward-grown ring walls)
     cloud = ge.collision_cloud(model_hold, sh.OBJECT_BODY, int(cfg.object.n_points),
                                int(cfg.object.n_pen_points), scale, int(cfg.seed),
-                               float(cfg.object.seam_m), device=device)
+                               float(cfg.object.seam_m), mesh=mesh, device=device)
     fingers = kin.contacts["finger"].cpu().numpy()
     slot_fingers = [[str(f) for f in slot] for slot in cfg.contacts.slots]
     for slot in slot_fingers:
@@ -142,12 +147,17 @@ def build_problem(mesh, info: dict, collision_xml: Path, physics: dict, hand_cfg
     pairs = (kp_finger[:, None] != kp_finger[None, :]) & (kp_finger[:, None] >= 0) & (kp_finger[None, :] >= 0)
     pairs = torch.triu(pairs, diagonal=1).nonzero().T.contiguous()
     t = lambda a: torch.as_tensor(a, dtype=torch.float32, device=device)
+    # the links that carry contact candidates may touch; every other link keeps further off, so
+    # that no unplanned contact (a phalanx lying on a rim) does the squeezing
+    contact_links = {str(g) for f in sh.FINGERS for g in hand_cfg["contacts"]["links"][f]}
+    clearance = t([float(cfg.object.clearance_m) if n in contact_links else float(cfg.object.link_clearance_m)
+                   for n in kin.geoms.names])
     return Problem(kin=kin, cloud=cloud, slots=slots, slot_fingers=slot_fingers,
                    lower=t(limits[:, 0]), upper=t(upper), j0=torch.as_tensor(j0, device=device),
                    j1=torch.as_tensor(j1, device=device), ratio=ratio, self_pairs=pairs,
                    weights={k: float(cfg.energy[f"w_{k}"]) for k in TERMS},
                    pen_bound_m=float(cfg.object.pen_bound_m),
-                   clearance_m=float(cfg.object.clearance_m), model_hold=model_hold, mass_kg=float(physics["mass_kg"]),
+                   clearance_m=clearance, model_hold=model_hold, mass_kg=float(physics["mass_kg"]),
                    friction=float(physics["friction_static"]), device=device,
                    hand_cfg=hand_cfg)
 
@@ -225,7 +235,8 @@ def initial_grasps(problem: Problem, mesh, cfg) -> dict:
     rng = np.random.default_rng(int(cfg.seed))
     hull = mesh.convex_hull
     top = rng.uniform(size=k) < float(init.top_fraction)
-    gap = rng.uniform(*[float(g) for g in init.gap_m], size=k)
+    gap = np.where(top, rng.uniform(*[float(g) for g in init.top_gap_m], size=k),
+                   rng.uniform(*[float(g) for g in init.gap_m], size=k))
     # side: a ray from the axis at a uniform height and azimuth meets the hull at its outer point
     z_lo, z_hi = hull.bounds[0, 2], hull.bounds[1, 2]
     height = rng.uniform(z_lo + float(init.side_margin_m), z_hi - float(init.side_margin_m), size=k)
@@ -403,17 +414,20 @@ def finish(problem: Problem, pose, index) -> dict:
 
 # -- 4. validation in MuJoCo -----------------------------------------------------------------------
 
-def squeeze_targets(problem: Problem, grasps: dict, vcfg) -> np.ndarray:
-    """(K,24) joint targets of the squeeze: reach, then press with a force sized by the weight.
+def squeeze_plan(problem: Problem, grasps: dict, vcfg) -> dict:
+    """Joint-space plan of the squeeze for K grasps (DexGraspNet's validation, closed-loop here).
 
-    1. reach: damped least squares on the batched kinematics moves every contact point onto the
-       surface and squeeze_m beyond it along -n (its remaining distance + squeeze_m; wrist held,
-       J0 following J1);
-    2. press: each contact should push f = grip_safety * 2 m g / (mu S) along -n -- S contacts
-       whose friction carries the weight plus a disturbance of the same size --, so the targets
-       move on by tau / kp with tau = J^T f (the position actuators' gains kp, N m/rad): at rest
-       against the object each actuator then pushes that joint torque. An unbalanced squeeze of
-       a few newtons would throw a cup of a few grams; this one stays proportionate.
+    * ``reach`` (K,24) rad: damped least squares on the batched kinematics moves every chosen
+      contact point onto the surface and squeeze_m beyond it along -n (its remaining distance +
+      squeeze_m; wrist held, J0 following J1);
+    * ``press`` (K,5,24) rad per metre: per finger, the joint motion that pushes that finger's
+      contact points deeper along -n (the controller in :func:`grip_update` moves each finger
+      along it until the finger's contact force reaches ``force_n``);
+    * ``start`` (K,24) rad: the grasp with every finger backed off its contacts by backoff_m;
+    * ``active`` (K,5) bool: fingers holding a chosen contact;
+    * ``force_n``: each contact's target normal force, grip_safety * 2 m g / (mu S) -- S contacts
+      whose friction carries the weight plus a disturbance of the same size -- and at least
+      min_force_n.
     """
     import torch
 
@@ -433,45 +447,41 @@ def squeeze_targets(problem: Problem, grasps: dict, vcfg) -> np.ndarray:
     free[:2] = False  # the wrist holds
     free[problem.j0] = False  # J0 follows J1
     damping = float(vcfg.squeeze_damping)
+    k, slots = normal.shape[0], normal.shape[1]
 
     def points(th):
         return contact_points(problem, kin.forward(t, rot, coupled(problem, th)), index)
 
-    def jacobian(th):  # (K,3S,F)
+    def solve(th, err):  # damped least squares: (K,3S) point motion -> (K,F) joint motion
         jac = torch.autograd.functional.jacobian(lambda q: points(q).sum(0), th)  # (S,3,K,24)
-        return jac.permute(2, 0, 1, 3).reshape(th.shape[0], -1, 24)[:, :, free]
+        jac = jac.permute(2, 0, 1, 3).reshape(k, -1, 24)[:, :, free]
+        jt = jac.transpose(1, 2)
+        eye = damping * torch.eye(jac.shape[2], device=dev)
+        return torch.linalg.solve(jt @ jac + eye, jt @ err.reshape(k, -1, 1)).squeeze(-1)
 
     for _ in range(int(vcfg.squeeze_iterations)):
-        jac = jacobian(theta)
-        err = (target - points(theta)).reshape(theta.shape[0], -1, 1)
-        jt = jac.transpose(1, 2)
-        delta = torch.linalg.solve(jt @ jac + damping * torch.eye(jac.shape[2], device=dev), jt @ err)
         theta = theta.clone()
-        theta[:, free] = theta[:, free] + delta.squeeze(-1)
+        theta[:, free] = theta[:, free] + solve(theta, target - points(theta))
         theta = coupled(problem, torch.maximum(torch.minimum(theta, problem.upper), problem.lower))
-    slots = normal.shape[1]
-    force_n = float(vcfg.grip_safety) * 2 * problem.mass_kg * float(vcfg.gravity_m_s2) / (problem.friction * slots)
-    push = (-normal * force_n).reshape(theta.shape[0], -1, 1)                        # (K,3S,1) N
-    torque = (jacobian(theta).transpose(1, 2) @ push).squeeze(-1)                    # (K,F) N m
-    gain = torch.as_tensor(joint_gains(problem.model_hold), dtype=dt, device=dev)[free]
-    theta = theta.clone()
-    theta[:, free] = theta[:, free] + torque / gain
-    theta = coupled(problem, torch.maximum(torch.minimum(theta, problem.upper), problem.lower))
-    return theta.detach().cpu().numpy().astype(np.float64)
-
-
-def joint_gains(model) -> np.ndarray:
-    """(24,) N m/rad: the position gain of the actuator driving each of JOINT_NAMES (1 where
-    none drives it: the J0 joints follow their J1 by tendon)."""
-    import mujoco
-
-    from . import shadow_hand as sh
-
-    gains = np.ones(len(sh.JOINT_NAMES))
-    for a in range(model.nu):
-        if model.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_JOINT:
-            gains[sh.JOINT_NAMES.index(model.joint(model.actuator_trnid[a, 0]).name)] = model.actuator_gainprm[a, 0]
-    return gains
+    finger = problem.kin.contacts["finger"][index]                                   # (K,S)
+    step_m = float(vcfg.press_probe_m)
+    press = torch.zeros(k, len(sh.FINGERS), 24, dtype=dt, device=dev)
+    for f in range(len(sh.FINGERS)):
+        mine = (finger == f).to(dt)[..., None]                                       # (K,S,1)
+        delta = torch.zeros(k, 24, dtype=dt, device=dev)
+        delta[:, free] = solve(theta, -normal * mine * step_m) / step_m
+        delta[:, problem.j0] = problem.ratio * delta[:, problem.j1]
+        press[:, f] = delta
+    active = torch.stack([(finger == f).any(dim=1) for f in range(len(sh.FINGERS))], dim=1)
+    force_n = max(float(vcfg.min_force_n), float(vcfg.grip_safety) * 2 * problem.mass_kg
+                  * float(vcfg.gravity_m_s2) / (problem.friction * slots))
+    as_np = lambda a: a.detach().cpu().numpy().astype(np.float64)
+    # the simulation starts with every finger backed off its contacts (a contact starting inside
+    # the object, if only by a millimetre, throws a cup of a few grams), then closes guarded
+    start = torch.as_tensor(grasps["theta_rad"], dtype=dt, device=dev) - float(vcfg.backoff_m) * press.sum(dim=1)
+    start = coupled(problem, torch.maximum(torch.minimum(start, problem.upper), problem.lower))
+    return {"start": as_np(start), "reach": as_np(theta),
+            "press": as_np(press), "active": active.cpu().numpy(), "force_n": force_n}
 
 
 def _contact_indices(problem, t, rot, theta, grasps):
@@ -484,13 +494,52 @@ def _contact_indices(problem, t, rot, theta, grasps):
     return torch.cdist(x, all_points).argmin(dim=-1)
 
 
+def joint_targets(plan: dict, ramp: float, press_m) -> np.ndarray:
+    """(K,24) rad: start -> reach by ramp (0..1), plus each finger's press depth press_m (K,5) m."""
+    base = plan["start"] + ramp * (plan["reach"] - plan["start"])
+    return base + np.einsum("kf,kfj->kj", press_m, plan["press"])
+
+
+def grip_update(press_m, force_n, plan: dict, vcfg) -> np.ndarray:
+    """The closed loop, once per control period, from each finger's contact force (K,5) N.
+
+    A guarded close first: while some active finger has not touched the object (force under
+    touch_fraction x the target), the fingers that have touched hold still and the others move
+    on -- a cup of a few grams would otherwise slide away from the first finger over the table.
+    Once all have touched, every finger under the target presses deeper and one over hold_band x
+    the target backs off. Moves are press_rate_m_s; depths stay within [0, max_press_m].
+    Returns the new press_m (K,5) m."""
+    step = float(vcfg.press_rate_m_s) * float(vcfg.control_period_s)
+    target = plan["force_n"]
+    touched = force_n >= float(vcfg.touch_fraction) * target
+    all_touched = (touched | ~plan["active"]).all(axis=1, keepdims=True)
+    regulate = np.where(force_n < target, step, np.where(force_n > float(vcfg.hold_band) * target, -step, 0.0))
+    change = np.where(all_touched, regulate, np.where(touched, 0.0, step))
+    return np.clip(press_m + change * plan["active"], 0.0, float(vcfg.max_press_m))
+
+
+def finger_forces(model, sensordata) -> np.ndarray:
+    """(..., 5) N: the net contact force of each finger on the object from sensordata (..., nsensor)."""
+    from . import shadow_hand as sh
+
+    forces = []
+    for f in sh.FINGERS:
+        sensor = model.sensor(sh.CONTACT_SENSORS[f])
+        adr = int(model.sensor_adr[sensor.id])
+        forces.append(np.linalg.norm(sensordata[..., adr + 1:adr + 4], axis=-1))
+    return np.stack(forces, axis=-1)
+
+
 def validate(problem: Problem, grasps: dict, vcfg) -> dict:
     """Run the protocol for all K grasps with mujoco.rollout; per-candidate outcome arrays.
 
-    The object stands on the table (gravity on); the hand is placed at the grasp, squeezes
-    (targets ramp to :func:`squeeze_targets`), lifts the object lift_m off the table, then the
-    object's weight is applied along each disturbance direction in turn. The object's pose is
-    compared with where a rigidly held object would be (its start pose moved by the lift).
+    The object stands on the table (gravity on); the penetration is measured with the hand at the
+    grasp; the simulation starts with the fingers backed off it (``start`` of
+    :func:`squeeze_plan`), its targets ramp to the reach and every finger presses on under the closed loop of
+    :func:`grip_update` (run each control period from the fingers' contact sensors, throughout);
+    the hand lifts the object lift_m off the table, then the object's weight is applied along
+    each disturbance direction in turn. The object's pose is compared with where a rigidly held
+    object would be (its start pose moved by the lift).
     """
     import mujoco
     from mujoco import rollout
@@ -498,39 +547,52 @@ def validate(problem: Problem, grasps: dict, vcfg) -> dict:
     from . import shadow_hand as sh
 
     k = len(grasps["t_m"])
-    squeeze = squeeze_targets(problem, grasps, vcfg)
+    plan = squeeze_plan(problem, grasps, vcfg)
     model = problem.model_hold
     datas = [mujoco.MjData(model) for _ in range(max(1, int(vcfg.threads)))]
     full = mujoco.mjtState.mjSTATE_FULLPHYSICS
-    states, penetration, ctrl0, mocap = [], np.zeros(k), [], []
+    states, penetration, mocap = [], np.zeros(k), []
     for i in range(k):
         data = datas[0]
         mujoco.mj_resetData(model, data)
         sh.set_grasp(model, data, grasps["t_m"][i], grasps["r6d"][i], grasps["theta_rad"][i])
-        penetration[i] = hand_object_penetration(model, data)
+        penetration[i] = hand_object_penetration(model, data)   # at the grasp itself
+        mujoco.mj_resetData(model, data)
+        sh.set_grasp(model, data, grasps["t_m"][i], grasps["r6d"][i], plan["start"][i])
         state = np.empty(mujoco.mj_stateSize(model, full))
         mujoco.mj_getState(model, data, state, full)
         states.append(state)
-        ctrl0.append(data.ctrl.copy())
         mocap.append(np.concatenate([data.mocap_pos[0], data.mocap_quat[0]]))
-    states, ctrl0, mocap = np.array(states), np.array(ctrl0), np.array(mocap)
-    ctrl1 = np.array([sh.actuator_targets(model, th) for th in squeeze])
+    states, mocap = np.array(states), np.array(mocap)
+    start = states.copy()
 
     schedule = protocol_schedule(model, problem.mass_kg, vcfg)                      # per step
     n = len(schedule["ramp"])
-    ctrl = ctrl0[:, None] + schedule["ramp"][None, :, None] * (ctrl1 - ctrl0)[:, None]
-    pos = mocap[:, None, :3] + schedule["lift"][None, :, None] * np.array([0.0, 0.0, 1.0])
-    quat = np.repeat(mocap[:, None, 3:], n, axis=1)
-    xfrc = np.repeat(schedule["xfrc"].reshape(1, n, -1), k, axis=0)
+    period = max(1, int(round(float(vcfg.control_period_s) / model.opt.timestep)))
     spec = (mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_MOCAP_POS
             | mujoco.mjtState.mjSTATE_MOCAP_QUAT | mujoco.mjtState.mjSTATE_XFRC_APPLIED)
-    control = np.concatenate([ctrl, xfrc, pos, quat], axis=2)  # mjtState bit order
-    state_out, _ = rollout.rollout(model, datas, states, control, control_spec=int(spec))
+    press = np.zeros((k, len(sh.FINGERS)))
+    poses, squeeze_theta = [], None
+    for a in range(0, n, period):
+        steps = range(a, min(n, a + period))
+        ctrl = np.stack([np.array([sh.actuator_targets(model, th) for th in
+                                   joint_targets(plan, schedule["ramp"][j], press)]) for j in steps], axis=1)
+        pos = mocap[:, None, :3] + schedule["lift"][list(steps)][None, :, None] * np.array([0.0, 0.0, 1.0])
+        quat = np.repeat(mocap[:, None, 3:], len(steps), axis=1)
+        xfrc = np.repeat(schedule["xfrc"][list(steps)].reshape(1, len(steps), -1), k, axis=0)
+        control = np.concatenate([ctrl, xfrc, pos, quat], axis=2)  # mjtState bit order
+        state_out, sensor_out = rollout.rollout(model, datas, states, control, control_spec=int(spec),
+                                                persistent_pool=True)
+        states = state_out[:, -1]
+        poses.append(object_pose(model, state_out))
+        if squeeze_theta is None and schedule["phase"][steps[-1]] != -2:
+            squeeze_theta = joint_targets(plan, 1.0, press)
+        press = grip_update(press, finger_forces(model, sensor_out[:, -1]), plan, vcfg)
 
-    expected = object_pose(model, states[:, None]).repeat(n, axis=1)
+    expected = object_pose(model, start[:, None]).repeat(n, axis=1)
     expected[..., 2] += schedule["lift"][None, :]
-    disp, rot = pose_change(expected, object_pose(model, state_out))
-    return judge(penetration, disp, rot, schedule["phase"], vcfg) | {"squeeze_theta_rad": squeeze}
+    disp, rot = pose_change(expected, np.concatenate(poses, axis=1))
+    return judge(penetration, disp, rot, schedule["phase"], vcfg) | {"squeeze_theta_rad": squeeze_theta}
 
 
 def protocol_schedule(model, mass_kg: float, vcfg) -> dict:
@@ -614,25 +676,30 @@ def judge(penetration, disp, rot, phase, vcfg) -> dict:
             "max_displacement_m": disp.max(axis=1), "max_rotation_deg": rot.max(axis=1)}
 
 
-def replay(problem: Problem, grasp: dict, squeeze_theta, vcfg, model=None) -> dict:
-    """One grasp through the same protocol with plain mj_step (no rollout), e.g. in a freshly
-    compiled model; returns {"penetration_m", "max_displacement_m", "max_rotation_deg", "passed"}."""
+def replay(problem: Problem, grasp: dict, vcfg, model=None) -> dict:
+    """One grasp through the same protocol and closed loop with plain mj_step (no rollout), e.g.
+    in a freshly compiled model; returns {"penetration_m", "max_displacement_m",
+    "max_rotation_deg", "passed", "reason"}."""
     import mujoco
 
     from . import shadow_hand as sh
 
     model = model or problem.model_hold
+    plan = squeeze_plan(problem, {k: np.asarray(v)[None] for k, v in grasp.items()}, vcfg)
     data = mujoco.MjData(model)
     sh.set_grasp(model, data, grasp["t_m"], grasp["r6d"], grasp["theta_rad"])
     penetration = hand_object_penetration(model, data)
+    mujoco.mj_resetData(model, data)
+    sh.set_grasp(model, data, grasp["t_m"], grasp["r6d"], plan["start"][0])
     adr = model.jnt_qposadr[model.joint(sh.OBJECT_JOINT).id]
     start = data.qpos[adr:adr + 7].copy()
     mocap0 = data.mocap_pos[0].copy()
-    ctrl0, ctrl1 = data.ctrl.copy(), sh.actuator_targets(model, squeeze_theta)
     schedule = protocol_schedule(model, problem.mass_kg, vcfg)
+    period = max(1, int(round(float(vcfg.control_period_s) / model.opt.timestep)))
+    press = np.zeros((1, len(sh.FINGERS)))
     disp, rot = [], []
     for step in range(len(schedule["ramp"])):
-        data.ctrl[:] = ctrl0 + schedule["ramp"][step] * (ctrl1 - ctrl0)
+        data.ctrl[:] = sh.actuator_targets(model, joint_targets(plan, schedule["ramp"][step], press)[0])
         data.mocap_pos[0] = mocap0 + np.array([0.0, 0.0, schedule["lift"][step]])
         data.xfrc_applied[:] = schedule["xfrc"][step]
         mujoco.mj_step(model, data)
@@ -641,6 +708,8 @@ def replay(problem: Problem, grasp: dict, squeeze_theta, vcfg, model=None) -> di
         d, r = pose_change(expected, data.qpos[adr:adr + 7])
         disp.append(float(d))
         rot.append(float(r))
+        if (step + 1) % period == 0 or step + 1 == len(schedule["ramp"]):
+            press = grip_update(press, finger_forces(model, data.sensordata)[None], plan, vcfg)
     verdict = judge(np.array([penetration]), np.array([disp]), np.array([rot]), schedule["phase"], vcfg)
     return {"penetration_m": penetration, "max_displacement_m": max(disp), "max_rotation_deg": max(rot),
             "passed": bool(verdict["passed"][0]), "reason": str(verdict["fail_reason"][0])}

@@ -2,9 +2,10 @@
 
 E = w_fc E_fc + w_dis E_dis + w_pen E_pen + w_self E_self + w_joint E_joint + w_table E_table,
 every term (B,) for a batch of B grasps, all in torch so the sum is differentiable in
-(t, r6d, θ). Geometry comes from :class:`ObjectCloud`, a dense sample of the object's surface with
-outward normals: distances to it are *unsigned* and normals are turned to face the query point, so a
-wall 0.1 mm thin is as correct as a thick one (no inside/outside test that a thin shell would break);
+(t, r6d, θ). Geometry comes from :class:`ObjectCloud`, a dense sample of the surface MuJoCo
+collides (the asset stage's collision geoms, :func:`collision_cloud`) with outward normals:
+distances to it are *unsigned* and normals are turned to face the query point, so a thin wall
+is as correct as a thick one (no inside/outside test that a thin shell would break);
 hand-object penetration is measured the other way round -- object points inside the hand's
 capsules and boxes (analytic distances) -- which is exact for thin walls too.
 """
@@ -29,30 +30,22 @@ class ObjectCloud:
     scale_m: float
 
 
-def object_cloud(mesh, n_points: int, n_pen_points: int, scale_m: float, seed: int,
-                 dtype=None, device="cpu") -> ObjectCloud:
-    """Sample the mesh surface evenly (area-weighted, seeded); normals are the faces' normals."""
-    import torch
-    import trimesh
-
-    rng = np.random.default_rng(seed)
-    points, faces = trimesh.sample.sample_surface(mesh, n_points, seed=rng)
-    normals = mesh.face_normals[faces]
-    pen = points[rng.choice(len(points), size=min(n_pen_points, len(points)), replace=False)]
-    t = lambda a: torch.as_tensor(np.asarray(a), dtype=dtype or torch.float32, device=device)
-    return ObjectCloud(points=t(points), normals=t(normals), pen_points=t(pen), scale_m=float(scale_m))
-
-
 def collision_cloud(model, body_name: str, n_points: int, n_pen_points: int, scale_m: float,
-                    seed: int, seam_m: float, dtype=None, device="cpu") -> ObjectCloud:
+                    seed: int, seam_m: float, mesh=None, dtype=None, device="cpu") -> ObjectCloud:
     """Surface samples of what MuJoCo collides: the object body's geoms (boxes, cylinders,
     convex meshes), object frame = the body's frame at qpos0 of ``model``.
 
     The asset stage grows thin walls inward (a ring of >= 2 mm boxes), so the optimiser must see
     those boxes, not the 0.4 mm mesh wall, for its distances and penetrations to be MuJoCo's.
-    Points are spread over the geoms' faces in proportion to their area (seeded); points on a face
-    that lies inside or on another geom of the body (ring overlaps, stacked bands) are dropped,
-    so only the outer surface of the union remains. Normals are the faces' outward normals.
+    Points are spread over the geoms' faces in proportion to their area (seeded); points inside
+    another geom of the body, or whose face looks into another geom within ``seam_m`` (ring
+    overlaps, the faces between stacked bands, which tilted bands leave a hair apart), are
+    dropped, so only the outer surface of the union remains. Normals are the geom
+    faces' outward normals, or, given the object's ``mesh`` (trimesh, object frame), those of the
+    nearest mesh faces: a ring of boxes has facets, grooves between neighbours and side faces
+    with tangential normals, but a finger pushes along the true surface normal (mesh faces point
+    out of the material: outward on the outer wall, into the cup on the inner one -- the union's
+    outward side too).
     """
     import mujoco
     import torch
@@ -63,15 +56,15 @@ def collision_cloud(model, body_name: str, n_points: int, n_pen_points: int, sca
     geoms = [g for g in range(model.ngeom) if model.geom_bodyid[g] == body]
     frame_pos, frame_rot = data.xpos[body].copy(), data.xmat[body].reshape(3, 3).copy()
     shapes = [_geom_faces(model, data, g, frame_pos, frame_rot) for g in geoms]
-    areas = np.array([sum(f[3] for f in faces) for faces in shapes])
+    areas = np.array([sum(area for _, area in faces) for faces in shapes])
     rng = np.random.default_rng(seed)
     # oversample: overlaps remove a share of the points
     counts = rng.multinomial(int(2 * n_points), areas / areas.sum())
     points, normals = [], []
     for faces, count in zip(shapes, counts):
-        face_area = np.array([f[3] for f in faces])
+        face_area = np.array([area for _, area in faces])
         per_face = rng.multinomial(count, face_area / face_area.sum())
-        for (sample, _, _, _), c in zip(faces, per_face):
+        for (sample, _), c in zip(faces, per_face):
             if c:
                 p, n = sample(rng, c)
                 points.append(p)
@@ -84,6 +77,9 @@ def collision_cloud(model, body_name: str, n_points: int, n_pen_points: int, sca
     points, normals = points[outside], normals[outside]
     keep = rng.permutation(len(points))[:n_points]
     points, normals = points[keep], normals[keep]
+    if mesh is not None:
+        _, _, faces = mesh.nearest.on_surface(points)
+        normals = mesh.face_normals[faces]
     pen = points[rng.choice(len(points), size=min(n_pen_points, len(points)), replace=False)]
     t = lambda a: torch.as_tensor(np.asarray(a), dtype=dtype or torch.float32, device=device)
     return ObjectCloud(points=t(points), normals=t(normals), pen_points=t(pen), scale_m=float(scale_m))
@@ -96,7 +92,7 @@ def _geom_frame(data, g, frame_pos, frame_rot):
 
 
 def _geom_faces(model, data, g, frame_pos, frame_rot) -> list:
-    """Faces of a collision geom as (sampler(rng, n) -> (points (n,3), normals (n,3)), -, -, area)."""
+    """Faces of a collision geom: [(sampler(rng, n) -> (points (n,3), normals (n,3)), area m^2)]."""
     import mujoco
 
     pos, rot = _geom_frame(data, g, frame_pos, frame_rot)
@@ -115,27 +111,27 @@ def _geom_faces(model, data, g, frame_pos, frame_rot) -> list:
                     normal = np.zeros((n, 3))
                     normal[:, axis] = sign
                     return to_obj(p, normal)
-                faces.append((sample, None, None, 4 * size[u] * size[v]))
+                faces.append((sample, 4 * size[u] * size[v]))
     elif kind == mujoco.mjtGeom.mjGEOM_CYLINDER:
         r, h = size[0], size[1]
         def side(rng, n):
             phi, z = rng.uniform(0, 2 * np.pi, n), rng.uniform(-h, h, n)
             normal = np.stack([np.cos(phi), np.sin(phi), np.zeros(n)], axis=1)
             return to_obj(normal * r + np.stack([0 * z, 0 * z, z], axis=1), normal)
-        faces.append((side, None, None, 2 * np.pi * r * 2 * h))
+        faces.append((side, 2 * np.pi * r * 2 * h))
         for sign in (-1.0, 1.0):
             def cap(rng, n, sign=sign):
                 rho, phi = r * np.sqrt(rng.uniform(0, 1, n)), rng.uniform(0, 2 * np.pi, n)
                 p = np.stack([rho * np.cos(phi), rho * np.sin(phi), np.full(n, sign * h)], axis=1)
                 return to_obj(p, np.tile([0.0, 0.0, sign], (n, 1)))
-            faces.append((cap, None, None, np.pi * r * r))
+            faces.append((cap, np.pi * r * r))
     elif kind == mujoco.mjtGeom.mjGEOM_MESH:
         hull = _mesh_hull(model, g)
         def surface(rng, n):
             import trimesh
             p, f = trimesh.sample.sample_surface(hull, n, seed=rng)
             return to_obj(p, hull.face_normals[f])
-        faces.append((surface, None, None, float(hull.area)))
+        faces.append((surface, float(hull.area)))
     else:
         raise ValueError(f"object geom {model.geom(g).name}: type {int(kind)} not supported "
                          "(expected box, cylinder or mesh)")
@@ -230,7 +226,8 @@ def penetration_energy(cloud: ObjectCloud, geoms, frames, bound_m, clearance_m=0
     """Object surface points inside the hand: Σ over (point, geom) of max(0, clearance - sd), (B,) m.
 
     clearance_m > 0 keeps the surface that far off the hand's geoms, so that contacts rest just at
-    the surface instead of a penetration balancing the distance term.
+    the surface instead of a penetration balancing the distance term; a (G,) tensor gives each
+    geom its own (links that should not touch the object keep further off).
 
     Only point-geom pairs within the geom's bounding sphere (+ bound_m) are evaluated (a pre-filter
     without gradient; the distance itself is differentiable), which keeps it ~10x cheaper than all
@@ -254,7 +251,8 @@ def penetration_energy(cloud: ObjectCloud, geoms, frames, bound_m, clearance_m=0
     q = cloud.pen_points[p] - g_pos[b, g]
     q_local = (g_rot[b, g].transpose(-1, -2) @ q.unsqueeze(-1)).squeeze(-1)
     sd = geom_signed_distance(q_local, geoms.kind[g], geoms.size[g])
-    depth = (clearance_m - sd).clamp(min=0)
+    clearance = clearance_m[g] if hasattr(clearance_m, "shape") else clearance_m
+    depth = (clearance - sd).clamp(min=0)
     energy = torch.zeros(batch, dtype=depth.dtype, device=depth.device).index_add(0, b, depth)
     deepest = torch.zeros(batch, dtype=depth.dtype, device=depth.device).scatter_reduce(
         0, b, (-sd.detach()).clamp(min=0), reduce="amax")

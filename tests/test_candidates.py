@@ -152,8 +152,9 @@ def test_optimisation_lowers_the_energy_and_respects_limits_and_coupling(problem
 
 
 def test_validation_is_not_lenient_and_replay_agrees_with_rollout(problem, cup):
-    """Unoptimised start grasps pass < 20 %; a candidate re-run with plain mj_step in a freshly
-    compiled model reproduces the rollout's verdict and worst displacement."""
+    """Unoptimised start grasps pass < 20 %; a candidate re-run with plain mj_step (and the same
+    closed grip loop) in a freshly compiled model reproduces the rollout's verdict and worst
+    displacement."""
     from stages import candidates as C
 
     prob, mesh, cfg = problem
@@ -169,10 +170,11 @@ def test_validation_is_not_lenient_and_replay_agrees_with_rollout(problem, cup):
     physics = json.loads((cup / "physics.json").read_text())
     fresh = sh.grasp_scene_spec(cup / "collision.xml", physics, cfg.hand,
                                 {**cfg.candidates.validation.sim, "gravity": True}).compile()
-    result = C.replay(prob, {k: v[i] for k, v in grasps.items()}, outcome["squeeze_theta_rad"][i],
-                      cfg.candidates.validation, model=fresh)
+    result = C.replay(prob, {k: v[i] for k, v in grasps.items()}, cfg.candidates.validation, model=fresh)
     assert result["passed"] == bool(outcome["passed"][i])
-    assert result["max_displacement_m"] == pytest.approx(outcome["max_displacement_m"][i], abs=2e-3)
+    # rollout restarts the solver's warm start at every control period of the grip loop, mj_step
+    # does not: an object that was thrown diverges chaotically, so the match is relative
+    assert result["max_displacement_m"] == pytest.approx(outcome["max_displacement_m"][i], abs=2e-3, rel=0.1)
 
 
 def test_zone_is_the_majority_of_contacts_ties_to_the_lowest():
@@ -194,3 +196,54 @@ def test_npz_bytes_are_deterministic(tmp_path):
     assert (tmp_path / "1.npz").read_bytes() == (tmp_path / "2.npz").read_bytes()
     loaded = np.load(tmp_path / "1.npz")
     assert np.array_equal(loaded["a"], arrays["a"]) and list(loaded["b"]) == ["x", "yy"]
+
+
+def test_grip_loop_closes_guarded_then_regulates_the_force(problem):
+    from stages import candidates as C
+
+    _, _, cfg = problem
+    vcfg = cfg.candidates.validation
+    plan = {"active": np.array([[True, True, True, False, True]]), "force_n": 0.5}
+    step = vcfg.press_rate_m_s * vcfg.control_period_s
+    press = np.full((1, 5), 0.01)
+    # the little finger has not touched: the others hold, it moves on; the inactive ring stays
+    closing = C.grip_update(press, np.array([[0.3, 0.6, 10.0, 0.0, 0.0]]), plan, vcfg)
+    assert np.allclose(closing[0], [0.01, 0.01, 0.01, 0.01, 0.01 + step])
+    # all touched: under the target presses on, within the band holds, above backs off
+    holding = C.grip_update(press, np.array([[0.3, 0.6, 10.0, 0.0, 0.1]]), plan, vcfg)
+    assert np.allclose(holding[0], [0.01 + step, 0.01, 0.01 - step, 0.01, 0.01 + step])
+    deep = C.grip_update(np.full((1, 5), vcfg.max_press_m), np.zeros((1, 5)), plan, vcfg)
+    assert deep.max() == pytest.approx(vcfg.max_press_m)
+
+
+def test_squeeze_plan_reaches_the_surface_and_presses_along_the_inward_normal(problem):
+    """The reach moves the chosen contact points toward their surface targets; each finger's press
+    direction moves its own contact points into the object (along -n) and leaves other fingers'."""
+    import torch
+
+    from stages import candidates as C
+    from stages import shadow_hand as sh
+
+    prob, mesh, cfg = problem
+    grasps = C.finish(prob, *C.initial_grasps(prob, mesh, cfg.candidates).values())
+    plan = C.squeeze_plan(prob, grasps, cfg.candidates.validation)
+    assert plan["force_n"] >= cfg.candidates.validation.min_force_n
+    t = torch.as_tensor(grasps["t_m"], dtype=torch.float32)
+    rot = sh.rotation_from_r6d(torch.as_tensor(grasps["r6d"], dtype=torch.float32))
+    index = C._contact_indices(prob, t, rot, torch.as_tensor(grasps["theta_rad"], dtype=torch.float32), grasps)
+
+    def points(theta):
+        frames = prob.kin.forward(t, rot, torch.as_tensor(theta, dtype=torch.float32))
+        return C.contact_points(prob, frames, index).numpy().astype(np.float64)
+
+    base = points(plan["reach"])
+    finger = prob.kin.contacts["finger"][index].numpy()
+    inward = -grasps["contact_normal"]
+    for f in range(5):
+        mine = finger == f
+        if not mine.any():
+            continue
+        moved = points(plan["reach"] + 0.002 * plan["press"][:, f]) - base       # 2 mm press
+        along = (moved * inward).sum(-1)
+        assert (along[mine] > 0).all() and np.median(along[mine]) > 5e-4  # damped: under 2 mm
+        assert np.abs(moved[~mine]).max() < 1e-6

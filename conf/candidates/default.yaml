@@ -13,7 +13,8 @@ object:
   # its normal are seams inside the wall (faces between stacked ring bands), not surface: dropped
   seam_m: 0.001
   pen_bound_m: 0.004        # slack of the bounding-sphere pre-filter on penetration pairs
-  clearance_m: 0.0015       # E_pen keeps the surface this far off the hand's geoms
+  clearance_m: 0.0015       # E_pen keeps the surface this far off the contact links' geoms ...
+  link_clearance_m: 0.005   # ... and this far off every other link (no unplanned contacts)
 
 contacts:
   # Contact slots: each slot takes one candidate point on one of the listed fingers; slots with one
@@ -37,6 +38,8 @@ init:
   # approach spread over the object: from above (rims) and from the side at uniform heights.
   top_fraction: 0.6          # share of hands coming from above (palm down); the rest from the side
   gap_m: [0.01, 0.03]        # distance of the palm point from the hull along the approach, uniform
+  top_gap_m: [0.03, 0.06]    # the same from above (lower, the fingers lie on the rim and press it
+                             # into the table instead of pinching it)
   # point on the palm surface, between its centre and the knuckles, in the hand root frame (the
   # palm box C_palm0 spans x -0.021..0.043, its face is y = -0.011, z 0.023..0.121)
   palm_point_m: [0.011, -0.011, 0.09]
@@ -69,9 +72,9 @@ optimiser:
   mu: 0.98
   eps: 1.0e-6
   # then a descent-only phase with the contacts fixed and E_dis sharpened (contacts onto the surface)
-  refine_iterations: 100
+  refine_iterations: 200
   refine_step_size: 0.002     # decays like step_size
-  refine_dis_factor: 10.0     # w_dis multiplied by this in the refinement
+  refine_dis_factor: 5.0      # w_dis multiplied by this in the refinement
 
 validation:
   # MuJoCo protocol (issue 5), written to protocol.json.
@@ -91,8 +94,20 @@ validation:
     exclude_object_contacts: ["robot0:forearm"]
     memory_mb: 64            # MuJoCo arena per MjData (contacts + constraints)
   squeeze_m: 0.0             # reach targets: the remaining distance + this far into the object along -n
-  grip_safety: 2.0           # press: each contact pushes grip_safety x 2 m g / (mu S) (weight + disturbance)
-  squeeze_ramp_s: 0.1        # targets ramp from the grasp to the squeeze over this time
+  backoff_m: 0.004           # the simulation starts with the fingers this far off their contacts
+  squeeze_ramp_s: 0.1        # targets ramp from there to the reach over this time
+  # closed-loop press (run every control_period_s from each finger's contact sensor, throughout):
+  # a guarded close until every finger touches, then a finger under its target force moves its
+  # contacts deeper along -n at press_rate_m_s, one above hold_band x the target backs off,
+  # within [0, max_press_m]
+  grip_safety: 2.0           # target per contact: grip_safety x 2 m g / (mu S) (weight + disturbance)
+  min_force_n: 0.2           # ... and at least this (contact noise of a few grams' object)
+  control_period_s: 0.02     # 50 Hz grip loop (10 steps of 2 ms)
+  press_rate_m_s: 0.05
+  max_press_m: 0.03
+  hold_band: 3.0
+  touch_fraction: 0.1        # guarded close: a finger has touched at this share of the target force
+  press_probe_m: 0.01        # probe depth of the press direction's least-squares solve
   settle_s: 0.2              # squeeze held before the lift
   lift_m: 0.05               # the hand (mocap) then rises this far ...
   lift_s: 0.3                # ... over this time, lifting the object off the table

@@ -29,12 +29,14 @@ contacts:
   # four fingers, which flex about +x; -x for the thumb, which flexes about +y: cf. the MJCF's touch
   # sites). Points lie on the capsule surface at `fractions` of the capsule's axial extent
   # (0 = proximal end of the cylinder, 1 = distal end) and `angles_deg` around the pad axis.
+  # Fingertip (distal) pads only: grasps whose middle phalanges carried contacts rested them on
+  # rims and pressed the object into the table instead of squeezing it (candidates stage).
   links:
-    th: ["robot0:C_thdistal", "robot0:C_thmiddle"]
-    ff: ["robot0:C_ffdistal", "robot0:C_ffmiddle"]
-    mf: ["robot0:C_mfdistal", "robot0:C_mfmiddle"]
-    rf: ["robot0:C_rfdistal", "robot0:C_rfmiddle"]
-    lf: ["robot0:C_lfdistal", "robot0:C_lfmiddle"]
+    th: ["robot0:C_thdistal"]
+    ff: ["robot0:C_ffdistal"]
+    mf: ["robot0:C_mfdistal"]
+    rf: ["robot0:C_rfdistal"]
+    lf: ["robot0:C_lfdistal"]
   pad_axis:
     th: [-1.0, 0.0, 0.0]
     ff: [0.0, -1.0, 0.0]
