@@ -14,14 +14,16 @@ Steps:
 3. ``optimise``         K grasps in one torch batch: annealed RMSProp steps, contact switching and
                         Metropolis acceptance on E = E_fc + E_dis + E_pen + E_self + E_joint (+ table),
                         then ``refine``: descent only, contacts fixed, E_dis sharpened
-4. ``validate``         MuJoCo (the asset's collision model, object free at its real mass standing
-                        on the table, gravity on, the MJCF's actuators and force ranges): place
-                        (penetration measured at the grasp), fingers backed off, reach and a
-                        closed-loop guarded squeeze from the fingers' contact sensors
-                        (``squeeze_plan``, ``grip_update``), lift, then the object's weight along
-                        ±x ±y ±z for disturbance_s each; pass = within max_displacement_m and
-                        max_rotation_deg of a rigidly held pose throughout and initial
-                        penetration < max_penetration_m
+4. ``validate``         MuJoCo, DexGraspNet's simulator test (the asset's collision model, the
+                        object a free body at its real mass, no table, gravity off, the MJCF's
+                        actuators and force ranges): place (penetration measured at the grasp),
+                        fingers backed off, reach squeeze_m into the object (DexGraspNet's
+                        squeeze; with press_rate_m_s > 0 also a closed-loop guarded press from
+                        the fingers' contact sensors: ``squeeze_plan``, ``grip_update``) while a
+                        weld holds the object at its pose; settle, release (weld off), then a force
+                        = the object's weight m g along ±x ±y ±z for disturbance_s each; pass =
+                        within max_displacement_m and max_rotation_deg of the released pose
+                        throughout and initial penetration < max_penetration_m
 5. ``zone_of``          reporting only: the zone (object.json) holding most of a grasp's contacts,
                         ties to the lowest contact's zone. The force map and zone labels never enter
                         generation or validation.
@@ -45,7 +47,7 @@ from .errors import UserError
 from .workflow import Stage
 
 STAGE = Stage(name="candidates", reads=("perceive", "asset"),
-              config=("hand", "candidates", "material.friction_static"), code_version=2,
+              config=("hand", "candidates", "material.friction_static"), code_version=3,
               writes=("candidates.npz", "candidates.csv", "protocol.json", "best.png"))
 
 log = logging.getLogger("graspsense.candidates")
@@ -96,7 +98,7 @@ class Problem:
     weights: dict
     pen_bound_m: float
     clearance_m: Any         # (G,) m per hand geom: contact links clearance_m, others link_clearance_m
-    model_hold: Any          # MjModel: hand, object, table, gravity
+    model_hold: Any          # MjModel of the validation: hand, free object, hold weld, no gravity
     mass_kg: float
     friction: float          # the material's static friction (hand-object contacts)
     device: str
@@ -114,6 +116,30 @@ def resolve_device(name: str) -> str:
     return name
 
 
+#: The equality weld object <-> world that holds the object during placement and squeeze.
+HOLD_WELD = "validation_hold"
+
+
+def validation_model(collision_xml: Path, physics: dict, hand_cfg, vcfg):
+    """The validation scene (DexGraspNet's simulator test): hand + free object at its real mass,
+    gravity off, no table, and an equality weld :data:`HOLD_WELD` of the object to the world at its
+    start pose (its reference pose qpos0 = the object frame), switched on and off per step through
+    ``eq_active`` (:func:`protocol_schedule`). Returns the compiled MjModel."""
+    import mujoco
+
+    from . import shadow_hand as sh
+
+    sim = {**dict(vcfg.sim), "gravity": False}
+    spec = sh.grasp_scene_spec(collision_xml, physics, hand_cfg, sim)
+    # weld data: anchor (3), relative pose pos (3) + quat (4), torque scale: the object at the
+    # world origin = its start pose (world = object frame)
+    weld = np.zeros(mujoco.mjNEQDATA)
+    weld[6], weld[10] = 1.0, 1.0
+    spec.add_equality(name=HOLD_WELD, type=mujoco.mjtEq.mjEQ_WELD, objtype=mujoco.mjtObj.mjOBJ_BODY,
+                      name1=sh.OBJECT_BODY, data=weld.tolist(), solref=[float(v) for v in vcfg.hold_solref])
+    return spec.compile()
+
+
 def build_problem(mesh, info: dict, collision_xml: Path, physics: dict, hand_cfg, cfg) -> Problem:
     """Everything the optimiser and the validation share, built once."""
     import torch
@@ -122,9 +148,8 @@ def build_problem(mesh, info: dict, collision_xml: Path, physics: dict, hand_cfg
     from . import shadow_hand as sh
 
     device = resolve_device(str(cfg.device))
-    sim = dict(cfg.validation.sim)
     torch.set_num_threads(max(1, int(cfg.torch_threads)))
-    model_hold = sh.grasp_scene_spec(collision_xml, physics, hand_cfg, {**sim, "gravity": True}).compile()
+    model_hold = validation_model(collision_xml, physics, hand_cfg, cfg.validation)
     kin = sh.HandKinematics(model_hold, hand_cfg, device=device)
     scale = float(cfg.energy.fc_torque_length_m)
     # distances and penetrations against what MuJoCo collides (the inward-grown ring walls)
@@ -533,13 +558,13 @@ def finger_forces(model, sensordata) -> np.ndarray:
 def validate(problem: Problem, grasps: dict, vcfg) -> dict:
     """Run the protocol for all K grasps with mujoco.rollout; per-candidate outcome arrays.
 
-    The object stands on the table (gravity on); the penetration is measured with the hand at the
+    No table, gravity off; the penetration is measured with the hand at the
     grasp; the simulation starts with the fingers backed off it (``start`` of
     :func:`squeeze_plan`), its targets ramp to the reach and every finger presses on under the closed loop of
     :func:`grip_update` (run each control period from the fingers' contact sensors, throughout);
-    the hand lifts the object lift_m off the table, then the object's weight is applied along
-    each disturbance direction in turn. The object's pose is compared with where a rigidly held
-    object would be (its start pose moved by the lift).
+    the object is held by the weld :data:`HOLD_WELD` until the squeeze has settled, then released;
+    the object's weight m g is applied along each disturbance direction in turn. The object's pose
+    is compared with its pose at release (:func:`released_change`).
     """
     import mujoco
     from mujoco import rollout
@@ -564,12 +589,11 @@ def validate(problem: Problem, grasps: dict, vcfg) -> dict:
         states.append(state)
         mocap.append(np.concatenate([data.mocap_pos[0], data.mocap_quat[0]]))
     states, mocap = np.array(states), np.array(mocap)
-    start = states.copy()
 
     schedule = protocol_schedule(model, problem.mass_kg, vcfg)                      # per step
     n = len(schedule["ramp"])
     period = max(1, int(round(float(vcfg.control_period_s) / model.opt.timestep)))
-    spec = (mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_MOCAP_POS
+    spec = (mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_MOCAP_POS | mujoco.mjtState.mjSTATE_EQ_ACTIVE
             | mujoco.mjtState.mjSTATE_MOCAP_QUAT | mujoco.mjtState.mjSTATE_XFRC_APPLIED)
     press = np.zeros((k, len(sh.FINGERS)))
     poses, squeeze_theta = [], None
@@ -577,10 +601,11 @@ def validate(problem: Problem, grasps: dict, vcfg) -> dict:
         steps = range(a, min(n, a + period))
         ctrl = np.stack([np.array([sh.actuator_targets(model, th) for th in
                                    joint_targets(plan, schedule["ramp"][j], press)]) for j in steps], axis=1)
-        pos = mocap[:, None, :3] + schedule["lift"][list(steps)][None, :, None] * np.array([0.0, 0.0, 1.0])
+        pos = np.repeat(mocap[:, None, :3], len(steps), axis=1)
         quat = np.repeat(mocap[:, None, 3:], len(steps), axis=1)
         xfrc = np.repeat(schedule["xfrc"][list(steps)].reshape(1, len(steps), -1), k, axis=0)
-        control = np.concatenate([ctrl, xfrc, pos, quat], axis=2)  # mjtState bit order
+        hold = np.repeat(schedule["eq_active"][list(steps)][None], k, axis=0)
+        control = np.concatenate([ctrl, xfrc, hold, pos, quat], axis=2)  # mjtState bit order
         state_out, sensor_out = rollout.rollout(model, datas, states, control, control_spec=int(spec),
                                                 persistent_pool=True)
         states = state_out[:, -1]
@@ -589,36 +614,46 @@ def validate(problem: Problem, grasps: dict, vcfg) -> dict:
             squeeze_theta = joint_targets(plan, 1.0, press)
         press = grip_update(press, finger_forces(model, sensor_out[:, -1]), plan, vcfg)
 
-    expected = object_pose(model, start[:, None]).repeat(n, axis=1)
-    expected[..., 2] += schedule["lift"][None, :]
-    disp, rot = pose_change(expected, np.concatenate(poses, axis=1))
+    disp, rot = released_change(np.concatenate(poses, axis=1), schedule["phase"])
     return judge(penetration, disp, rot, schedule["phase"], vcfg) | {"squeeze_theta_rad": squeeze_theta}
 
 
 def protocol_schedule(model, mass_kg: float, vcfg) -> dict:
-    """Per-step protocol: ramp (n,) 0..1 grasp->squeeze targets, lift (n,) m of the hand,
-    xfrc (n, nbody, 6) the disturbance on the object, phase (n,) int: -2 squeeze, -1 lift, d >= 0
-    disturbance direction d."""
+    """Per-step protocol: ramp (n,) 0..1 grasp->squeeze targets, eq_active (n, neq) the hold weld
+    on (1) during squeeze and settle, off after; xfrc (n, nbody, 6) the disturbance m g on the
+    object; phase (n,) int: -2 squeeze (held), -1 released, d >= 0 disturbance direction d."""
     from . import shadow_hand as sh
 
     dt = model.opt.timestep
     steps = lambda seconds: int(round(float(seconds) / dt))
-    n_ramp, n_settle, n_lift = max(1, steps(vcfg.squeeze_ramp_s)), steps(vcfg.settle_s), max(1, steps(vcfg.lift_s))
+    n_ramp, n_settle, n_release = max(1, steps(vcfg.squeeze_ramp_s)), steps(vcfg.settle_s), steps(vcfg.release_s)
     directions = np.asarray(vcfg.disturbance_directions, dtype=np.float64)
     n_dist = steps(vcfg.disturbance_s)
-    n = n_ramp + n_settle + n_lift + len(directions) * n_dist
+    n_hold = n_ramp + n_settle
+    n = n_hold + n_release + len(directions) * n_dist
     ramp = np.minimum(1.0, np.arange(n) / n_ramp)
-    lift = float(vcfg.lift_m) * np.clip((np.arange(n) - n_ramp - n_settle) / n_lift, 0.0, 1.0)
     phase = np.full(n, -2)
-    phase[n_ramp + n_settle:] = -1
+    phase[n_hold:] = -1
+    eq_active = np.zeros((n, model.neq))
+    eq_active[:n_hold, model.equality(HOLD_WELD).id] = 1.0
     xfrc = np.zeros((n, model.nbody, 6))
     obj = model.body(sh.OBJECT_BODY).id
     weight = mass_kg * float(vcfg.gravity_m_s2)
     for d, direction in enumerate(directions):
-        start = n_ramp + n_settle + n_lift + d * n_dist
+        start = n_hold + n_release + d * n_dist
         phase[start:start + n_dist] = d
         xfrc[start:start + n_dist, obj, :3] = weight * direction / np.linalg.norm(direction)
-    return {"ramp": ramp, "lift": lift, "xfrc": xfrc, "phase": phase, "directions": directions}
+    return {"ramp": ramp, "eq_active": eq_active, "xfrc": xfrc, "phase": phase, "directions": directions}
+
+
+def released_change(poses, phase):
+    """Displacement (K,n) m and rotation (K,n) deg of the object poses (K,n,7) from its pose at
+    release (the last held step); zero while it is held (phase -2)."""
+    held = np.flatnonzero(phase == -2)
+    ref = poses[:, held[-1] if held.size else 0][:, None]
+    disp, rot = pose_change(ref, poses)
+    disp[:, phase == -2], rot[:, phase == -2] = 0.0, 0.0
+    return disp, rot
 
 
 def hand_object_penetration(model, data) -> float:
@@ -656,7 +691,7 @@ def judge(penetration, disp, rot, phase, vcfg) -> dict:
     rigidly-held pose, phase (n,) as in :func:`protocol_schedule`."""
     max_d, max_r = float(vcfg.max_displacement_m), float(vcfg.max_rotation_deg)
     directions = np.asarray(vcfg.disturbance_directions, dtype=np.float64)
-    names = {-2: "squeeze", -1: "lift"} | {
+    names = {-2: "squeeze", -1: "release"} | {
         d: "disturbance " + "".join(f"{'+' if v > 0 else '-'}{a}" for v, a in zip(vec, "xyz") if v != 0)
         for d, vec in enumerate(directions)}
     passed, reasons = np.zeros(len(penetration), dtype=bool), []
@@ -692,26 +727,22 @@ def replay(problem: Problem, grasp: dict, vcfg, model=None) -> dict:
     mujoco.mj_resetData(model, data)
     sh.set_grasp(model, data, grasp["t_m"], grasp["r6d"], plan["start"][0])
     adr = model.jnt_qposadr[model.joint(sh.OBJECT_JOINT).id]
-    start = data.qpos[adr:adr + 7].copy()
-    mocap0 = data.mocap_pos[0].copy()
     schedule = protocol_schedule(model, problem.mass_kg, vcfg)
     period = max(1, int(round(float(vcfg.control_period_s) / model.opt.timestep)))
     press = np.zeros((1, len(sh.FINGERS)))
-    disp, rot = [], []
+    poses = []
     for step in range(len(schedule["ramp"])):
         data.ctrl[:] = sh.actuator_targets(model, joint_targets(plan, schedule["ramp"][step], press)[0])
-        data.mocap_pos[0] = mocap0 + np.array([0.0, 0.0, schedule["lift"][step]])
+        data.eq_active[:] = schedule["eq_active"][step]
         data.xfrc_applied[:] = schedule["xfrc"][step]
         mujoco.mj_step(model, data)
-        expected = start.copy()
-        expected[2] += schedule["lift"][step]
-        d, r = pose_change(expected, data.qpos[adr:adr + 7])
-        disp.append(float(d))
-        rot.append(float(r))
+        poses.append(data.qpos[adr:adr + 7].copy())
         if (step + 1) % period == 0 or step + 1 == len(schedule["ramp"]):
             press = grip_update(press, finger_forces(model, data.sensordata)[None], plan, vcfg)
-    verdict = judge(np.array([penetration]), np.array([disp]), np.array([rot]), schedule["phase"], vcfg)
-    return {"penetration_m": penetration, "max_displacement_m": max(disp), "max_rotation_deg": max(rot),
+    disp, rot = released_change(np.array(poses)[None], schedule["phase"])
+    verdict = judge(np.array([penetration]), disp, rot, schedule["phase"], vcfg)
+    return {"penetration_m": penetration, "max_displacement_m": float(disp.max()),
+            "max_rotation_deg": float(rot.max()),
             "passed": bool(verdict["passed"][0]), "reason": str(verdict["fail_reason"][0])}
 
 
@@ -783,11 +814,13 @@ def protocol(cfg, physics: dict, problem: Problem) -> dict:
     return {"validation": v, "friction_static": float(physics["friction_static"]),
             "object_mass_kg": problem.mass_kg,
             "disturbance_force_n": problem.mass_kg * float(cfg.validation.gravity_m_s2),
-            "sequence": "object standing on the table, gravity on: place hand, squeeze, lift, "
-                        "then the object's weight along each disturbance direction in turn",
+            "sequence": "no table, gravity off, the object a free body at its real mass: place "
+                        "hand and squeeze with the object welded to the world, settle, release "
+                        "(weld off), then a force = the object's weight m g along each "
+                        "disturbance direction in turn",
             "hand": "gymnasium-robotics Shadow Hand MJCF, mocap root, position actuators and force ranges as in the MJCF",
-            "reference_pose": "the object's pose at placement moved by the lift (a rigidly held "
-                              "object); displacement and rotation are the worst over the whole run",
+            "reference_pose": "the object's pose at release; displacement and rotation are the "
+                              "worst from release to the end of the last disturbance",
             "optimiser": OmegaConf.to_container(cfg.optimiser, resolve=True),
             "energy_weights": OmegaConf.to_container(cfg.energy, resolve=True),
             "contact_slots": problem.slot_fingers, "num_candidates": int(cfg.num_candidates),

@@ -168,13 +168,15 @@ def test_validation_is_not_lenient_and_replay_agrees_with_rollout(problem, cup):
 
     i = int(np.argmin(outcome["max_displacement_m"]))
     physics = json.loads((cup / "physics.json").read_text())
-    fresh = sh.grasp_scene_spec(cup / "collision.xml", physics, cfg.hand,
-                                {**cfg.candidates.validation.sim, "gravity": True}).compile()
+    fresh = C.validation_model(cup / "collision.xml", physics, cfg.hand, cfg.candidates.validation)
     result = C.replay(prob, {k: v[i] for k, v in grasps.items()}, cfg.candidates.validation, model=fresh)
     assert result["passed"] == bool(outcome["passed"][i])
     # rollout restarts the solver's warm start at every control period of the grip loop, mj_step
-    # does not: an object that was thrown diverges chaotically, so the match is relative
-    assert result["max_displacement_m"] == pytest.approx(outcome["max_displacement_m"][i], abs=2e-3, rel=0.1)
+    # does not: an object that was lost (and floats off without gravity) diverges chaotically, so
+    # only the phase it was lost in has to match
+    assert result["reason"].split(" (")[0] == str(outcome["fail_reason"][i]).split(" (")[0]
+    if result["passed"]:
+        assert result["max_displacement_m"] == pytest.approx(outcome["max_displacement_m"][i], abs=2e-3)
 
 
 def test_zone_is_the_majority_of_contacts_ties_to_the_lowest():
@@ -202,7 +204,8 @@ def test_grip_loop_closes_guarded_then_regulates_the_force(problem):
     from stages import candidates as C
 
     _, _, cfg = problem
-    vcfg = cfg.candidates.validation
+    vcfg = cfg.candidates.validation.copy()
+    vcfg.press_rate_m_s = 0.05  # the loop on (the default squeeze is open loop: rate 0)
     plan = {"active": np.array([[True, True, True, False, True]]), "force_n": 0.5}
     step = vcfg.press_rate_m_s * vcfg.control_period_s
     press = np.full((1, 5), 0.01)

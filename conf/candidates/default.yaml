@@ -31,7 +31,7 @@ energy:
   w_pen: 100.0
   w_self: 10.0
   w_joint: 1.0
-  w_table: 100.0             # hand keypoints below the table plane z = 0 (the object's base)
+  w_table: 100.0             # hand keypoints below the plane z = 0 (the object's base, where it stands in use; the validation has no table)
 
 init:
   # Hand placed around the object's convex hull, palm facing it (DexGraspNet's hull start), the
@@ -83,7 +83,7 @@ validation:
     cone: elliptic
     impratio: 10.0
     speculative: true
-    table: true              # the object starts standing on the table and is lifted off it
+    table: false             # no table: the object floats, held by the weld until released
     torsional_friction: 0.005
     rolling_friction: 0.0
     table_friction: 0.5
@@ -93,7 +93,10 @@ validation:
     # boxes is 80% of a step; the optimiser keeps it off the object with its bounding box (E_pen)
     exclude_object_contacts: ["robot0:forearm"]
     memory_mb: 64            # MuJoCo arena per MjData (contacts + constraints)
-  squeeze_m: 0.0             # reach targets: the remaining distance + this far into the object along -n
+  # DexGraspNet's squeeze: reach targets = the remaining distance + this far into the object along
+  # -n (the position servos then press with kp x error within the MJCF's force ranges); measured
+  # on paper_cup: 0.0 with the closed loop 0/50, 0.007 open loop 2/50, 0.01 (+ dis x20) 2/50
+  squeeze_m: 0.007
   backoff_m: 0.004           # the simulation starts with the fingers this far off their contacts
   squeeze_ramp_s: 0.1        # targets ramp from there to the reach over this time
   # closed-loop press (run every control_period_s from each finger's contact sensor, throughout):
@@ -103,20 +106,24 @@ validation:
   grip_safety: 2.0           # target per contact: grip_safety x 2 m g / (mu S) (weight + disturbance)
   min_force_n: 0.2           # ... and at least this (contact noise of a few grams' object)
   control_period_s: 0.02     # 50 Hz grip loop (10 steps of 2 ms)
-  press_rate_m_s: 0.05
+  press_rate_m_s: 0.0        # 0 = the closed-loop press off (open-loop squeeze); 0.05 = on
   max_press_m: 0.03
   hold_band: 3.0
   touch_fraction: 0.1        # guarded close: a finger has touched at this share of the target force
   press_probe_m: 0.01        # probe depth of the press direction's least-squares solve
-  settle_s: 0.2              # squeeze held before the lift
-  lift_m: 0.05               # the hand (mocap) then rises this far ...
-  lift_s: 0.3                # ... over this time, lifting the object off the table
+  settle_s: 0.2              # squeeze held (object still welded) before the release
+  # the object is welded to the world (equality weld object<->world, at its start pose) during
+  # placement and squeeze, so the first finger to touch cannot push it away; the weld is switched
+  # off after settle_s and nothing but the hand holds it from then on
+  hold_solref: [0.004, 1.0]  # the weld's time constant (s) and damping ratio: stiff (2x timestep)
+  release_s: 0.1             # released, no disturbance yet: judged too (the object must stay)
   squeeze_iterations: 10     # damped least-squares steps solving the squeeze targets
   squeeze_damping: 0.001     # Levenberg-Marquardt damping, m^2
-  # then a force = the object's weight along each direction in turn (gravity on throughout)
+  # then a force = the object's weight (m g, gravity itself off: DexGraspNet's simulator test)
+  # along each direction in turn; displacement and rotation are measured from the released pose
   disturbance_directions: [[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]]
   disturbance_s: 1.0
-  gravity_m_s2: 9.81
+  gravity_m_s2: 9.81         # g of the disturbance force m g (the simulation has no gravity)
   max_displacement_m: 0.02
   max_rotation_deg: 15.0
   max_penetration_m: 0.002   # initial hand-object penetration
