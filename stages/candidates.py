@@ -47,7 +47,7 @@ from .errors import UserError
 from .workflow import Stage
 
 STAGE = Stage(name="candidates", reads=("perceive", "asset"),
-              config=("hand", "candidates", "material.friction_static"), code_version=3,
+              config=("hand", "candidates", "material.friction_static"), code_version=4,
               writes=("candidates.npz", "candidates.csv", "protocol.json", "best.png"))
 
 log = logging.getLogger("graspsense.candidates")
@@ -245,7 +245,8 @@ def initial_grasps(problem: Problem, mesh, cfg) -> dict:
     the palm up or down (fingers wrapping around the axis). Every approach is tilted within
     ``jitter_tilt_deg``, rolled within ``roll_jitter_deg``, and the palm point ``palm_point_m``
     put ``gap_m`` off the hull; joints are the open pre-grasp ``theta_mu_rad`` with Gaussian
-    jitter.
+    jitter. A share ``init.pinch_fraction`` of the top hands is replaced by the thumb-opposed rim
+    pinch template (:func:`_rim_pinch_poses`, joints ``pinch_theta_rad`` with the same jitter).
 
     Returns {"pose": (K,33) float32 tensor, "index": (K,S) long contact choices}.
     """
@@ -287,7 +288,12 @@ def initial_grasps(problem: Problem, mesh, cfg) -> dict:
     flip = ~top & (target[:, 2] < float(init.thumb_up_below_m)) & (rot[:, 2, 0] < 0)
     rot[flip] = _palm_facing(approach[flip], roll[flip] + np.pi)
     t = target - np.einsum("kij,j->ki", rot, palm)
-    mu = np.asarray(init.theta_mu_rad, dtype=np.float64)
+    mu = np.tile(np.asarray(init.theta_mu_rad, dtype=np.float64), (k, 1))
+    # rim pinches: a share of the top hands is replaced by a thumb-opposed pinch across the rim
+    pinch = top & (rng.uniform(size=k) < float(init.pinch_fraction))
+    if pinch.any():
+        rot[pinch], t[pinch] = _rim_pinch_poses(problem, hull, pinch.sum(), init, rng)
+        mu[pinch] = np.asarray(init.pinch_theta_rad, dtype=np.float64)
     sigma = np.full(24, float(init.theta_sigma_rad))
     sigma[:2] = float(init.wrist_sigma_rad)
     lower, upper = problem.lower.cpu().numpy(), problem.upper.cpu().numpy()
@@ -297,6 +303,48 @@ def initial_grasps(problem: Problem, mesh, cfg) -> dict:
     index = torch.stack([s[torch.randint(len(s), (k,), generator=gen).to(s.device)]
                          for s in problem.slots], dim=1)
     return {"pose": torch.as_tensor(pose, dtype=torch.float32, device=problem.device), "index": index}
+
+
+def _rim_pinch_poses(problem: Problem, hull, n: int, init, rng):
+    """n hand poses (rot (n,3,3) object <- root, t (n,3) m) of a pinch across the rim.
+
+    The pinch pre-shape ``init.pinch_theta_rad`` (thumb rotated into opposition, fingers curled
+    toward it) is evaluated by forward kinematics: its pinch point (midway between the thumb tip
+    and the first and middle finger tips) is put on the rim (the hull's top edge at a uniform
+    azimuth, ``init.rim_depth_m`` below its top), the thumb -> fingers opening along the outward
+    radial direction (thumb inside the cup, fingers outside: the wall between them) and the palm
+    normal tilted down as far as that allows.
+    """
+    import torch
+
+    from . import shadow_hand as sh
+
+    dt = problem.kin.contacts["local"].dtype
+    theta = torch.as_tensor(np.asarray(init.pinch_theta_rad, dtype=np.float64)[None], dtype=dt,
+                            device=problem.device)
+    with torch.no_grad():
+        frames = problem.kin.forward(torch.zeros(1, 3, dtype=dt, device=problem.device),
+                                     torch.eye(3, dtype=dt, device=problem.device)[None],
+                                     coupled(problem, theta))
+        tips = problem.kin.tip_positions(frames)[0].cpu().numpy().astype(np.float64)  # (5,3) root
+    th, ff, mf = (tips[sh.FINGERS.index(f)] for f in ("th", "ff", "mf"))
+    pinch_point = (th + (ff + mf) / 2) / 2
+    opening = (ff + mf) / 2 - th
+    opening /= np.linalg.norm(opening)
+    palm = np.array([0.0, -1.0, 0.0]) - opening * -opening[1]                 # -y orthogonal to it
+    palm /= np.linalg.norm(palm)
+    local = np.stack([opening, palm, np.cross(opening, palm)], axis=1)           # (3,3) columns
+    z_top = hull.bounds[1, 2] - float(init.rim_depth_m)
+    azimuth = rng.uniform(0.0, 2 * np.pi, size=n)
+    radial = np.stack([np.cos(azimuth), np.sin(azimuth), np.zeros(n)], axis=1)
+    origins = np.stack([np.zeros(n), np.zeros(n), np.full(n, z_top)], axis=1)
+    rim = origins + radial * _hull_exit(hull, origins, radial)[:, None]
+    rim -= radial * float(init.rim_inset_m)
+    down = np.array([0.0, 0.0, -1.0])                                              # ⟂ radial
+    world = np.stack([radial, np.broadcast_to(down, (n, 3)), np.cross(radial, down)], axis=2)
+    rot = world @ local.T                                                          # (n,3,3)
+    t = rim - np.einsum("kij,j->ki", rot, pinch_point)
+    return rot, t
 
 
 def _hull_exit(hull, origins, directions) -> np.ndarray:

@@ -250,3 +250,25 @@ def test_squeeze_plan_reaches_the_surface_and_presses_along_the_inward_normal(pr
         along = (moved * inward).sum(-1)
         assert (along[mine] > 0).all() and np.median(along[mine]) > 5e-4  # damped: under 2 mm
         assert np.abs(moved[~mine]).max() < 1e-6
+
+
+def test_rim_pinch_template_straddles_the_rim_thumb_inside_fingers_outside(problem):
+    import torch
+
+    from stages import candidates as C
+    from stages import shadow_hand as sh
+
+    cfg = _cfg(**{"init.top_fraction": 1.0, "init.pinch_fraction": 1.0, "init.theta_sigma_rad": 0.0,
+                  "init.wrist_sigma_rad": 0.0, "num_candidates": 8})
+    problem, mesh, _ = problem
+    init = C.initial_grasps(problem, mesh, cfg.candidates)
+    pose = init["pose"]
+    with torch.no_grad():
+        frames = problem.kin.forward(pose[:, :3], sh.rotation_from_r6d(pose[:, 3:9]),
+                                     C.coupled(problem, pose[:, 9:]))
+        tips = problem.kin.tip_positions(frames).cpu().numpy()                # (K,5,3)
+    radius = np.hypot(tips[..., 0], tips[..., 1])
+    rim_r = np.hypot(*mesh.convex_hull.vertices[:, :2].T).max()
+    thumb, fingers = radius[:, 0], radius[:, 1:3].mean(axis=1)                  # th; ff, mf
+    assert (thumb < rim_r).all() and (fingers > rim_r).all()
+    assert (np.abs(tips[:, 0, 2] - mesh.bounds[1, 2]) < 0.03).all()

@@ -55,6 +55,17 @@ init:
      0.0, 0.1, 0.1, 0.11,
      0.0, 0.0, 0.1, 0.1, 0.11,
      0.9, 0.2, 0.0, 0.0, 0.0]
+  # rim pinch template: this share of the top hands pinch the rim, thumb inside, fingers outside
+  pinch_fraction: 0.7
+  rim_depth_m: 0.008         # pinch point this far below the hull's top (on the wall under the bead)
+  rim_inset_m: 0.0005        # ... and this far inside the hull's outer edge (mid-wall)
+  pinch_theta_rad:           # JOINT_NAMES order: fingers curled (J3 0, J2/J1 0.6), thumb opposed
+    [0.0, 0.0,               # (THJ4 toward the palm, THJ3 flexed, THJ1 0.3) so that its tip
+     0.0, 0.6, 0.6, 0.69,    # faces the first and middle finger pads ~3 cm apart
+     0.0, 0.6, 0.6, 0.69,
+     0.0, 0.6, 0.6, 0.69,
+     0.0, 0.0, 0.6, 0.6, 0.69,
+     1.0, 1.0, 0.0, 0.3, 0.0]
   theta_sigma_rad: 0.15      # Gaussian joint jitter, truncated to the limits
   wrist_sigma_rad: 0.05      # smaller jitter for WRJ1, WRJ0
 
