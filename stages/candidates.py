@@ -31,18 +31,17 @@ Steps:
 
 from __future__ import annotations
 
-import io
 import json
 import logging
 import math
 import time
-import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from .artifact_io import save_npz_deterministic
 from .errors import UserError
 from .workflow import Stage
 
@@ -829,7 +828,7 @@ def write_candidates(out: Path, grasps: dict, outcome: dict, zones: list) -> Non
     arrays["zone"] = np.array(zones, dtype=str)
     arrays["fingers"] = np.array(sh.FINGERS)
     arrays["joint_names"] = np.array(sh.JOINT_NAMES)
-    save_npz(out / "candidates.npz", arrays)
+    save_npz_deterministic(out / "candidates.npz", **{k: arrays[k] for k in sorted(arrays)})
     header = ["index", "passed", "fail_reason", "zone", "energy"] + [f"e_{t}" for t in TERMS] + [
         "penetration_m", "max_displacement_m", "max_rotation_deg", "contact_fingers"]
     lines = [",".join(header)]
@@ -841,17 +840,6 @@ def write_candidates(out: Path, grasps: dict, outcome: dict, zones: list) -> Non
             f"{outcome['max_rotation_deg'][i]:.6g}", fingers]
         lines.append(",".join(row))
     (out / "candidates.csv").write_text("\n".join(lines) + "\n")
-
-
-def save_npz(path: Path, arrays: dict) -> None:
-    """np.savez without timestamps (zip entries dated 1980-01-01): identical arrays, identical bytes."""
-    with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED) as zf:
-        for name in sorted(arrays):
-            buffer = io.BytesIO()
-            np.lib.format.write_array(buffer, np.asarray(arrays[name]), allow_pickle=False)
-            info = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
-            info.compress_type = zipfile.ZIP_DEFLATED
-            zf.writestr(info, buffer.getvalue())
 
 
 def protocol(cfg, physics: dict, problem: Problem) -> dict:

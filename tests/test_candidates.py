@@ -190,11 +190,11 @@ def test_zone_is_the_majority_of_contacts_ties_to_the_lowest():
 
 
 def test_npz_bytes_are_deterministic(tmp_path):
-    from stages.candidates import save_npz
+    from stages.artifact_io import save_npz_deterministic
 
     arrays = {"a": np.arange(5.0), "b": np.array(["x", "yy"])}
-    save_npz(tmp_path / "1.npz", arrays)
-    save_npz(tmp_path / "2.npz", arrays)
+    save_npz_deterministic(tmp_path / "1.npz", **arrays)
+    save_npz_deterministic(tmp_path / "2.npz", **arrays)
     assert (tmp_path / "1.npz").read_bytes() == (tmp_path / "2.npz").read_bytes()
     loaded = np.load(tmp_path / "1.npz")
     assert np.array_equal(loaded["a"], arrays["a"]) and list(loaded["b"]) == ["x", "yy"]
