@@ -46,7 +46,7 @@ from .errors import UserError
 from .workflow import Stage
 
 STAGE = Stage(name="candidates", reads=("perceive", "asset"),
-              config=("hand", "candidates", "material.friction_static"), code_version=4,
+              config=("hand", "candidates", "material.friction_static"), code_version=5,
               writes=("candidates.npz", "candidates.csv", "protocol.json", "best.png"))
 
 log = logging.getLogger("graspsense.candidates")
@@ -293,6 +293,12 @@ def initial_grasps(problem: Problem, mesh, cfg) -> dict:
     if pinch.any():
         rot[pinch], t[pinch] = _rim_pinch_poses(problem, hull, pinch.sum(), init, rng)
         mu[pinch] = np.asarray(init.pinch_theta_rad, dtype=np.float64)
+    # stem pinches: the same share of the side hands pinch a thin section (2 r < the pinch opening)
+    thin = thin_heights(mesh, _pinch_geometry(problem, init)[2], init)
+    if len(thin):
+        stem = ~top & (rng.uniform(size=k) < float(init.pinch_fraction))
+        rot[stem], t[stem] = _stem_pinch_poses(problem, thin, stem.sum(), init, rng)
+        mu[stem] = np.asarray(init.pinch_theta_rad, dtype=np.float64)
     sigma = np.full(24, float(init.theta_sigma_rad))
     sigma[:2] = float(init.wrist_sigma_rad)
     lower, upper = problem.lower.cpu().numpy(), problem.upper.cpu().numpy()
@@ -314,6 +320,25 @@ def _rim_pinch_poses(problem: Problem, hull, n: int, init, rng):
     radial direction (thumb inside the cup, fingers outside: the wall between them) and the palm
     normal tilted down as far as that allows.
     """
+    pinch_point, local, _ = _pinch_geometry(problem, init)
+    z_top = hull.bounds[1, 2] - float(init.rim_depth_m)
+    azimuth = rng.uniform(0.0, 2 * np.pi, size=n)
+    radial = np.stack([np.cos(azimuth), np.sin(azimuth), np.zeros(n)], axis=1)
+    origins = np.stack([np.zeros(n), np.zeros(n), np.full(n, z_top)], axis=1)
+    rim = origins + radial * _hull_exit(hull, origins, radial)[:, None]
+    rim -= radial * float(init.rim_inset_m)
+    down = np.array([0.0, 0.0, -1.0])                                              # ⟂ radial
+    world = np.stack([radial, np.broadcast_to(down, (n, 3)), np.cross(radial, down)], axis=2)
+    rot = world @ local.T                                                          # (n,3,3)
+    t = rim - np.einsum("kij,j->ki", rot, pinch_point)
+    return rot, t
+
+
+def _pinch_geometry(problem: Problem, init):
+    """The pinch pre-shape ``init.pinch_theta_rad`` by forward kinematics, in the hand root frame:
+    its pinch point (3,) m midway between the thumb tip and the first/middle finger tips, the
+    frame ``local`` (3,3) whose columns are the opening (thumb -> fingers), the palm normal made
+    orthogonal to it and their cross product, and the opening's length (m)."""
     import torch
 
     from . import shadow_hand as sh
@@ -329,20 +354,54 @@ def _rim_pinch_poses(problem: Problem, hull, n: int, init, rng):
     th, ff, mf = (tips[sh.FINGERS.index(f)] for f in ("th", "ff", "mf"))
     pinch_point = (th + (ff + mf) / 2) / 2
     opening = (ff + mf) / 2 - th
-    opening /= np.linalg.norm(opening)
+    width_m = float(np.linalg.norm(opening))
+    opening /= width_m
     palm = np.array([0.0, -1.0, 0.0]) - opening * -opening[1]                 # -y orthogonal to it
     palm /= np.linalg.norm(palm)
     local = np.stack([opening, palm, np.cross(opening, palm)], axis=1)           # (3,3) columns
-    z_top = hull.bounds[1, 2] - float(init.rim_depth_m)
+    return pinch_point, local, width_m
+
+
+def thin_heights(mesh, opening_m: float, init) -> np.ndarray:
+    """(H,) m: heights of the object's thin sections (stems), from its radius profile.
+
+    The mesh's surface samples are binned by height (``init.profile_bin_m``); a bin is thin where
+    twice its largest distance from the symmetry axis (z through the hull's centre) is under the
+    pinch opening less ``init.stem_clearance_m`` per side, and the returned heights are the
+    centres of thin bins at least ``init.stem_margin_m`` from either end of the object."""
+    import trimesh
+
+    points, _ = trimesh.sample.sample_surface(mesh, int(init.profile_samples), seed=0)
+    centre = mesh.convex_hull.bounds.mean(axis=0)
+    radius = np.hypot(points[:, 0] - centre[0], points[:, 1] - centre[1])
+    z_lo, z_hi = mesh.bounds[0, 2], mesh.bounds[1, 2]
+    edges = np.arange(z_lo, z_hi + float(init.profile_bin_m), float(init.profile_bin_m))
+    bins = np.clip(np.digitize(points[:, 2], edges) - 1, 0, len(edges) - 2)
+    r_max = np.zeros(len(edges) - 1)
+    np.maximum.at(r_max, bins, radius)
+    mids = (edges[:-1] + edges[1:]) / 2
+    margin = float(init.stem_margin_m)
+    thin = (2 * r_max < opening_m - 2 * float(init.stem_clearance_m)) & (np.bincount(bins, minlength=len(mids)) > 0)
+    thin &= (mids > z_lo + margin) & (mids < z_hi - margin)
+    return mids[thin]
+
+
+def _stem_pinch_poses(problem: Problem, heights, n: int, init, rng):
+    """n hand poses (rot (n,3,3) object <- root, t (n,3) m) of a pinch across a thin section.
+
+    The pinch point of the pre-shape (:func:`_pinch_geometry`) is put on the symmetry axis at a
+    height drawn from ``heights`` (:func:`thin_heights`), the opening horizontal at a uniform
+    azimuth (thumb and fingers on opposite sides of the stem) and the palm normal horizontal too
+    (the hand comes from the side), facing either way."""
+    pinch_point, local, _ = _pinch_geometry(problem, init)
     azimuth = rng.uniform(0.0, 2 * np.pi, size=n)
-    radial = np.stack([np.cos(azimuth), np.sin(azimuth), np.zeros(n)], axis=1)
-    origins = np.stack([np.zeros(n), np.zeros(n), np.full(n, z_top)], axis=1)
-    rim = origins + radial * _hull_exit(hull, origins, radial)[:, None]
-    rim -= radial * float(init.rim_inset_m)
-    down = np.array([0.0, 0.0, -1.0])                                              # ⟂ radial
-    world = np.stack([radial, np.broadcast_to(down, (n, 3)), np.cross(radial, down)], axis=2)
-    rot = world @ local.T                                                          # (n,3,3)
-    t = rim - np.einsum("kij,j->ki", rot, pinch_point)
+    opening = np.stack([np.cos(azimuth), np.sin(azimuth), np.zeros(n)], axis=1)
+    side = np.where(rng.uniform(size=n) < 0.5, 1.0, -1.0)[:, None]
+    palm = side * np.cross(opening, [0.0, 0.0, 1.0])
+    world = np.stack([opening, palm, np.cross(opening, palm)], axis=2)
+    rot = world @ local.T
+    centre = np.stack([np.zeros(n), np.zeros(n), rng.choice(heights, size=n)], axis=1)
+    t = centre - np.einsum("kij,j->ki", rot, pinch_point)
     return rot, t
 
 
@@ -426,7 +485,73 @@ def optimise(problem: Problem, init: dict, cfg) -> dict:
                             dis=f"{terms['dis'].median() * 1e3:.1f}mm",
                             pen=f"{terms['pen'].median() * 1e3:.2f}mm")
     pose = refine(problem, pose, index, opt)
+    pose, index = settle_contacts(problem, pose, index, opt)
     return finish(problem, pose, index)
+
+
+def settle_contacts(problem: Problem, pose, index, opt):
+    """Last step: every chosen contact (the thumb's too) onto the surface, penetration kept off.
+
+    The annealing and ``refine`` leave contacts millimetres off (E_pen's clearance balances E_dis,
+    and the chosen candidate is often not the pad's leading point). Each slot first takes the
+    candidate of its fingers nearest the surface; then ``settle_iterations`` damped least-squares
+    steps of the finger joints and the hand's translation (:func:`_joint_step`; orientation and
+    wrist fixed) aim each contact point ``settle_gap_m`` off its nearest surface sample, along
+    its normal, with a backtracking line search per grasp (``settle_step_scales``): a step is
+    taken only where the largest contact distance falls and the hand's deepest penetration of
+    the object stays under ``settle_max_penetration_m`` (or what it was before).
+    pose (B,33), index (B,S) -> pose (B,33), index (B,S)."""
+    import torch
+
+    from . import grasp_energy as ge
+    from . import shadow_hand as sh
+
+    rot = sh.rotation_from_r6d(pose[:, 3:9]).detach()
+
+    def state(q, idx):
+        with torch.no_grad():
+            frames = problem.kin.forward(q[:, :3], rot, coupled(problem, q[:, 9:]))
+            x = contact_points(problem, frames, idx)
+            distance, point, normal = ge.nearest_surface(problem.cloud, x)
+            _, deepest = ge.penetration_energy(problem.cloud, problem.kin.geoms, frames,
+                                               problem.pen_bound_m, problem.clearance_m)
+        return x, distance, point, normal, deepest, frames
+
+    pose = pose.detach().clone()
+    *_, frames = state(pose, index)
+    index = _nearest_candidates(problem, frames, index)
+    x, distance, point, normal, deepest, _ = state(pose, index)
+    allowed = torch.clamp(deepest, min=float(opt.settle_max_penetration_m))
+    free = _finger_joints(problem)
+    for _ in range(int(opt.settle_iterations)):
+        err = point + float(opt.settle_gap_m) * normal - x
+        step = _joint_step(problem, pose[:, :3], rot, pose[:, 9:], index, err, free,
+                           float(opt.settle_damping), with_translation=True)
+        done = torch.zeros(len(pose), dtype=torch.bool, device=pose.device)
+        for scale in opt.settle_step_scales:
+            trial = pose.clone()
+            trial[:, :3] += float(scale) * step[:, :3]
+            theta = trial[:, 9:].clone()
+            theta[:, free] += float(scale) * step[:, 3:]
+            trial[:, 9:] = coupled(problem, torch.maximum(torch.minimum(theta, problem.upper), problem.lower))
+            tx, td, tp, tn, tdeep, _ = state(trial, index)
+            take = ~done & (tdeep <= allowed) & (td.max(dim=1).values < distance.max(dim=1).values)
+            pose[take], x[take], distance[take], point[take], normal[take] = (
+                trial[take], tx[take], td[take], tp[take], tn[take])
+            done |= take
+    return pose, index
+
+
+def _nearest_candidates(problem: Problem, frames, index):
+    """(B,S): per slot, the contact candidate of its fingers nearest the object's surface."""
+    import torch
+
+    from . import grasp_energy as ge
+
+    c = problem.kin.contacts
+    with torch.no_grad():
+        distance, _, _ = ge.nearest_surface(problem.cloud, problem.kin.points_in_world(frames, c["body"], c["local"]))
+    return torch.stack([choices[distance[:, choices].argmin(dim=1)] for choices in problem.slots], dim=1)
 
 
 def refine(problem: Problem, pose, index, opt):
@@ -515,21 +640,15 @@ def squeeze_plan(problem: Problem, grasps: dict, vcfg) -> dict:
     target = torch.as_tensor(grasps["contact_pos_m"] - depth * grasps["contact_normal"], dtype=dt, device=dev)
     # contact candidates hit by each grasp: recover their indices from finger + position
     index = _contact_indices(problem, t, rot, theta, grasps)
-    free = torch.ones(24, dtype=torch.bool, device=dev)
-    free[:2] = False  # the wrist holds
-    free[problem.j0] = False  # J0 follows J1
+    free = _finger_joints(problem)
     damping = float(vcfg.squeeze_damping)
     k, slots = normal.shape[0], normal.shape[1]
 
     def points(th):
         return contact_points(problem, kin.forward(t, rot, coupled(problem, th)), index)
 
-    def solve(th, err):  # damped least squares: (K,3S) point motion -> (K,F) joint motion
-        jac = torch.autograd.functional.jacobian(lambda q: points(q).sum(0), th)  # (S,3,K,24)
-        jac = jac.permute(2, 0, 1, 3).reshape(k, -1, 24)[:, :, free]
-        jt = jac.transpose(1, 2)
-        eye = damping * torch.eye(jac.shape[2], device=dev)
-        return torch.linalg.solve(jt @ jac + eye, jt @ err.reshape(k, -1, 1)).squeeze(-1)
+    def solve(th, err):
+        return _joint_step(problem, t, rot, th, index, err, free, damping)
 
     for _ in range(int(vcfg.squeeze_iterations)):
         theta = theta.clone()
@@ -554,6 +673,38 @@ def squeeze_plan(problem: Problem, grasps: dict, vcfg) -> dict:
     start = coupled(problem, torch.maximum(torch.minimum(start, problem.upper), problem.lower))
     return {"start": as_np(start), "reach": as_np(theta),
             "press": as_np(press), "active": active.cpu().numpy(), "force_n": force_n}
+
+
+def _finger_joints(problem: Problem):
+    """(24,) bool: the joints a grasp's fingers move (the wrist holds, J0 follows J1)."""
+    import torch
+
+    free = torch.ones(24, dtype=torch.bool, device=problem.device)
+    free[:2] = False
+    free[problem.j0] = False
+    return free
+
+
+def _joint_step(problem: Problem, t, rot, theta, index, err, free, damping: float,
+                with_translation: bool = False):
+    """Damped least squares (Levenberg-Marquardt): the joint motion (K,F) rad of the free joints
+    that moves the contact points (index (K,S)) by err (K,S,3) m; t (K,3) m, rot (K,3,3), theta
+    (K,24) rad, damping m^2. with_translation: the hand's translation moves too, the step is then
+    (K,3+F), m then rad."""
+    import torch
+
+    k = theta.shape[0]
+
+    def points(q):
+        return contact_points(problem, problem.kin.forward(q[:, :3], rot, coupled(problem, q[:, 3:])), index)
+
+    mask = torch.cat([torch.full((3,), with_translation, device=free.device), free])
+    q = torch.cat([t, theta], dim=1)
+    jac = torch.autograd.functional.jacobian(lambda q: points(q).sum(0), q)  # (S,3,K,27)
+    jac = jac.permute(2, 0, 1, 3).reshape(k, -1, 27)[:, :, mask]
+    jt = jac.transpose(1, 2)
+    eye = damping * torch.eye(jac.shape[2], dtype=jac.dtype, device=jac.device)
+    return torch.linalg.solve(jt @ jac + eye, jt @ err.reshape(k, -1, 1)).squeeze(-1)
 
 
 def _contact_indices(problem, t, rot, theta, grasps):

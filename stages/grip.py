@@ -1,7 +1,9 @@
 """Grip execution: pre-grasp, approach, adaptive impedance grip, lift and hold (paper §III-E, Exp. 2).
 
-Reads   select:   selection.json (the pick named by ``grip.grasp``: t_m, r6d, theta_rad, tip_pos_m,
-                  contact_point_m, contact_force_n)
+Reads   select:   selection.json (the pick named by ``grip.grasp``: index, t_m, r6d, theta_rad,
+                  tip_pos_m, contact_point_m, contact_force_n)
+        candidates: candidates.npz (the pick's planned contacts: contact_pos_m, contact_normal,
+                  contact_distance_m, contact_finger -- the contacts the validation squeezed)
         forcemap: forcemap.usda (through ``forcemap.read_vertex_forces``: F* by nearest vertex at
                   every contact), zones.json (``f_max_n``)
         asset:    collision.xml (the object as a free body), physics.json (mass, friction)
@@ -19,23 +21,27 @@ Steps (all in MuJoCo, world = object frame at the start, table z = 0):
    force ranges, and each finger gets a Cartesian impedance: three site actuators (normal + two
    tangents) between its tip site and a reference site on the palm -- MuJoCo evaluates them every
    physics step with implicit damping. The same model for every condition.
-2. pre-grasp + approach: s_0 = (t* - d a, r*, theta_open) -> s_T = (t*, r*, theta_pre), a = palm
-   approach axis; planner "straight-line-with-retreat": the straight line in (pose, joints) is
-   checked with mj_collision at ``approach.samples`` configurations against object and table,
-   trying retreat distances and finger openings until one is free; joint-space PD targets at
-   ``approach.pd_rate_hz``.
+   Grip fingers are those holding a planned contact of the validation (candidates.npz, the pick's
+   index); each is controlled at a site on its planned hand contact point (``control_points``).
+2. pre-grasp + approach: s_0 = (t* - d a, r*, theta_open) -> s_T = (t*, r*, theta_pre), a = an
+   approach axis (``approach.directions``); planner "straight-line-with-retreat": the straight line
+   in (pose, joints) is checked with mj_collision at ``approach.samples`` configurations against
+   object and table, trying axes, finger openings and retreat distances until one is free;
+   joint-space PD targets at ``approach.pd_rate_hz``. theta_pre = the validated grasp posture.
 3. contact state every control step: per finger, its contact patches with the object (one per
    finger geom: the MuJoCo contacts between that geom and the object, normal forces by
    mj_contactForce), F* by nearest-vertex lookup at each contact (the patch takes the smallest),
    the critical patch = the highest load ratio f / F*.
-4. guarded closing, then adaptive impedance per finger: each grip finger closes along its planned
-   normal at ``closing.speed_m_s`` (joint servos on the IK of the closing point); its contact
+4. guarded closing, then adaptive impedance per finger: each grip finger closes at
+   ``closing.speed_m_s`` -- along the validation's own squeeze (joint targets theta_pre -> its
+   squeeze target) or, without a plan, along its planned normal (servos on the IK); its contact
    sensor is read every physics step and the first touch switches it to the impedance
    m dx'' + d dx' + k dx = f - f_des along the contact normal, k = gamma F_tar / delta_max,
    d = 2 zeta sqrt(m k), m the finger's apparent mass; a light touch force until every grip finger
    touches, then a ramp to F_tar; the set-point depth integrates the measured force error (closed
    loop); the Cartesian target goes to joint commands by damped least-squares IK (mj_jacSite).
-   F_tar per condition (DESIGN §6), clipped to the finger's own force limit; the lift starts when
+   F_tar per condition (DESIGN §6; adaptive: balance weights of the planned normals scaled to
+   lambda F* of the most loaded contact), clipped to the finger's own force limit; the lift starts when
    the ramp has settled.
 5. lift and hold: the hand root rises ``lift.height_m``, then holds ``hold_s``; no weld and no
    scripted force on the object: it feels gravity and contacts only.
@@ -55,8 +61,8 @@ from . import shadow_hand as sh
 from .errors import UserError
 from .workflow import Context, Stage
 
-STAGE = Stage(name="grip", reads=("select", "forcemap", "asset"), config=("grip", "hand", "task.lambda"),
-              code_version=2, writes=("grip.mcap", "grip.json", "grip.png"))
+STAGE = Stage(name="grip", reads=("select", "candidates", "forcemap", "asset"),
+              config=("grip", "hand", "task.lambda"), code_version=3, writes=("grip.mcap", "grip.json", "grip.png"))
 
 CONDITIONS = ("adaptive", "nominal", "under", "over")
 GRASPS = ("ours", "baseline")
@@ -79,8 +85,11 @@ def run(ctx: Context) -> dict:
         return write_unavailable(ctx.out, cfg, lam, reason)
 
     forcemap = ForceMap.from_usda(ctx.input("forcemap", "forcemap.usda"))
-    model, data, index = build_scene(ctx.input("asset", "collision.xml"), physics, hand_cfg, cfg)
-    grasp = Grasp.from_pick(pick, cfg)
+    slots = planned_slots(ctx.input("candidates", "candidates.npz"), pick)
+    collision_xml = ctx.input("asset", "collision.xml")
+    points = control_points(collision_xml, physics, hand_cfg, cfg, pick, slots)
+    model, data, index = build_scene(collision_xml, physics, hand_cfg, cfg, points)
+    grasp = Grasp.from_plan(pick, slots, points, forcemap, cfg)
     approach = plan_approach(model, index, grasp, hand_cfg, cfg)
     f_hold = holding_force(physics, grasp, model, cfg)
     targets = grip_targets(str(cfg.condition), lam, grasp, forcemap.f_max(zones),
@@ -162,6 +171,8 @@ class Grasp:
     grip: np.ndarray
     planned_bound_n: np.ndarray
     index: int | None
+    planned: bool = False   # from the validation's planned contacts: theta is the pre-contact posture
+    squeeze_theta: np.ndarray = None   # (24,) the validation's squeeze target (reach), if planned
 
     @classmethod
     def from_pick(cls, pick: dict, cfg) -> "Grasp":
@@ -181,6 +192,117 @@ class Grasp:
         return cls(sh.pose_matrix(pick["t_m"], pick["r6d"]), np.asarray(pick["theta_rad"], np.float64),
                    tips, contact, normal, grip, bound, pick.get("index"))
 
+    @classmethod
+    def from_plan(cls, pick: dict, slots: dict | None, points: dict, forcemap: "ForceMap", cfg) -> "Grasp":
+        """The grasp with the validation's planned contacts (candidates.npz): every finger that holds
+        a planned contact grips, its control point the planned hand point (``control_points``),
+        its normal the planned surface normal (inward), its F* the map's at the surface point.
+        Without planned contacts (no index), the pick's fingertips within tolerance (``from_pick``)."""
+        if slots is None or not points:
+            return cls.from_pick(pick, cfg)
+        n_f = len(sh.FINGERS)
+        tips = np.asarray(pick["tip_pos_m"], np.float64).reshape(n_f, 3).copy()
+        contact = np.full((n_f, 3), np.nan)
+        normal = np.full((n_f, 3), np.nan)
+        grip = np.zeros(n_f, bool)
+        for k, point in points.items():
+            tips[k] = point["hand_m"]
+            contact[k] = point["surface_m"]
+            normal[k] = -point["normal_out"]
+            grip[k] = True
+        bound = np.full(n_f, np.nan)
+        bound[grip] = forcemap.bound(contact[grip])
+        return cls(sh.pose_matrix(pick["t_m"], pick["r6d"]), np.asarray(pick["theta_rad"], np.float64),
+                   tips, contact, normal, grip, bound, pick.get("index"), planned=True,
+                   squeeze_theta=slots.get("squeeze_theta_rad"))
+
+
+def planned_slots(npz_path: Path, pick: dict) -> dict | None:
+    """The pick's planned contacts from candidates.npz (object frame): pos_m (S, 3) hand points,
+    normal_out (S, 3) unit outward surface normals, distance_m (S,) hand point to surface (m),
+    finger (S,) finger index; None when the pick has no candidate index or the file lacks them."""
+    index = pick.get("index")
+    if index is None:
+        return None
+    with np.load(npz_path) as npz:
+        keys = ("contact_pos_m", "contact_normal", "contact_distance_m", "contact_finger")
+        if not all(k in npz.files for k in keys):
+            return None
+        i = int(index)
+        finger = np.asarray(npz["contact_finger"])
+        reach = (np.asarray(npz["squeeze_theta_rad"][i], np.float64) if "squeeze_theta_rad" in npz.files
+                 else None)
+        return {"squeeze_theta_rad": reach,"pos_m": np.asarray(npz["contact_pos_m"][i], np.float64).reshape(-1, 3),
+                "normal_out": np.asarray(npz["contact_normal"][i], np.float64).reshape(-1, 3),
+                "distance_m": np.asarray(npz["contact_distance_m"][i], np.float64).reshape(-1),
+                "finger": (finger[i] if finger.ndim == 2 else finger).astype(int).reshape(-1)}
+
+
+def control_points(collision_xml: Path, physics: dict, hand_cfg, cfg, pick: dict, slots: dict | None) -> dict:
+    """Per finger with planned contacts, the point of the hand that closes on the object.
+
+    The hand is placed at the grasp (t, r, theta) in a scratch scene; each planned contact is
+    attributed to the link of its finger whose collision geom is nearest; per finger the most distal
+    such link keeps its contacts (their mean hand point and mean normal). Returns
+    {finger index: {"body": name, "local_m" (3,) in the body frame, "hand_m" (3,), "surface_m" (3,)
+    = hand point - distance * normal (object frame), "normal_out" (3,) unit}}; {} without slots.
+    """
+    import mujoco
+
+    if slots is None or len(slots["finger"]) == 0:
+        return {}
+    model = sh.grasp_scene_spec(collision_xml, physics, hand_cfg, cfg.sim).compile()
+    data = mujoco.MjData(model)
+    sh.set_grasp(model, data, pick["t_m"], pick["r6d"], pick["theta_rad"])
+    mujoco.mj_kinematics(model, data)
+    points = {}
+    for k, finger in enumerate(sh.FINGERS):
+        mine = np.flatnonzero(slots["finger"] == k)
+        if len(mine) == 0:
+            continue
+        root = model.body(sh.FINGER_ROOT_BODIES[finger]).id
+        bodies = [root] + [b for b in range(root + 1, model.nbody) if _descends(model, b, root)]
+        geoms = [g for g in range(model.ngeom) if model.geom_bodyid[g] in bodies
+                 and (model.geom_contype[g] or model.geom_conaffinity[g])]
+        owner = np.array([model.geom_bodyid[min(geoms, key=lambda g: _geom_distance(model, data, g, p))]
+                          for p in slots["pos_m"][mine]])
+        distal = int(owner.max())
+        keep = mine[owner == distal]
+        hand = slots["pos_m"][keep].mean(axis=0)
+        normal = _unit(slots["normal_out"][keep].mean(axis=0))
+        dist = float(slots["distance_m"][keep].mean())
+        rot, pos = data.xmat[distal].reshape(3, 3), data.xpos[distal]
+        points[k] = {"body": model.body(distal).name, "local_m": (hand - pos) @ rot, "hand_m": hand,
+                     "surface_m": hand - dist * normal, "normal_out": normal}
+    return points
+
+
+def _descends(model, body: int, root: int) -> bool:
+    while body > 0:
+        if body == root:
+            return True
+        body = int(model.body_parentid[body])
+    return False
+
+
+def _geom_distance(model, data, geom: int, point_w: np.ndarray) -> float:
+    """Distance (m) from a world point to a geom's surface: exact for spheres, capsules and boxes,
+    the bounding sphere otherwise (negative inside)."""
+    import mujoco
+
+    local = (point_w - data.geom_xpos[geom]) @ data.geom_xmat[geom].reshape(3, 3)
+    size = model.geom_size[geom]
+    kind = model.geom_type[geom]
+    if kind == mujoco.mjtGeom.mjGEOM_SPHERE:
+        return float(np.linalg.norm(local) - size[0])
+    if kind == mujoco.mjtGeom.mjGEOM_CAPSULE:
+        axis = np.array([0.0, 0.0, np.clip(local[2], -size[1], size[1])])
+        return float(np.linalg.norm(local - axis) - size[0])
+    if kind == mujoco.mjtGeom.mjGEOM_BOX:
+        q = np.abs(local) - size
+        return float(np.linalg.norm(np.maximum(q, 0.0)) + min(q.max(), 0.0))
+    return float(np.linalg.norm(local) - model.geom_rbound[geom])
+
 
 # -- 1. scene ------------------------------------------------------------------------------------
 
@@ -188,7 +310,8 @@ class Grasp:
 class SceneIndex:
     """Ids in a compiled grip scene, per finger in ``fingers`` order.
 
-    tip_site, ref_site (F,), imp_act (F, 3) actuators [tangent 1, tangent 2, normal];
+    tip_site (F,) the controlled point of each finger (its planned contact point or fingertip),
+    ref_site (F,), imp_act (F, 3) actuators [tangent 1, tangent 2, normal];
     finger_dof / finger_qpos: per finger the hinge dofs and qpos addresses (arrays);
     posture_act / posture_qpos: per finger its joint actuators and their joints' qpos addresses;
     coupled: per finger {dof index position of J0: position of J1} pairs with ``ratio``;
@@ -213,25 +336,40 @@ class SceneIndex:
     object_qpos: np.ndarray
     root_mocap: int
     approach_act: np.ndarray   # every joint actuator of the hand (the PD of the approach)
+    fingertip_site: np.ndarray = None   # (F,) the fingertip sites logged (default: tip_site)
 
 
-def build_scene(collision_xml: Path, physics: dict, hand_cfg, cfg):
-    """(model, data, SceneIndex): the hand, the object and the table, ready for torque-level grip."""
+def build_scene(collision_xml: Path, physics: dict, hand_cfg, cfg, points: dict | None = None):
+    """(model, data, SceneIndex): the hand, the object and the table, ready for torque-level grip.
+
+    ``points`` (``control_points``): a finger with a planned contact is controlled at a site
+    ``grip_pt_<finger>`` on its planned contact point; the others at their fingertip sites.
+    """
     import mujoco
 
+    points = points or {}
     spec = sh.grasp_scene_spec(collision_xml, physics, hand_cfg, cfg.sim)
+    control_sites = []
+    for k, finger in enumerate(sh.FINGERS):
+        if k in points:
+            spec.body(points[k]["body"]).add_site(name=f"grip_pt_{finger}", pos=list(points[k]["local_m"]),
+                                                  size=[0.002, 0.0, 0.0], group=5)
+            control_sites.append(f"grip_pt_{finger}")
+        else:
+            control_sites.append(sh.TIP_SITES[finger])
     spec.option.integrator = {"implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
                               "implicit": mujoco.mjtIntegrator.mjINT_IMPLICIT,
                               "euler": mujoco.mjtIntegrator.mjINT_EULER}[str(cfg.sim.integrator)]
     hand_bodies = _subtree_names(spec.body(str(hand_cfg.base.root_body)))
     compensate_gravity(spec, hand_bodies)
     clamp_joint_torques(spec)
-    add_impedance_actuators(spec, "robot0:palm", [sh.TIP_SITES[f] for f in sh.FINGERS], sh.FINGERS)
+    add_impedance_actuators(spec, "robot0:palm", control_sites, sh.FINGERS)
     model = spec.compile()
     data = mujoco.MjData(model)
-    index = index_scene(model, sh.FINGERS, [sh.TIP_SITES[f] for f in sh.FINGERS],
+    index = index_scene(model, sh.FINGERS, control_sites,
                         [sh.FINGER_ROOT_BODIES[f] for f in sh.FINGERS], "robot0:palm", sh.OBJECT_BODY,
                         str(hand_cfg.base.root_body), coupling=sh.coupled_indices(hand_cfg))
+    index.fingertip_site = np.array([model.site(sh.TIP_SITES[f]).id for f in sh.FINGERS])
     return model, data, index
 
 
@@ -368,7 +506,9 @@ def set_servo_gains(model, actuators: np.ndarray, kp: float, kv: float) -> None:
 class Approach:
     """The planned approach: s_0 = (pose_pre, theta_open) -> s_T = (pose, theta_pre).
 
-    pose_pre / pose (4, 4) hand root in the object frame; theta_open / theta_pre (24,) radians;
+    pose_pre / pose (4, 4) hand root in the object frame; theta_open / theta_pre (24,) radians
+    (open_fraction >= 0: that fraction of the way to flat fingers; < 0: |value| times the
+    validation's squeeze motion backwards);
     axis (3,) unit palm approach axis; the planner's choice and its collision check.
     """
 
@@ -398,15 +538,20 @@ def plan_approach(model, index: SceneIndex, grasp: Grasp, hand_cfg, cfg) -> Appr
     scratch = mujoco.MjData(model)
     place(model, scratch, index, grasp.pose, grasp.theta)
     palm = scratch.xpos[index.palm_body].copy()
-    axis = _unit(grasp.tip_m[grasp.grip].mean(axis=0) - palm)
+    axes = approach_axes(palm, grasp, cfg.approach.directions)
     theta_pre = pre_contact_posture(model, scratch, index, grasp, cfg)
     place(model, scratch, index, grasp.pose, theta_pre)
     pre_tip = scratch.site_xpos[index.tip_site].copy()
     flat = flat_fingers(model, grasp.theta)
+    limits = sh.joint_limits(model)
+    openings = [("flat", float(f), theta_pre + float(f) * (flat - theta_pre)) for f in cfg.approach.open_fractions]
+    if grasp.squeeze_theta is not None:  # backed off against the validation's squeeze direction
+        away = theta_pre - grasp.squeeze_theta
+        openings = [("backoff", float(f), np.clip(theta_pre + float(f) * away, limits[:, 0], limits[:, 1]))
+                    for f in cfg.approach.backoff_fractions] + openings
     best = None
     tried = 0
-    for opening in cfg.approach.open_fractions:
-        theta_open = theta_pre + float(opening) * (flat - theta_pre)
+    for axis, kind, opening, theta_open in [(a, *o) for a in axes for o in openings]:
         for retreat in cfg.approach.retreat_m:
             tried += 1
             pose_pre = grasp.pose.copy()
@@ -414,7 +559,7 @@ def plan_approach(model, index: SceneIndex, grasp: Grasp, hand_cfg, cfg) -> Appr
             distance = path_clearance(model, scratch, index, pose_pre, grasp.pose, theta_open,
                                       theta_pre, int(cfg.approach.samples))
             candidate = Approach(pose_pre, grasp.pose, theta_open, theta_pre, axis, float(retreat),
-                                 float(opening), distance >= -float(cfg.approach.collision_tolerance_m),
+                                 opening if kind == "flat" else -opening, distance >= -float(cfg.approach.collision_tolerance_m),
                                  distance, tried, str(cfg.approach.planner))
             candidate.pre_tip_m = pre_tip
             if candidate.collision_free:
@@ -423,6 +568,19 @@ def plan_approach(model, index: SceneIndex, grasp: Grasp, hand_cfg, cfg) -> Appr
                 best = candidate
     best.tried = tried
     return best
+
+
+def approach_axes(palm_m: np.ndarray, grasp: Grasp, directions) -> list[np.ndarray]:
+    """Unit approach axes (the hand moves along +axis into the grasp), object frame, in the order of
+    ``directions``: "contacts" palm -> mean planned grip contact, "radial" horizontally towards the
+    object's symmetry axis (+z), "down" straight down."""
+    made = {"contacts": lambda: _unit(grasp.tip_m[grasp.grip].mean(axis=0) - palm_m),
+            "radial": lambda: _unit(np.array([-palm_m[0], -palm_m[1], 0.0])),
+            "down": lambda: np.array([0.0, 0.0, -1.0])}
+    unknown = [d for d in directions if d not in made]
+    if unknown:
+        raise UserError(f"grip.approach.directions={list(directions)}: expected names from {sorted(made)}")
+    return [made[d]() for d in directions]
 
 
 def place(model, data, index: SceneIndex, pose: np.ndarray, theta: np.ndarray) -> None:
@@ -440,14 +598,20 @@ def flat_fingers(model, theta: np.ndarray) -> np.ndarray:
 
 
 def pre_contact_posture(model, data, index: SceneIndex, grasp: Grasp, cfg) -> np.ndarray:
-    """theta (24,): grip fingertips moved ``approach.clearance_m`` back along -n by least squares IK."""
+    """theta (24,): the pre-contact posture. A grasp from the validation's plan keeps its own
+    (validated) theta -- its contact points lie their planned distance short of the surface, and
+    moving one link onto the surface by IK drives the finger's other links into the object; a grasp
+    without a plan moves each grip finger's tip ``approach.clearance_m`` short of its contact
+    (along -n) by least squares IK."""
     import mujoco
 
     theta = grasp.theta.copy()
+    if grasp.planned:  # the validated posture: its contacts lie contact_distance_m short of the surface
+        return theta
     qadr = sh.joint_qpos_addresses(model)
     limits = sh.joint_limits(model)
     for k in np.flatnonzero(grasp.grip):
-        goal = grasp.tip_m[k] - float(cfg.approach.clearance_m) * grasp.normal_in[k]
+        goal = grasp.contact_m[k] - float(cfg.approach.clearance_m) * grasp.normal_in[k]
         for _ in range(int(cfg.approach.ik_iterations)):
             place(model, data, index, grasp.pose, theta)
             mujoco.mj_comPos(model, data)
@@ -584,6 +748,7 @@ class Targets:
     adaptive: bool
     lam: float
     planned_bound_n: np.ndarray = None   # (5,) F* at the planned contacts (nan off contact)
+    weights: np.ndarray = None           # (5,) balance weights of the adaptive targets (balance_weights)
 
 
 def finger_force_limits(model, index: SceneIndex, grasp: Grasp, approach: Approach) -> np.ndarray:
@@ -635,7 +800,11 @@ def grip_targets(condition: str, lam: float, grasp: Grasp, f_max_n: float, limit
     if condition == "adaptive":
         k_base = gamma * f_max_n / delta
         factor = np.where(grasp.grip, bound / f_max_n * lam, 0.0)
-        wanted = float(t.adaptive_fraction) * lam * bound
+        # the object is free: the grip fingers' normal forces balance (sum f_k n_k = 0), so a finger
+        # opposing several others carries their sum -- targets follow the balance weights w_k,
+        # scaled so that the most loaded contact relative to its F* gets fraction * lambda * F*
+        weights = balance_weights(grasp.normal_in, grasp.grip, float(t.min_balance_weight))
+        wanted = balanced_targets(weights, bound, float(t.adaptive_fraction) * lam)
     else:
         k_base = gamma * float(t.nominal_force_n) / delta
         factor = np.where(grasp.grip, blind[condition], 0.0)
@@ -650,18 +819,50 @@ def grip_targets(condition: str, lam: float, grasp: Grasp, f_max_n: float, limit
         f"min over grip fingers of min(lambda*F*, hand limit) = {worst:.4g} N < f_hold = "
         f"{f_hold['f_hold_n']:.4g} N: no grip inside the bound can hold")
     return Targets(condition, target, limit_n, saturated, factor, k_base, f_max_n, bool(feasible), reason,
-                   condition == "adaptive", lam, bound)
+                   condition == "adaptive", lam, bound,
+                   balance_weights(grasp.normal_in, grasp.grip, float(t.min_balance_weight)))
 
 
-def adaptive_target(targets: Targets, k: int, bound_now_n: float, cfg) -> float:
-    """F_tar of finger k at run time: adaptive follows the critical contact's F* where it is lower
-    than the planned contact's (a finger whose link brushes a strong rim never targets the rim's
-    F* while its pad is on the wall); the other conditions are fixed."""
-    if not targets.adaptive or not np.isfinite(bound_now_n):
+def balance_weights(normal_in: np.ndarray, grip: np.ndarray, min_weight: float) -> np.ndarray:
+    """(F,) relative normal forces w >= 0 (max 1) of the grip fingers that balance on a free object:
+    non-negative least squares of |sum_k w_k n_k| with sum w = 1; a finger below ``min_weight``
+    keeps that much (it still touches). 0 off the grip."""
+    from scipy.optimize import nnls
+
+    idx = np.flatnonzero(grip)
+    w = np.zeros(len(grip))
+    if len(idx) == 0:
+        return w
+    n = np.nan_to_num(normal_in[idx])
+    scale = 10.0  # weight of the sum-to-one row against the three balance rows (unitless)
+    a = np.vstack([n.T, scale * np.ones((1, len(idx)))])
+    b = np.array([0.0, 0.0, 0.0, scale])
+    sol, _ = nnls(a, b)
+    sol = sol / sol.max() if sol.max() > 0 else np.ones(len(idx))
+    w[idx] = np.maximum(sol, min_weight)
+    return w
+
+
+def balanced_targets(weights: np.ndarray, bound_n: np.ndarray, share: float) -> np.ndarray:
+    """(F,) N: c w_k with c the largest scale keeping every c w_k <= share F*_k (nan off the grip)."""
+    grip = weights > 0
+    ok = grip & np.isfinite(bound_n)
+    if not ok.any():
+        return np.where(grip, np.nan, np.nan)
+    c = share * float(np.min(bound_n[ok] / weights[ok]))
+    return np.where(grip, c * weights, np.nan)
+
+
+def adaptive_target(targets: Targets, k: int, bound_now_n: np.ndarray, cfg) -> float:
+    """F_tar of finger k at run time: adaptive redoes ``balanced_targets`` with each finger's F* the
+    lower of its planned contact's and the weakest it has touched, ``bound_now_n`` (F,) (nan: none
+    yet) -- a finger whose pad lands on a weak wall lowers every finger's target; the other
+    conditions are fixed."""
+    seen = np.asarray(bound_now_n, np.float64)
+    if not targets.adaptive or not np.isfinite(seen).any():
         return float(targets.target_n[k])
-    planned = targets.planned_bound_n[k]
-    bound = min(bound_now_n, planned) if np.isfinite(planned) else bound_now_n
-    wanted = float(cfg.targets.adaptive_fraction) * targets.lam * bound
+    bound = np.fmin(seen, targets.planned_bound_n)
+    wanted = float(balanced_targets(targets.weights, bound, float(cfg.targets.adaptive_fraction) * targets.lam)[k])
     usable = float(cfg.targets.force_limit_fraction) * targets.limit_n[k]
     return min(wanted, usable) if np.isfinite(usable) else wanted
 
@@ -751,6 +952,7 @@ class FingerImpedance:
         self.depth_m = 0.0
         self.target_n = 0.0
         self.k_n_per_m = 0.0
+        self.joint_path = None   # (start (A,), goal (A,) servo targets, control-point travel m)
         self.disable(model, index)
 
     @staticmethod
@@ -762,8 +964,15 @@ class FingerImpedance:
         return self.touched_at is None
 
     def close(self, model, data, index: SceneIndex, t_s: float) -> None:
-        """Guarded move, control rate: servo targets = IK of the advancing closing point."""
+        """Guarded move, control rate: servo targets = IK of the advancing closing point, or (a grasp
+        from the validation's plan, ``joint_path``) the validation's own squeeze: the finger's joint
+        targets move from the pre-contact posture to the squeeze target at the closing speed."""
         c = self.cfg.closing
+        if self.joint_path is not None:
+            start, goal, length_m = self.joint_path
+            s = min(float(c.speed_m_s) * (t_s - self.started_at) / max(length_m, 1e-6), 1.0)
+            data.ctrl[index.posture_act[self.k]] = start + s * (goal - start)
+            return
         travel = min(float(c.speed_m_s) * (t_s - self.started_at), float(c.travel_m))
         palm_rot, palm_pos = self._palm(data, index)
         goal_w = palm_pos + palm_rot @ (self.start_palm + travel * self.normal_palm)
@@ -1010,6 +1219,7 @@ def simulate(model, data, index: SceneIndex, grasp: Grasp, approach: Approach, t
     data.mocap_quat[mocap] = quat
     stiffness = np.zeros(n_f)
     target_now = np.zeros(n_f)
+    seen_bound = np.full(n_f, np.nan)
     step = 0
     while step * dt < sched["end"] - 1e-12:
         t = step * dt
@@ -1023,18 +1233,22 @@ def simulate(model, data, index: SceneIndex, grasp: Grasp, approach: Approach, t
         state = contact_state(model, data, index, bound_fn, min_force)
         if phase >= 2:
             if not controllers:  # the grip begins: grip fingers close (guarded move)
+                paths = squeeze_paths(model, index, grasp, approach)
                 for k in grip_fingers:
                     controllers[k] = FingerImpedance(model, data, index, k,
                                                      _rotate(grasp.pose, grasp.normal_in[k]),
                                                      approach.pre_tip_m[k], t, cfg)
+                    controllers[k].joint_path = paths.get(int(k))
             closing = [k for k, c in controllers.items() if c.closing]
             if sched["ramp"] is None and (not closing or t >= sched["squeeze"] + float(cfg.closing.timeout_s)):
                 sched["ramp"] = t  # every grip finger touches (or the closing timed out): ramp to F_tar
                 start_lift(sched, min(sched["lift"], t + float(cfg.impedance.ramp_s)
                                       + float(cfg.squeeze.settle_s)), cfg)
                 phase = phase_at(t, sched)
-            for k in grip_fingers:
-                target_now[k] = adaptive_target(targets, k, state.bound_n[k], cfg)
+            seen = np.isfinite(state.bound_n)
+            seen_bound[seen] = np.fmin(seen_bound[seen], state.bound_n[seen])
+            for k in grip_fingers:  # the weakest F* each grip finger has touched (see grip_targets)
+                target_now[k] = adaptive_target(targets, k, seen_bound, cfg)
             f_ref = force_reference(target_now, sched["ramp"], t, cfg)
             for k, ctl in controllers.items():
                 if ctl.closing:
@@ -1058,6 +1272,28 @@ def simulate(model, data, index: SceneIndex, grasp: Grasp, approach: Approach, t
                      else controllers[k].touched_at for k in range(n_f)]
     trace.ramp_s, trace.lift_s = sched["ramp"], sched["lift"]
     return trace.arrays()
+
+
+def squeeze_paths(model, index: SceneIndex, grasp: Grasp, approach: Approach) -> dict:
+    """Per grip finger of a planned grasp: (start, goal, length_m) -- its joint servo targets at the
+    pre-contact posture and at the validation's squeeze target, and how far its control point
+    travels between them (m). {} without a squeeze target."""
+    import mujoco
+
+    if grasp.squeeze_theta is None:
+        return {}
+    scratch = mujoco.MjData(model)
+    start = sh.actuator_targets(model, approach.theta_pre)
+    goal = sh.actuator_targets(model, grasp.squeeze_theta)
+    place(model, scratch, index, grasp.pose, approach.theta_pre)
+    before = scratch.site_xpos[index.tip_site].copy()
+    place(model, scratch, index, grasp.pose, grasp.squeeze_theta)
+    after = scratch.site_xpos[index.tip_site].copy()
+    paths = {}
+    for k in np.flatnonzero(grasp.grip):
+        acts = index.posture_act[k]
+        paths[int(k)] = (start[acts], goal[acts], float(np.linalg.norm(after[k] - before[k])))
+    return paths
 
 
 def data_pose(data, body: int) -> np.ndarray:
@@ -1084,10 +1320,11 @@ def record_tick(trace: Trace, data, index: SceneIndex, t: float, phase: int, sta
     trace.stiffness_n_per_m.append(np.array(stiffness, float))
     trace.in_contact.append(state.in_contact.copy())
     trace.normal_w.append(state.normal_w.copy())
-    trace.tip_pos.append(data.site_xpos[index.tip_site].copy())
-    quats = np.empty((len(index.tip_site), 4))
+    tips = index.tip_site if index.fingertip_site is None else index.fingertip_site
+    trace.tip_pos.append(data.site_xpos[tips].copy())
+    quats = np.empty((len(tips), 4))
     import mujoco
-    for i, s in enumerate(index.tip_site):
+    for i, s in enumerate(tips):
         mujoco.mju_mat2Quat(quats[i], data.site_xmat[s])
     trace.tip_quat.append(quats)
     trace.object_pos.append(data.xpos[index.object_body].copy())

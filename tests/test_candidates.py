@@ -272,3 +272,49 @@ def test_rim_pinch_template_straddles_the_rim_thumb_inside_fingers_outside(probl
     thumb, fingers = radius[:, 0], radius[:, 1:3].mean(axis=1)                  # th; ff, mf
     assert (thumb < rim_r).all() and (fingers > rim_r).all()
     assert (np.abs(tips[:, 0, 2] - mesh.bounds[1, 2]) < 0.03).all()
+
+
+def _goblet_like_mesh():
+    """A foot, a 1 cm stem and a bowl, from trimesh primitives (m)."""
+    import trimesh
+
+    foot = trimesh.creation.cylinder(radius=0.035, height=0.006)
+    foot.apply_translation([0, 0, 0.003])
+    stem = trimesh.creation.cylinder(radius=0.005, height=0.06)
+    stem.apply_translation([0, 0, 0.036])
+    bowl = trimesh.creation.cylinder(radius=0.04, height=0.08)
+    bowl.apply_translation([0, 0, 0.106])
+    return trimesh.util.concatenate([foot, stem, bowl])
+
+
+def test_thin_sections_come_from_the_radius_profile(problem):
+    from stages import candidates as C
+
+    problem, mesh, cfg = problem
+    init = cfg.candidates.init
+    width = C._pinch_geometry(problem, init)[2]
+    assert len(C.thin_heights(mesh, width, init)) == 0                          # a cup has no stem
+    heights = C.thin_heights(_goblet_like_mesh(), width, init)
+    assert len(heights) > 0 and heights.min() > 0.006 and heights.max() < 0.066
+
+
+def test_stem_pinch_template_puts_thumb_and_fingers_on_opposite_sides_of_the_stem(problem):
+    import torch
+
+    from stages import candidates as C
+    from stages import shadow_hand as sh
+
+    problem, _, cfg = problem
+    init = cfg.candidates.init
+    heights = C.thin_heights(_goblet_like_mesh(), C._pinch_geometry(problem, init)[2], init)
+    rot, t = C._stem_pinch_poses(problem, heights, 8, init, np.random.default_rng(0))
+    theta = torch.as_tensor(np.tile(np.asarray(init.pinch_theta_rad), (8, 1)), dtype=torch.float32)
+    with torch.no_grad():
+        frames = problem.kin.forward(torch.as_tensor(t, dtype=torch.float32),
+                                     torch.as_tensor(rot, dtype=torch.float32), C.coupled(problem, theta))
+        tips = problem.kin.tip_positions(frames).cpu().numpy()                # (K,5,3)
+    thumb, fingers = tips[:, 0, :2], tips[:, 1:3, :2].mean(axis=1)
+    # the stem's axis lies between the thumb and the finger pads: opposite sides, horizontally
+    assert ((thumb * fingers).sum(axis=1) < 0).all()
+    mid = (tips[:, 0] + tips[:, 1:3].mean(axis=1)) / 2
+    assert np.allclose(mid[:, :2], 0.0, atol=1e-4) and (np.abs(mid[:, 2] - 0.036) < 0.031).all()

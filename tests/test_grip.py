@@ -144,9 +144,12 @@ def test_mcap_reads_back_one_message_per_control_step(tmp_path):
 
 
 def test_targets_follow_the_conditions():
-    """DESIGN §6: nominal / under / over blind to the map, adaptive = fraction * lambda * F*."""
-    grasp = grip.Grasp(np.eye(4), np.zeros(24), np.zeros((5, 3)), np.zeros((5, 3)),
-                       np.tile([1.0, 0, 0], (5, 1)), np.array([True, True, True, False, False]),
+    """DESIGN §6: nominal / under / over blind to the map, adaptive = fraction * lambda * F*_min
+    (the free object balances the fingers' forces, so the weakest contact bounds them all)."""
+    c, s_ = np.cos(2 * np.pi / 3), np.sin(2 * np.pi / 3)   # three inward normals that balance
+    normals = np.array([[1.0, 0, 0], [c, s_, 0], [c, -s_, 0], [1.0, 0, 0], [1.0, 0, 0]])
+    grasp = grip.Grasp(np.eye(4), np.zeros(24), np.zeros((5, 3)), np.zeros((5, 3)), normals,
+                       np.array([True, True, True, False, False]),
                        np.array([3.7, 0.3, 3.7, np.nan, np.nan]), 0)
     hold = {"f_hold_n": 0.05}
     limit = np.array([12.0, 12.0, 12.0, np.nan, np.nan])
@@ -157,7 +160,8 @@ def test_targets_follow_the_conditions():
     assert np.allclose(nominal.target_n[:3], CFG.targets.nominal_force_n)
     assert np.allclose(under.target_n[:3] / nominal.target_n[:3], CFG.targets.under_factor)
     assert np.allclose(over.target_n[:3] / nominal.target_n[:3], CFG.targets.over_factor)
-    assert np.allclose(adaptive.target_n[:3], CFG.targets.adaptive_fraction * 0.7 * grasp.planned_bound_n[:3])
+    assert np.allclose(adaptive.target_n[:3], CFG.targets.adaptive_fraction * 0.7 * 0.3)
+    assert np.isnan(adaptive.target_n[3:]).all()                      # no target off the grip
     assert adaptive.feasible and not adaptive.saturated.any()
     goblet_stem = grip.Grasp(**{**grasp.__dict__, "planned_bound_n": np.array([565.0] * 3 + [np.nan] * 2)})
     stem = grip.grip_targets("adaptive", 1.0, goblet_stem, 989.0, limit, hold, CFG)
@@ -165,3 +169,42 @@ def test_targets_follow_the_conditions():
     assert np.allclose(stem.target_n[:3], CFG.targets.force_limit_fraction * 12.0)
     weak = grip.grip_targets("adaptive", 0.3, grasp, 8.0, limit, {"f_hold_n": 0.5}, CFG)
     assert not weak.feasible and "f_hold" in weak.feasible_reason
+
+
+def test_balance_weights_load_the_opposing_finger():
+    """A thumb opposing two fingers carries their sum: it gets the largest adaptive target, sized
+    by its own F* (the most loaded contact sits at fraction * lambda * F*)."""
+    c, s_ = np.cos(np.pi / 6), np.sin(np.pi / 6)
+    n = np.array([[1.0, 0, 0], [-c, s_, 0], [-c, -s_, 0], [0, 0, 1.0], [0, 0, 1.0]])
+    grip_mask = np.array([True, True, True, False, False])
+    w = grip.balance_weights(n, grip_mask, 0.2)
+    assert w[0] == pytest.approx(1.0, abs=1e-6)
+    assert np.allclose(w[1:3], 1.0 / (2 * c), atol=1e-6) and np.all(w[3:] == 0)
+    bound = np.array([1.0, 10.0, 10.0, np.nan, np.nan])
+    target = grip.balanced_targets(w, bound, 0.7)
+    assert target[0] == pytest.approx(0.7) and np.allclose(target[1:3], 0.7 / (2 * c))
+    assert np.isnan(target[3:]).all()
+
+
+def test_geom_distance_and_approach_axes():
+    """Planned contacts are attributed to the nearest link (exact capsule / box / sphere distances);
+    the approach axes are unit vectors in the configured order."""
+    import mujoco
+
+    model = mujoco.MjModel.from_xml_string("""<mujoco><worldbody>
+      <geom name="cap" type="capsule" size="0.01 0.02" pos="0 0 0"/>
+      <geom name="box" type="box" size="0.01 0.02 0.03" pos="1 0 0"/>
+      <geom name="ball" type="sphere" size="0.01" pos="0 1 0"/></worldbody></mujoco>""")
+    data = mujoco.MjData(model)
+    mujoco.mj_kinematics(model, data)
+    assert grip._geom_distance(model, data, 0, np.array([0.0, 0.03, 0.02])) == pytest.approx(0.02)
+    assert grip._geom_distance(model, data, 0, np.array([0.0, 0.0, 0.05])) == pytest.approx(0.02)
+    assert grip._geom_distance(model, data, 1, np.array([1.05, 0.0, 0.0])) == pytest.approx(0.04)
+    assert grip._geom_distance(model, data, 2, np.array([0.0, 1.0, 0.0])) == pytest.approx(-0.01)
+    grasp = grip.Grasp(np.eye(4), np.zeros(24), np.array([[0.05, 0.0, 0.05]] * 5), np.zeros((5, 3)),
+                       np.tile([1.0, 0, 0], (5, 1)), np.array([True] * 5), np.full(5, 1.0), 0)
+    axes = grip.approach_axes(np.array([0.1, 0.0, 0.05]), grasp, ["contacts", "radial", "down"])
+    assert np.allclose(axes[0], [-1, 0, 0]) and np.allclose(axes[1], [-1, 0, 0])
+    assert np.allclose(axes[2], [0, 0, -1])
+    with pytest.raises(grip.UserError):
+        grip.approach_axes(np.zeros(3), grasp, ["sideways"])

@@ -30,7 +30,7 @@ DECLARED = {
     "forcemap": (("perceive", "asset"), ("forcemap", "material")),
     "candidates": (("perceive", "asset"), ("hand", "candidates", "material.friction_static")),
     "select": (("candidates", "forcemap"), ("select", "task.action", "task.lambda")),
-    "grip": (("select", "forcemap", "asset"), ("grip", "hand", "task.lambda")),
+    "grip": (("select", "candidates", "forcemap", "asset"), ("grip", "hand", "task.lambda")),
 }
 
 

@@ -66,6 +66,12 @@ init:
      0.0, 0.6, 0.6, 0.69,
      0.0, 0.0, 0.6, 0.6, 0.69,
      1.0, 1.0, 0.0, 0.3, 0.0]
+  # stem pinch template: the same share of the side hands pinch a thin section of the object
+  # (from its radius profile: 2 r under the pinch pre-shape's opening), pinch point on the axis
+  profile_samples: 20000     # surface samples of the radius profile
+  profile_bin_m: 0.005       # height bins of the radius profile
+  stem_clearance_m: 0.005    # a thin section leaves at least this between it and each pad
+  stem_margin_m: 0.01        # stem pinches at least this far from the object's bottom and top
   theta_sigma_rad: 0.15      # Gaussian joint jitter, truncated to the limits
   wrist_sigma_rad: 0.05      # smaller jitter for WRJ1, WRJ0
 
@@ -86,6 +92,16 @@ optimiser:
   refine_iterations: 200
   refine_step_size: 0.002     # decays like step_size
   refine_dis_factor: 5.0      # w_dis multiplied by this in the refinement
+  # last: finger joints alone (damped least squares) put every contact on the surface; a grasp
+  # keeps the result only if its worst contact got closer and its penetration stays off
+  # last: each slot's candidate nearest the surface, then finger joints + hand translation (damped
+  # least squares, backtracking) put every contact on the surface; a step is kept only if the
+  # worst contact gets closer and the hand's penetration stays off
+  settle_iterations: 8
+  settle_gap_m: 0.0005        # contact points aimed this far outside the surface
+  settle_damping: 1.0e-5      # Levenberg-Marquardt damping, m^2
+  settle_max_penetration_m: 0.0005  # deepest hand-object penetration allowed (or the prior one)
+  settle_step_scales: [1.0, 0.5, 0.25, 0.125]  # backtracking line search, shares of the step
 
 validation:
   # MuJoCo protocol (issue 5), written to protocol.json.

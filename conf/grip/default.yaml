@@ -11,6 +11,8 @@ targets:
   over_factor: 2.0         # over-stiffness = 2.0 K_base, blind to the map (paper Exp. 2)
   adaptive_fraction: 0.95  # adaptive target = fraction * lambda * F*_k: a little under the bound so
                            # that "firmly" (lambda = 1) still never crosses it (DESIGN §6)
+  min_balance_weight: 0.2  # adaptive: a grip finger whose planned normal is not needed to balance the
+                           # others still presses with this share of the most loaded finger's force
   force_limit_fraction: 0.8  # share of the finger's own force limit (joint torque limits through its
                              # Jacobian) a normal-force target may use; the rest is left for
                              # tangential holding. A target above it is clipped: saturated = true
@@ -32,13 +34,18 @@ impedance:                 # M dx'' + D dx' + K dx = f - f_des per finger (paper
 
 approach:                  # pre-grasp s_0 -> s_T (paper §III-E.1)
   planner: straight-line-with-retreat   # collision-checked with MuJoCo mj_collision
+  directions: [contacts, radial, down]   # approach axes tried in order (grip.approach_axes): palm ->
+                           # planned contacts, horizontally towards the cup axis, straight down
   retreat_m: [0.06, 0.10, 0.15]   # pre-grasp distances along the palm approach axis, tried in order
-  open_fractions: [1.0, 0.6, 0.3, 0.0]  # finger opening of theta_open (1 = flat fingers), tried first
+  backoff_fractions: [1.0, 2.0, 3.0]  # tried first, for a grasp from the validation's plan: fingers
+                           # opened by this many times its squeeze motion (grasp -> squeeze target) backwards
+  open_fractions: [1.0, 0.6, 0.3, 0.0]  # then finger opening of theta_open (1 = flat fingers)
   samples: 25              # configurations checked along each straight line
   clearance_m: 0.0015      # grip fingertips stop this far before their planned contact (along -n)
   collision_tolerance_m: 0.0005   # a hand-object/table contact deeper than this is a collision
   ik_iterations: 30        # damped least-squares iterations for the pre-contact finger posture
-  duration_s: 0.6          # s_0 -> s_T, minimum-jerk time scaling
+  duration_s: 2.0          # s_0 -> s_T, minimum-jerk time scaling; at 0.6 s the fingers' servos
+                           # (kp = 1) lag the checked path and a thumb knocked the 2 g plastic cup away
   pd_rate_hz: 60           # joint-space PD target rate during the approach (paper: 60 Hz)
   kp_nm_per_rad: 1.0       # the MJCF's own servo gain (robot.xml: kp = 1)
   kv_nms_per_rad: 0.02     # servo damping (implicit)
@@ -52,14 +59,15 @@ closing:                   # guarded move of each grip finger from its pre-conta
                            # v is an impact that scales with v (test rig, 0.37 kg: 0.49 N peak at 5 mm/s,
                            # 0.22 N at 2 mm/s against a 0.2 N target)
   travel_m: 0.025          # and at most this far (the planned contact lies ~clearance_m ahead)
-  timeout_s: 1.5           # the force ramp starts when every grip finger touches, at the latest this
-                           # long into the squeeze (fingers still closing keep closing)
+  timeout_s: 6.0           # the force ramp starts when every grip finger touches, at the latest this
+                           # long into the squeeze (fingers still closing keep closing); the validated
+                           # grasps' contacts lie up to ~10 mm short of the surface: 5 s at speed_m_s
 touch:
   force_n: 0.005           # f_ref of a finger that touches while others are still closing: a light
                            # touch, so the first finger does not push the object before it is enclosed
 squeeze:
   settle_s: 0.5            # the lift starts this long after the force ramp (impedance.ramp_s) is done
-  timeout_s: 3.0           # and at the latest this long into the squeeze
+  timeout_s: 7.5           # and at the latest this long into the squeeze (closing.timeout_s + ramp + settle)
 lift:
   height_m: 0.05           # hand root raised this much (minimum jerk)
   duration_s: 0.8
