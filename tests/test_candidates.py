@@ -318,3 +318,32 @@ def test_stem_pinch_template_puts_thumb_and_fingers_on_opposite_sides_of_the_ste
     assert ((thumb * fingers).sum(axis=1) < 0).all()
     mid = (tips[:, 0] + tips[:, 1:3].mean(axis=1)) / 2
     assert np.allclose(mid[:, :2], 0.0, atol=1e-4) and (np.abs(mid[:, 2] - 0.036) < 0.031).all()
+
+
+def test_settle_contacts_pulls_contacts_in_without_penetrating(problem):
+    import torch
+
+    from stages import candidates as C
+    from stages import grasp_energy as ge
+    from stages import shadow_hand as sh
+
+    problem, mesh, cfg = problem
+    cfg = _cfg(**{"init.top_fraction": 1.0, "init.pinch_fraction": 1.0, "num_candidates": 6})
+    init = C.initial_grasps(problem, mesh, cfg.candidates)
+    opt = cfg.candidates.optimiser
+
+    def measure(pose, index):
+        with torch.no_grad():
+            frames = problem.kin.forward(pose[:, :3], sh.rotation_from_r6d(pose[:, 3:9]),
+                                         C.coupled(problem, pose[:, 9:]))
+            d, _, _ = ge.nearest_surface(problem.cloud, C.contact_points(problem, frames, index))
+            _, deepest = ge.penetration_energy(problem.cloud, problem.kin.geoms, frames,
+                                               problem.pen_bound_m, problem.clearance_m)
+        return d.max(dim=1).values, deepest
+
+    d0, deep0 = measure(init["pose"], init["index"])
+    pose, index = C.settle_contacts(problem, init["pose"], init["index"], opt)
+    d1, deep1 = measure(pose, index)
+    assert (d1 <= d0 + 1e-6).all() and (d1 < d0).any()
+    assert (deep1 <= torch.clamp(deep0, min=float(opt.settle_max_penetration_m)) + 1e-6).all()
+    assert torch.equal(pose[:, 3:9], init["pose"][:, 3:9].detach())        # orientation kept
