@@ -1582,10 +1582,12 @@ def _equal_axes(ax, pts: np.ndarray) -> None:
 
 
 def _quat_to_mat(q: np.ndarray) -> np.ndarray:
-    w, x, y, z = q
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+    """(3, 3) rotation of a unit quaternion (w, x, y, z), by MuJoCo's own conversion."""
+    import mujoco
+
+    rot = np.empty(9)
+    mujoco.mju_quat2Mat(rot, np.asarray(q, dtype=np.float64))
+    return rot.reshape(3, 3)
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
