@@ -10,17 +10,22 @@ Steps:
 1. ``collision_cloud``  samples of what MuJoCo collides (the asset's collision.xml geoms: ring
                         walls grown inward), with the mesh's surface normals (grasp_energy.py)
 2. ``initial_grasps``   hand around the convex hull, palm facing it at a gap: from above (rims)
-                        and from the side at uniform heights, jittered (tilt, roll, joints), seeded
+                        and from the side at uniform heights, jittered (tilt, roll, joints), seeded;
+                        shares of them as thumb-opposed pinch templates: across the rim, and across
+                        a horizontal section that a pre-shape's opening spans (stems, cup walls)
 3. ``optimise``         K grasps in one torch batch: annealed RMSProp steps, contact switching and
                         Metropolis acceptance on E = E_fc + E_dis + E_pen + E_self + E_joint (+ table),
-                        then ``refine``: descent only, contacts fixed, E_dis sharpened
+                        E_fc with solved contact force shares (grasp_energy.contact_force_shares) on
+                        a smoothed normal field; then ``refine`` (descent only, contacts fixed,
+                        E_dis sharpened) and ``settle_contacts`` (contacts onto the surface)
 4. ``validate``         MuJoCo, DexGraspNet's simulator test (the asset's collision model, the
                         object a free body at its real mass, no table, gravity off, the MJCF's
                         actuators and force ranges): place (penetration measured at the grasp),
-                        fingers backed off, reach squeeze_m into the object (DexGraspNet's
-                        squeeze; with press_rate_m_s > 0 also a closed-loop guarded press from
-                        the fingers' contact sensors: ``squeeze_plan``, ``grip_update``) while a
-                        weld holds the object at its pose; settle, release (weld off), then a force
+                        fingers backed off, close onto the surface and press each contact with
+                        its share of the grip force through the servos (J^T F / kp: ``squeeze_plan``),
+                        a guarded closed loop on the fingers' contact sensors holding each finger
+                        at its planned force (``grip_update``) while a weld holds the object at its
+                        pose; settle, release (weld off, targets frozen), then a force
                         = the object's weight m g along ±x ±y ±z for disturbance_s each; pass =
                         within max_displacement_m and max_rotation_deg of the released pose
                         throughout and initial penetration < max_penetration_m
@@ -95,6 +100,9 @@ class Problem:
     ratio: float
     self_pairs: Any          # (2,Q) long: keypoint pairs on different fingers
     weights: dict
+    fc_scale_m: float        # torques in E_fc are divided by this
+    normal_smoothing_m: float  # width of the contact normal field's smoothing (0: nearest sample)
+    force_bounds: Any        # (lower, upper) contact force shares of E_fc, or None: unit forces
     pen_bound_m: float
     clearance_m: Any         # (G,) m per hand geom: contact links clearance_m, others link_clearance_m
     model_hold: Any          # MjModel of the validation: hand, free object, hold weld, no gravity
@@ -150,10 +158,10 @@ def build_problem(mesh, info: dict, collision_xml: Path, physics: dict, hand_cfg
     torch.set_num_threads(max(1, int(cfg.torch_threads)))
     model_hold = validation_model(collision_xml, physics, hand_cfg, cfg.validation)
     kin = sh.HandKinematics(model_hold, hand_cfg, device=device)
-    scale = float(cfg.energy.fc_torque_length_m)
+    scale = fc_torque_length(cfg.energy, mesh)
     # distances and penetrations against what MuJoCo collides (the inward-grown ring walls)
     cloud = ge.collision_cloud(model_hold, sh.OBJECT_BODY, int(cfg.object.n_points),
-                               int(cfg.object.n_pen_points), scale, int(cfg.seed),
+                               int(cfg.object.n_pen_points), int(cfg.seed),
                                float(cfg.object.seam_m), mesh=mesh, device=device)
     fingers = kin.contacts["finger"].cpu().numpy()
     slot_fingers = [[str(f) for f in slot] for slot in cfg.contacts.slots]
@@ -179,11 +187,37 @@ def build_problem(mesh, info: dict, collision_xml: Path, physics: dict, hand_cfg
     return Problem(kin=kin, cloud=cloud, slots=slots, slot_fingers=slot_fingers,
                    lower=t(limits[:, 0]), upper=t(upper), j0=torch.as_tensor(j0, device=device),
                    j1=torch.as_tensor(j1, device=device), ratio=ratio, self_pairs=pairs,
-                   weights={k: float(cfg.energy[f"w_{k}"]) for k in TERMS},
+                   weights={k: float(cfg.energy[f"w_{k}"]) for k in TERMS}, fc_scale_m=scale,
+                   normal_smoothing_m=float(cfg.object.normal_smoothing_m),
+                   force_bounds=force_share_bounds(cfg.energy),
                    pen_bound_m=float(cfg.object.pen_bound_m),
                    clearance_m=clearance, model_hold=model_hold, mass_kg=float(physics["mass_kg"]),
                    friction=float(physics["friction_static"]), device=device,
                    hand_cfg=hand_cfg)
+
+
+def fc_torque_length(energy_cfg, mesh) -> float:
+    """m: the length torques in E_fc are divided by -- ``energy.fc_torque_length_m``, or where that
+    is null the object's bounding radius (half its bounding-box diagonal), so that a torque
+    imbalance at the object's scale weighs as much as a force imbalance."""
+    value = energy_cfg.fc_torque_length_m
+    if value is None:
+        return float(np.linalg.norm(mesh.extents) / 2)
+    if float(value) <= 0:
+        raise UserError(f"candidates.energy.fc_torque_length_m={value}: expected a positive length or null")
+    return float(value)
+
+
+def force_share_bounds(energy_cfg):
+    """(lower, upper) of the contact force shares E_fc may choose, or None (unit forces)."""
+    bounds = energy_cfg.fc_force_share
+    if bounds is None:
+        return None
+    lower, upper = (float(b) for b in bounds)
+    if not 0.0 <= lower <= 1.0 <= upper:
+        raise UserError(f"candidates.energy.fc_force_share={list(bounds)}: expected [lower, upper] "
+                        "with 0 <= lower <= 1 <= upper (shares of the mean contact force)")
+    return lower, upper
 
 
 # -- 1./3. energy ----------------------------------------------------------------------------------
@@ -214,13 +248,13 @@ def energy(problem: Problem, pose, index):
     t, r6d, theta = pose[:, :3], pose[:, 3:9], coupled(problem, pose[:, 9:])
     frames = problem.kin.forward(t, sh.rotation_from_r6d(r6d), theta)
     x = contact_points(problem, frames, index)
-    distance, _, normal = ge.nearest_surface(problem.cloud, x)
+    distance, _, normal = ge.nearest_surface(problem.cloud, x, problem.normal_smoothing_m)
     kp = problem.kin.keypoints
     spheres = problem.kin.points_in_world(frames, kp["body"], kp["local"])
     pen, deepest = ge.penetration_energy(problem.cloud, problem.kin.geoms, frames, problem.pen_bound_m,
                                           problem.clearance_m)
     terms = {
-        "fc": ge.force_closure_energy(x, normal, problem.cloud.scale_m),
+        "fc": ge.force_closure_energy(x, normal, problem.fc_scale_m, problem.force_bounds),
         "dis": ge.distance_energy(distance),
         "pen": pen,
         "self": ge.self_penetration_energy(spheres, kp["radius"], problem.self_pairs),
@@ -247,7 +281,8 @@ def initial_grasps(problem: Problem, mesh, cfg) -> dict:
     jitter. A share ``init.pinch_fraction`` of the top hands is replaced by the thumb-opposed rim
     pinch template (:func:`_rim_pinch_poses`, joints ``pinch_theta_rad`` with the same jitter).
 
-    Returns {"pose": (K,33) float32 tensor, "index": (K,S) long contact choices}.
+    Returns {"pose": (K,33) float32 tensor, "index": (K,S) long contact choices, "kind": (K,) str
+    the start's family: top, side, rim_pinch or section_pinch}.
     """
     import torch
 
@@ -288,17 +323,24 @@ def initial_grasps(problem: Problem, mesh, cfg) -> dict:
     rot[flip] = _palm_facing(approach[flip], roll[flip] + np.pi)
     t = target - np.einsum("kij,j->ki", rot, palm)
     mu = np.tile(np.asarray(init.theta_mu_rad, dtype=np.float64), (k, 1))
+    kind = np.where(top, "top", "side").astype("<U16")
     # rim pinches: a share of the top hands is replaced by a thumb-opposed pinch across the rim
     pinch = top & (rng.uniform(size=k) < float(init.pinch_fraction))
     if pinch.any():
         rot[pinch], t[pinch] = _rim_pinch_poses(problem, hull, pinch.sum(), init, rng)
         mu[pinch] = np.asarray(init.pinch_theta_rad, dtype=np.float64)
-    # stem pinches: the same share of the side hands pinch a thin section (2 r < the pinch opening)
-    thin = thin_heights(mesh, _pinch_geometry(problem, init)[2], init)
-    if len(thin):
-        stem = ~top & (rng.uniform(size=k) < float(init.pinch_fraction))
-        rot[stem], t[stem] = _stem_pinch_poses(problem, thin, stem.sum(), init, rng)
-        mu[stem] = np.asarray(init.pinch_theta_rad, dtype=np.float64)
+        kind[pinch] = "rim_pinch"
+    # section pinches: a share of the side hands pinch a horizontal section across the axis, with
+    # each pre-shape wherever the section fits its opening (a stem with the narrow one, a cup's
+    # wall with the wide one)
+    sections = [(shape, h) for shape in init.section_pinch_theta_rad
+                for h in thin_heights(mesh, _pinch_geometry(problem, shape)[2], init)]
+    if sections:
+        side = ~top & (rng.uniform(size=k) < float(init.section_fraction))
+        for i, (shape, height) in zip(np.flatnonzero(side), (sections[j] for j in rng.integers(len(sections), size=side.sum()))):
+            rot[i], t[i] = (a[0] for a in _section_pinch_poses(problem, shape, np.array([height]), 1, rng))
+            mu[i] = np.asarray(shape, dtype=np.float64)
+            kind[i] = "section_pinch"
     sigma = np.full(24, float(init.theta_sigma_rad))
     sigma[:2] = float(init.wrist_sigma_rad)
     lower, upper = problem.lower.cpu().numpy(), problem.upper.cpu().numpy()
@@ -307,7 +349,8 @@ def initial_grasps(problem: Problem, mesh, cfg) -> dict:
     gen = torch.Generator().manual_seed(int(cfg.seed))
     index = torch.stack([s[torch.randint(len(s), (k,), generator=gen).to(s.device)]
                          for s in problem.slots], dim=1)
-    return {"pose": torch.as_tensor(pose, dtype=torch.float32, device=problem.device), "index": index}
+    return {"pose": torch.as_tensor(pose, dtype=torch.float32, device=problem.device), "index": index,
+            "kind": kind}
 
 
 def _rim_pinch_poses(problem: Problem, hull, n: int, init, rng):
@@ -316,15 +359,15 @@ def _rim_pinch_poses(problem: Problem, hull, n: int, init, rng):
     The pinch pre-shape ``init.pinch_theta_rad`` (thumb rotated into opposition, fingers curled
     toward it) is evaluated by forward kinematics: its pinch point (midway between the thumb tip
     and the first and middle finger tips) is put on the rim (the hull's top edge at a uniform
-    azimuth, ``init.rim_depth_m`` below its top), the thumb -> fingers opening along the outward
+    azimuth, uniform within ``init.rim_depth_m`` below its top), the thumb -> fingers opening along the outward
     radial direction (thumb inside the cup, fingers outside: the wall between them) and the palm
     normal tilted down as far as that allows.
     """
-    pinch_point, local, _ = _pinch_geometry(problem, init)
-    z_top = hull.bounds[1, 2] - float(init.rim_depth_m)
+    pinch_point, local, _ = _pinch_geometry(problem, init.pinch_theta_rad)
+    z_top = hull.bounds[1, 2] - rng.uniform(*[float(d) for d in init.rim_depth_m], size=n)
     azimuth = rng.uniform(0.0, 2 * np.pi, size=n)
     radial = np.stack([np.cos(azimuth), np.sin(azimuth), np.zeros(n)], axis=1)
-    origins = np.stack([np.zeros(n), np.zeros(n), np.full(n, z_top)], axis=1)
+    origins = np.stack([np.zeros(n), np.zeros(n), z_top], axis=1)
     rim = origins + radial * _hull_exit(hull, origins, radial)[:, None]
     rim -= radial * float(init.rim_inset_m)
     down = np.array([0.0, 0.0, -1.0])                                              # ⟂ radial
@@ -334,8 +377,9 @@ def _rim_pinch_poses(problem: Problem, hull, n: int, init, rng):
     return rot, t
 
 
-def _pinch_geometry(problem: Problem, init):
-    """The pinch pre-shape ``init.pinch_theta_rad`` by forward kinematics, in the hand root frame:
+def _pinch_geometry(problem: Problem, shape_rad):
+    """A pinch pre-shape (24,) rad (``init.pinch_theta_rad``, ``init.section_pinch_theta_rad``) by
+    forward kinematics, in the hand root frame:
     its pinch point (3,) m midway between the thumb tip and the first/middle finger tips, the
     frame ``local`` (3,3) whose columns are the opening (thumb -> fingers), the palm normal made
     orthogonal to it and their cross product, and the opening's length (m)."""
@@ -344,7 +388,7 @@ def _pinch_geometry(problem: Problem, init):
     from . import shadow_hand as sh
 
     dt = problem.kin.contacts["local"].dtype
-    theta = torch.as_tensor(np.asarray(init.pinch_theta_rad, dtype=np.float64)[None], dtype=dt,
+    theta = torch.as_tensor(np.asarray(shape_rad, dtype=np.float64)[None], dtype=dt,
                             device=problem.device)
     with torch.no_grad():
         frames = problem.kin.forward(torch.zeros(1, 3, dtype=dt, device=problem.device),
@@ -363,7 +407,7 @@ def _pinch_geometry(problem: Problem, init):
 
 
 def thin_heights(mesh, opening_m: float, init) -> np.ndarray:
-    """(H,) m: heights of the object's thin sections (stems), from its radius profile.
+    """(H,) m: heights of the object's sections a pinch of opening_m spans, from its radius profile.
 
     The mesh's surface samples are binned by height (``init.profile_bin_m``); a bin is thin where
     twice its largest distance from the symmetry axis (z through the hull's centre) is under the
@@ -386,14 +430,14 @@ def thin_heights(mesh, opening_m: float, init) -> np.ndarray:
     return mids[thin]
 
 
-def _stem_pinch_poses(problem: Problem, heights, n: int, init, rng):
-    """n hand poses (rot (n,3,3) object <- root, t (n,3) m) of a pinch across a thin section.
+def _section_pinch_poses(problem: Problem, shape_rad, heights, n: int, rng):
+    """n hand poses (rot (n,3,3) object <- root, t (n,3) m) of a pinch across a horizontal section.
 
-    The pinch point of the pre-shape (:func:`_pinch_geometry`) is put on the symmetry axis at a
-    height drawn from ``heights`` (:func:`thin_heights`), the opening horizontal at a uniform
-    azimuth (thumb and fingers on opposite sides of the stem) and the palm normal horizontal too
-    (the hand comes from the side), facing either way."""
-    pinch_point, local, _ = _pinch_geometry(problem, init)
+    The pinch point of the pre-shape ``shape_rad`` (:func:`_pinch_geometry`) is put on the symmetry
+    axis at a height drawn from ``heights`` (:func:`thin_heights` for its opening), the opening
+    horizontal at a uniform azimuth (thumb and fingers on opposite sides of the section) and the
+    palm normal horizontal too (the hand comes from the side), facing either way."""
+    pinch_point, local, _ = _pinch_geometry(problem, shape_rad)
     azimuth = rng.uniform(0.0, 2 * np.pi, size=n)
     opening = np.stack([np.cos(azimuth), np.sin(azimuth), np.zeros(n)], axis=1)
     side = np.where(rng.uniform(size=n) < 0.5, 1.0, -1.0)[:, None]
@@ -486,7 +530,7 @@ def optimise(problem: Problem, init: dict, cfg) -> dict:
                             pen=f"{terms['pen'].median() * 1e3:.2f}mm")
     pose = refine(problem, pose, index, opt)
     pose, index = settle_contacts(problem, pose, index, opt)
-    return finish(problem, pose, index)
+    return finish(problem, pose, index) | {"init_kind": np.asarray(init["kind"], dtype=str)}
 
 
 def settle_contacts(problem: Problem, pose, index, opt):
@@ -512,7 +556,7 @@ def settle_contacts(problem: Problem, pose, index, opt):
         with torch.no_grad():
             frames = problem.kin.forward(q[:, :3], rot, coupled(problem, q[:, 9:]))
             x = contact_points(problem, frames, idx)
-            distance, point, normal = ge.nearest_surface(problem.cloud, x)
+            distance, point, normal = ge.nearest_surface(problem.cloud, x, problem.normal_smoothing_m)
             _, deepest = ge.penetration_energy(problem.cloud, problem.kin.geoms, frames,
                                                problem.pen_bound_m, problem.clearance_m)
         return x, distance, point, normal, deepest, frames
@@ -591,6 +635,7 @@ def finish(problem: Problem, pose, index) -> dict:
     """Clamp joints to their limits and evaluate the final grasps: numpy arrays per candidate."""
     import torch
 
+    from . import grasp_energy as ge
     from . import shadow_hand as sh
 
     pose = pose.detach().clone()
@@ -599,7 +644,9 @@ def finish(problem: Problem, pose, index) -> dict:
         total, terms, extra = energy(problem, pose, index)
         tips = problem.kin.tip_positions(extra["frames"])
     r6d = sh.r6d_from_rotation(sh.rotation_from_r6d(pose[:, 3:9]))
-    out = {"t_m": pose[:, :3], "r6d": r6d, "theta_rad": pose[:, 9:], "tip_pos_m": tips,
+    bounds = problem.force_bounds or (1.0, 1.0)
+    shares = ge.contact_force_shares(extra["x"], extra["normal"], problem.fc_scale_m, *bounds)
+    out = {"contact_force_share": shares, "t_m": pose[:, :3], "r6d": r6d, "theta_rad": pose[:, 9:], "tip_pos_m": tips,
            "contact_pos_m": extra["x"], "contact_normal": extra["normal"],
            "contact_distance_m": extra["distance"],
            "contact_finger": problem.kin.contacts["finger"][index], "energy": total,
@@ -612,17 +659,23 @@ def finish(problem: Problem, pose, index) -> dict:
 # -- 4. validation in MuJoCo -----------------------------------------------------------------------
 
 def squeeze_plan(problem: Problem, grasps: dict, vcfg) -> dict:
-    """Joint-space plan of the squeeze for K grasps (DexGraspNet's validation, closed-loop here).
+    """Joint-space plan of the squeeze for K grasps.
 
-    * ``reach`` (K,24) rad: damped least squares on the batched kinematics moves every chosen
-      contact point onto the surface and squeeze_m beyond it along -n (its remaining distance +
-      squeeze_m; wrist held, J0 following J1);
+    * ``reach`` (K,24) rad: damped least squares on the batched kinematics puts every chosen
+      contact point on the surface (wrist held, J0 following J1), then each joint's position servo
+      target is offset by tau / kp with tau = J^T F (:func:`shadow_hand.servo_gains`): the torque
+      that presses contact i with the normal force F_i = force_n * share_i along -n_i, so that at
+      rest on the surface the fingers push with the balanced forces E_fc chose
+      (``contact_force_share``; 1 each without it) -- equal squeeze depths would let three fingers
+      push three times harder than the thumb against them;
     * ``press`` (K,5,24) rad per metre: per finger, the joint motion that pushes that finger's
-      contact points deeper along -n (the controller in :func:`grip_update` moves each finger
-      along it until the finger's contact force reaches ``force_n``);
+      contact points deeper along -n (the backed-off start, and the closed loop of
+      :func:`grip_update`);
     * ``start`` (K,24) rad: the grasp with every finger backed off its contacts by backoff_m;
     * ``active`` (K,5) bool: fingers holding a chosen contact;
-    * ``force_n``: each contact's target normal force, grip_safety * 2 m g / (mu S) -- S contacts
+    * ``finger_force_n`` (K,5) N: each finger's planned net normal force (its contacts' F_i), the
+      closed loop's targets;
+    * ``force_n``: the mean contact normal force, grip_safety * 2 m g / (mu S) -- S contacts
       whose friction carries the weight plus a disturbance of the same size -- and at least
       min_force_n.
     """
@@ -636,8 +689,9 @@ def squeeze_plan(problem: Problem, grasps: dict, vcfg) -> dict:
     rot = sh.rotation_from_r6d(torch.as_tensor(grasps["r6d"], dtype=dt, device=dev))
     theta = torch.as_tensor(grasps["theta_rad"], dtype=dt, device=dev)
     normal = torch.as_tensor(grasps["contact_normal"], dtype=dt, device=dev)
-    depth = grasps["contact_distance_m"][..., None] + float(vcfg.squeeze_m)
-    target = torch.as_tensor(grasps["contact_pos_m"] - depth * grasps["contact_normal"], dtype=dt, device=dev)
+    surface = torch.as_tensor(grasps["contact_pos_m"] - grasps["contact_distance_m"][..., None]
+                              * grasps["contact_normal"], dtype=dt, device=dev)
+    share = torch.as_tensor(grasps.get("contact_force_share", np.ones(normal.shape[:2])), dtype=dt, device=dev)
     # contact candidates hit by each grasp: recover their indices from finger + position
     index = _contact_indices(problem, t, rot, theta, grasps)
     free = _finger_joints(problem)
@@ -650,10 +704,22 @@ def squeeze_plan(problem: Problem, grasps: dict, vcfg) -> dict:
     def solve(th, err):
         return _joint_step(problem, t, rot, th, index, err, free, damping)
 
+    def clamp(th):
+        return coupled(problem, torch.maximum(torch.minimum(th, problem.upper), problem.lower))
+
     for _ in range(int(vcfg.squeeze_iterations)):
         theta = theta.clone()
-        theta[:, free] = theta[:, free] + solve(theta, target - points(theta))
-        theta = coupled(problem, torch.maximum(torch.minimum(theta, problem.upper), problem.lower))
+        theta[:, free] = theta[:, free] + solve(theta, surface - points(theta))
+        theta = clamp(theta)
+    force_n = max(float(vcfg.min_force_n), float(vcfg.grip_safety) * 2 * problem.mass_kg
+                  * float(vcfg.gravity_m_s2) / (problem.friction * slots))
+    push = -normal * (force_n * share)[..., None]                                    # (K,S,3) N
+    jac = _contact_jacobian(problem, t, rot, theta, index, free)                     # (K,3S,F)
+    torque = (jac.transpose(1, 2) @ push.reshape(k, -1, 1)).squeeze(-1)             # (K,F) N m
+    kp = torch.as_tensor(sh.servo_gains(problem.model_hold), dtype=dt, device=dev)
+    reach = theta.clone()
+    reach[:, free] = theta[:, free] + torque / kp[free]
+    reach = clamp(reach)
     finger = problem.kin.contacts["finger"][index]                                   # (K,S)
     step_m = float(vcfg.press_probe_m)
     press = torch.zeros(k, len(sh.FINGERS), 24, dtype=dt, device=dev)
@@ -664,15 +730,14 @@ def squeeze_plan(problem: Problem, grasps: dict, vcfg) -> dict:
         delta[:, problem.j0] = problem.ratio * delta[:, problem.j1]
         press[:, f] = delta
     active = torch.stack([(finger == f).any(dim=1) for f in range(len(sh.FINGERS))], dim=1)
-    force_n = max(float(vcfg.min_force_n), float(vcfg.grip_safety) * 2 * problem.mass_kg
-                  * float(vcfg.gravity_m_s2) / (problem.friction * slots))
+    finger_force = torch.stack([(share * (finger == f)).sum(dim=1) for f in range(len(sh.FINGERS))], dim=1) * force_n
     as_np = lambda a: a.detach().cpu().numpy().astype(np.float64)
     # the simulation starts with every finger backed off its contacts (a contact starting inside
     # the object, if only by a millimetre, throws a cup of a few grams), then closes guarded
-    start = torch.as_tensor(grasps["theta_rad"], dtype=dt, device=dev) - float(vcfg.backoff_m) * press.sum(dim=1)
-    start = coupled(problem, torch.maximum(torch.minimum(start, problem.upper), problem.lower))
-    return {"start": as_np(start), "reach": as_np(theta),
-            "press": as_np(press), "active": active.cpu().numpy(), "force_n": force_n}
+    start = clamp(torch.as_tensor(grasps["theta_rad"], dtype=dt, device=dev)
+                  - float(vcfg.backoff_m) * press.sum(dim=1))
+    return {"start": as_np(start), "reach": as_np(reach), "press": as_np(press),
+            "active": active.cpu().numpy(), "force_n": force_n, "finger_force_n": as_np(finger_force)}
 
 
 def _finger_joints(problem: Problem):
@@ -685,12 +750,10 @@ def _finger_joints(problem: Problem):
     return free
 
 
-def _joint_step(problem: Problem, t, rot, theta, index, err, free, damping: float,
-                with_translation: bool = False):
-    """Damped least squares (Levenberg-Marquardt): the joint motion (K,F) rad of the free joints
-    that moves the contact points (index (K,S)) by err (K,S,3) m; t (K,3) m, rot (K,3,3), theta
-    (K,24) rad, damping m^2. with_translation: the hand's translation moves too, the step is then
-    (K,3+F), m then rad."""
+def _contact_jacobian(problem: Problem, t, rot, theta, index, free, with_translation: bool = False):
+    """(K,3S,F) m per rad: d(contact points)/d(free joints) for the contacts index (K,S); with
+    with_translation the hand's translation leads (K,3S,3+F), m per m then m per rad. t (K,3) m,
+    rot (K,3,3), theta (K,24) rad, free (24,) bool (J0 follows J1: a J1 column moves both)."""
     import torch
 
     k = theta.shape[0]
@@ -701,7 +764,19 @@ def _joint_step(problem: Problem, t, rot, theta, index, err, free, damping: floa
     mask = torch.cat([torch.full((3,), with_translation, device=free.device), free])
     q = torch.cat([t, theta], dim=1)
     jac = torch.autograd.functional.jacobian(lambda q: points(q).sum(0), q)  # (S,3,K,27)
-    jac = jac.permute(2, 0, 1, 3).reshape(k, -1, 27)[:, :, mask]
+    return jac.permute(2, 0, 1, 3).reshape(k, -1, 27)[:, :, mask]
+
+
+def _joint_step(problem: Problem, t, rot, theta, index, err, free, damping: float,
+                with_translation: bool = False):
+    """Damped least squares (Levenberg-Marquardt): the joint motion (K,F) rad of the free joints
+    that moves the contact points (index (K,S)) by err (K,S,3) m; t (K,3) m, rot (K,3,3), theta
+    (K,24) rad, damping m^2. with_translation: the hand's translation moves too, the step is then
+    (K,3+F), m then rad."""
+    import torch
+
+    k = theta.shape[0]
+    jac = _contact_jacobian(problem, t, rot, theta, index, free, with_translation)
     jt = jac.transpose(1, 2)
     eye = damping * torch.eye(jac.shape[2], dtype=jac.dtype, device=jac.device)
     return torch.linalg.solve(jt @ jac + eye, jt @ err.reshape(k, -1, 1)).squeeze(-1)
@@ -723,34 +798,38 @@ def joint_targets(plan: dict, ramp: float, press_m) -> np.ndarray:
     return base + np.einsum("kf,kfj->kj", press_m, plan["press"])
 
 
-def grip_update(press_m, force_n, plan: dict, vcfg) -> np.ndarray:
-    """The closed loop, once per control period, from each finger's contact force (K,5) N.
+def grip_update(press_m, force_vectors_n, plan: dict, vcfg) -> np.ndarray:
+    """The closed loop, once per control period while the object is held, from each finger's net
+    contact force on the object (K,5,3) N (:func:`finger_force_vectors`).
 
     A guarded close first: while some active finger has not touched the object (force under
-    touch_fraction x the target), the fingers that have touched hold still and the others move
-    on -- a cup of a few grams would otherwise slide away from the first finger over the table.
-    Once all have touched, every finger under the target presses deeper and one over hold_band x
-    the target backs off. Moves are press_rate_m_s; depths stay within [0, max_press_m].
+    touch_fraction x its target), the fingers that have touched hold still and the others move
+    on at press_rate_m_s -- a cup of a few grams would otherwise be pushed away by the first
+    finger. Once all have touched, each finger moves its contacts along -n by press_gain_m_per_n x
+    (its target ``finger_force_n`` - its force), at most press_rate_m_s: the planned balance of
+    forces is kept even where the joint-space plan put a finger a millimetre short or deep.
+    Depths stay within +-max_press_m of the plan (a finger the plan put too deep backs off).
     Returns the new press_m (K,5) m."""
     step = float(vcfg.press_rate_m_s) * float(vcfg.control_period_s)
-    target = plan["force_n"]
+    force_n = np.linalg.norm(force_vectors_n, axis=-1)
+    target = plan["finger_force_n"]
     touched = force_n >= float(vcfg.touch_fraction) * target
     all_touched = (touched | ~plan["active"]).all(axis=1, keepdims=True)
-    regulate = np.where(force_n < target, step, np.where(force_n > float(vcfg.hold_band) * target, -step, 0.0))
+    regulate = np.clip(float(vcfg.press_gain_m_per_n) * (target - force_n), -step, step)
     change = np.where(all_touched, regulate, np.where(touched, 0.0, step))
-    return np.clip(press_m + change * plan["active"], 0.0, float(vcfg.max_press_m))
+    return np.clip(press_m + change * plan["active"], -float(vcfg.max_press_m), float(vcfg.max_press_m))
 
 
-def finger_forces(model, sensordata) -> np.ndarray:
-    """(..., 5) N: the net contact force of each finger on the object from sensordata (..., nsensor)."""
+def finger_force_vectors(model, sensordata) -> np.ndarray:
+    """(..., 5, 3) N: the net contact force of each finger on the object, world frame, from
+    sensordata (..., nsensor) (the contact sensors of shadow_hand.grasp_scene_spec: netforce)."""
     from . import shadow_hand as sh
 
     forces = []
     for f in sh.FINGERS:
-        sensor = model.sensor(sh.CONTACT_SENSORS[f])
-        adr = int(model.sensor_adr[sensor.id])
-        forces.append(np.linalg.norm(sensordata[..., adr + 1:adr + 4], axis=-1))
-    return np.stack(forces, axis=-1)
+        adr = int(model.sensor_adr[model.sensor(sh.CONTACT_SENSORS[f]).id])
+        forces.append(sensordata[..., adr + 1:adr + 4])
+    return np.stack(forces, axis=-2)
 
 
 def validate(problem: Problem, grasps: dict, vcfg) -> dict:
@@ -758,9 +837,10 @@ def validate(problem: Problem, grasps: dict, vcfg) -> dict:
 
     No table, gravity off; the penetration is measured with the hand at the
     grasp; the simulation starts with the fingers backed off it (``start`` of
-    :func:`squeeze_plan`), its targets ramp to the reach and every finger presses on under the closed loop of
-    :func:`grip_update` (run each control period from the fingers' contact sensors, throughout);
-    the object is held by the weld :data:`HOLD_WELD` until the squeeze has settled, then released;
+    :func:`squeeze_plan`), its targets ramp to the reach and every finger presses under the closed
+    loop of :func:`grip_update` (each control period, from the fingers' contact sensors); the
+    object is held by the weld :data:`HOLD_WELD` until the squeeze has settled, then released and
+    the loop's targets frozen;
     the object's weight m g is applied along each disturbance direction in turn. The object's pose
     is compared with its pose at release (:func:`released_change`).
     """
@@ -810,7 +890,8 @@ def validate(problem: Problem, grasps: dict, vcfg) -> dict:
         poses.append(object_pose(model, state_out))
         if squeeze_theta is None and schedule["phase"][steps[-1]] != -2:
             squeeze_theta = joint_targets(plan, 1.0, press)
-        press = grip_update(press, finger_forces(model, sensor_out[:, -1]), plan, vcfg)
+        if schedule["phase"][steps[-1]] == -2:  # regulate while held; frozen from the release on
+            press = grip_update(press, finger_force_vectors(model, sensor_out[:, -1]), plan, vcfg)
 
     disp, rot = released_change(np.concatenate(poses, axis=1), schedule["phase"])
     return judge(penetration, disp, rot, schedule["phase"], vcfg) | {"squeeze_theta_rad": squeeze_theta}
@@ -842,6 +923,7 @@ def protocol_schedule(model, mass_kg: float, vcfg) -> dict:
         phase[start:start + n_dist] = d
         xfrc[start:start + n_dist, obj, :3] = weight * direction / np.linalg.norm(direction)
     return {"ramp": ramp, "eq_active": eq_active, "xfrc": xfrc, "phase": phase, "directions": directions}
+
 
 
 def released_change(poses, phase):
@@ -935,8 +1017,8 @@ def replay(problem: Problem, grasp: dict, vcfg, model=None) -> dict:
         data.xfrc_applied[:] = schedule["xfrc"][step]
         mujoco.mj_step(model, data)
         poses.append(data.qpos[adr:adr + 7].copy())
-        if (step + 1) % period == 0 or step + 1 == len(schedule["ramp"]):
-            press = grip_update(press, finger_forces(model, data.sensordata)[None], plan, vcfg)
+        if ((step + 1) % period == 0 or step + 1 == len(schedule["ramp"])) and schedule["phase"][step] == -2:
+            press = grip_update(press, finger_force_vectors(model, data.sensordata)[None], plan, vcfg)
     disp, rot = released_change(np.array(poses)[None], schedule["phase"])
     verdict = judge(np.array([penetration]), disp, rot, schedule["phase"], vcfg)
     return {"penetration_m": penetration, "max_displacement_m": float(disp.max()),
@@ -980,13 +1062,13 @@ def write_candidates(out: Path, grasps: dict, outcome: dict, zones: list) -> Non
     arrays["fingers"] = np.array(sh.FINGERS)
     arrays["joint_names"] = np.array(sh.JOINT_NAMES)
     save_npz_deterministic(out / "candidates.npz", **{k: arrays[k] for k in sorted(arrays)})
-    header = ["index", "passed", "fail_reason", "zone", "energy"] + [f"e_{t}" for t in TERMS] + [
+    header = ["index", "passed", "fail_reason", "zone", "init_kind", "energy"] + [f"e_{t}" for t in TERMS] + [
         "penetration_m", "max_displacement_m", "max_rotation_deg", "contact_fingers"]
     lines = [",".join(header)]
     for i in range(len(grasps["energy"])):
         fingers = "|".join(sh.FINGERS[f] for f in grasps["contact_finger"][i])
         row = [str(i), str(bool(outcome["passed"][i])), f'"{outcome["fail_reason"][i]}"', zones[i],
-               f"{grasps['energy'][i]:.6g}"] + [f"{grasps[f'e_{t}'][i]:.6g}" for t in TERMS] + [
+               str(grasps["init_kind"][i]), f"{grasps['energy'][i]:.6g}"] + [f"{grasps[f'e_{t}'][i]:.6g}" for t in TERMS] + [
             f"{outcome['penetration_m'][i]:.6g}", f"{outcome['max_displacement_m'][i]:.6g}",
             f"{outcome['max_rotation_deg'][i]:.6g}", fingers]
         lines.append(",".join(row))

@@ -21,17 +21,15 @@ import numpy as np
 @dataclass
 class ObjectCloud:
     """Surface samples of the object, object frame: points (N,3) m, normals (N,3) unit outward;
-    pen_points (M,3) m, a sparser subset probed against the hand's geoms; scale_m: torques in E_fc
-    are divided by it (1 m = DexGraspNet's plain metres)."""
+    pen_points (M,3) m, a sparser subset probed against the hand's geoms."""
 
     points: Any
     normals: Any
     pen_points: Any
-    scale_m: float
 
 
-def collision_cloud(model, body_name: str, n_points: int, n_pen_points: int, scale_m: float,
-                    seed: int, seam_m: float, mesh=None, dtype=None, device="cpu") -> ObjectCloud:
+def collision_cloud(model, body_name: str, n_points: int, n_pen_points: int, seed: int,
+                    seam_m: float, mesh=None, dtype=None, device="cpu") -> ObjectCloud:
     """Surface samples of what MuJoCo collides: the object body's geoms (boxes, cylinders,
     convex meshes), object frame = the body's frame at qpos0 of ``model``.
 
@@ -82,7 +80,7 @@ def collision_cloud(model, body_name: str, n_points: int, n_pen_points: int, sca
         normals = mesh.face_normals[faces]
     pen = points[rng.choice(len(points), size=min(n_pen_points, len(points)), replace=False)]
     t = lambda a: torch.as_tensor(np.asarray(a), dtype=dtype or torch.float32, device=device)
-    return ObjectCloud(points=t(points), normals=t(normals), pen_points=t(pen), scale_m=float(scale_m))
+    return ObjectCloud(points=t(points), normals=t(normals), pen_points=t(pen))
 
 
 def _geom_frame(data, g, frame_pos, frame_rot):
@@ -166,37 +164,108 @@ def _geom_sdf(model, data, g, frame_pos, frame_rot, points) -> np.ndarray:
     return (q @ planes.T - offsets).max(axis=1)
 
 
-def nearest_surface(cloud: ObjectCloud, x):
+def nearest_surface(cloud: ObjectCloud, x, smoothing_m: float = 0.0, neighbours: int = 8):
     """Nearest surface sample to each query point.
 
     x (B,S,3) m -> distance (B,S) m (unsigned), point (B,S,3), normal (B,S,3) unit, turned to face x
     (the direction a finger at x pushes against, negated).
+
+    With smoothing_m > 0 the normal is the Gaussian-weighted mean (width smoothing_m) of the
+    ``neighbours`` nearest samples' normals, each turned to face x first (the two sides of a thin
+    wall then agree instead of cancelling): a field that turns smoothly with x, so that E_fc's
+    force balance has a gradient -- the nearest sample's normal alone is piecewise constant, and
+    moving contacts around a cup could only be found by random contact switches.
     """
     import torch
 
     flat = x.reshape(-1, 3)
+    k = max(1, int(neighbours)) if smoothing_m > 0 else 1
     with torch.no_grad():
-        index = torch.cdist(flat, cloud.points).argmin(dim=1)
-    p = cloud.points[index].reshape(x.shape)
-    n = cloud.normals[index].reshape(x.shape)
+        index = torch.cdist(flat, cloud.points).topk(k, dim=1, largest=False).indices      # (Q,k)
+    p = cloud.points[index[:, 0]].reshape(x.shape)
     offset = x - p
-    side = torch.sign((offset * n).sum(-1, keepdim=True).detach())
-    side = torch.where(side == 0, torch.ones_like(side), side)
-    return offset.norm(dim=-1), p, n * side
+    if k == 1:
+        n = cloud.normals[index[:, 0]].reshape(x.shape)
+        side = torch.sign((offset * n).sum(-1, keepdim=True).detach())
+        side = torch.where(side == 0, torch.ones_like(side), side)
+        return offset.norm(dim=-1), p, n * side
+    rel = flat[:, None] - cloud.points[index]                                         # (Q,k,3)
+    n = cloud.normals[index]
+    side = torch.sign((rel * n).sum(-1, keepdim=True).detach())
+    n = n * torch.where(side == 0, torch.ones_like(side), side)
+    weight = torch.softmax(-(rel ** 2).sum(-1) / (2 * smoothing_m ** 2), dim=1)       # (Q,k)
+    n = (weight[..., None] * n).sum(dim=1)
+    n = n / n.norm(dim=-1, keepdim=True).clamp(min=1e-9)
+    return offset.norm(dim=-1), p, n.reshape(x.shape)
 
 
-def force_closure_energy(x, n, scale_m: float):
-    """DexGraspNet's differentiable force closure: the net wrench of unit forces along the contact
-    normals, ||Σ n_i||² + ||Σ (x_i × n_i)||² / scale², (B,).
+def grasp_matrix(x, n, scale_m: float):
+    """(B,6,S) wrench of a unit force along each contact normal: rows force (3) and torque / scale
+    (3); x (B,S,3) m contact points, n (B,S,3) unit normals (object frame, torques about its
+    origin)."""
+    import torch
 
-    x (B,S,3) m contact points, n (B,S,3) unit normals. Zero exactly when the unit normal forces
-    and their torques balance (the grasp can squeeze without pushing the object away).
+    return torch.cat([n, torch.cross(x, n, dim=-1) / scale_m], dim=-1).transpose(1, 2)
+
+
+def contact_force_shares(x, n, scale_m: float, lower: float, upper: float):
+    """(B,S) normal force magnitudes, in units of the mean contact force, that balance the grasp best.
+
+    Minimises ||G f||² (G = :func:`grasp_matrix`) over f with Σ f = S and lower <= f_i <= upper:
+    a convex QP with S variables, solved exactly by trying every active set (each f_i at its lower
+    bound, its upper bound or free: 3^S equality-constrained solves in one batch, 81 for S = 4) and
+    keeping the best feasible one. No gradient (the energy uses the shares as constants: by
+    Danskin's theorem the minimum's gradient is the objective's at the minimiser)."""
+    import itertools
+
+    import torch
+
+    with torch.no_grad():
+        g = grasp_matrix(x, n, scale_m).double()
+        b, s = g.shape[0], g.shape[2]
+        q = g.transpose(1, 2) @ g + 1e-10 * torch.eye(s, dtype=g.dtype, device=g.device)   # (B,S,S)
+        combos = torch.tensor(list(itertools.product((0, 1, 2), repeat=s)), device=g.device)
+        free = (combos == 2).to(g.dtype)                                                   # (C,S)
+        fixed = 1.0 - free
+        value = torch.where(combos == 1, float(upper), float(lower)).to(g.dtype) * fixed   # (C,S)
+        c = len(combos)
+        a = torch.zeros(b, c, s + 1, s + 1, dtype=g.dtype, device=g.device)
+        a[:, :, :s, :s] = free[None, :, :, None] * 2 * q[:, None] * free[None, :, None, :] \
+            + torch.diag_embed(fixed)[None]
+        a[:, :, :s, s] = free
+        a[:, :, s, :s] = free
+        a[:, :, s, s] = (free.sum(dim=1) == 0).to(g.dtype)       # all fixed: keep the system regular
+        rhs = torch.zeros(b, c, s + 1, dtype=g.dtype, device=g.device)
+        rhs[:, :, :s] = -free[None] * 2 * torch.einsum("bij,cj->bci", q, value) + value[None]
+        rhs[:, :, s] = s - value.sum(dim=1)
+        f = torch.linalg.solve(a, rhs)[..., :s]
+        f = free[None] * f + value[None]
+        feasible = ((f >= lower - 1e-7) & (f <= upper + 1e-7)).all(dim=-1) & (
+            (f.sum(dim=-1) - s).abs() < 1e-6)
+        objective = torch.einsum("bci,bij,bcj->bc", f, q, f).masked_fill(~feasible, float("inf"))
+        best = objective.argmin(dim=1)
+        return f[torch.arange(b, device=g.device), best].to(x.dtype)
+
+
+def force_closure_energy(x, n, scale_m: float, force_bounds=None):
+    """Differentiable force closure: the squared net wrench ||G f||² of the contact normal forces,
+    (B,).
+
+    x (B,S,3) m contact points, n (B,S,3) unit normals; torques are divided by scale_m. With
+    force_bounds None every force is 1 (DexGraspNet's ||Σ n_i||² + ||Σ x_i × n_i||² / scale²):
+    zero exactly when the unit normal forces and their torques balance. With force_bounds
+    (lower, upper) the magnitudes are :func:`contact_force_shares` (mean 1, each within the
+    bounds): zero when *some* admissible set of normal forces balances -- a thumb can press as hard
+    as three fingers together, which unit forces cannot express.
     """
     import torch
 
-    force = n.sum(dim=1)
-    torque = torch.cross(x, n, dim=-1).sum(dim=1) / scale_m
-    return (force ** 2).sum(-1) + (torque ** 2).sum(-1)
+    if force_bounds is None:
+        f = torch.ones(n.shape[:2], dtype=n.dtype, device=n.device)
+    else:
+        f = contact_force_shares(x, n, scale_m, *force_bounds)
+    wrench = (grasp_matrix(x, n, scale_m) @ f.unsqueeze(-1)).squeeze(-1)
+    return (wrench ** 2).sum(-1)
 
 
 def distance_energy(distance):

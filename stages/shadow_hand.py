@@ -275,6 +275,19 @@ def actuator_targets(model, theta_rad) -> np.ndarray:
     return np.clip(ctrl, model.actuator_ctrlrange[:, 0], model.actuator_ctrlrange[:, 1])
 
 
+def servo_gains(model) -> np.ndarray:
+    """(24,) N m/rad: the position gain kp of the actuator driving each of :data:`JOINT_NAMES`
+    (0 for a joint without one: the J0s, which follow J1 by their tendon)."""
+    import mujoco
+
+    index = {model.joint(name).id: i for i, name in enumerate(JOINT_NAMES)}
+    gains = np.zeros(len(JOINT_NAMES))
+    for a in range(model.nu):
+        if model.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_JOINT:
+            gains[index[model.actuator_trnid[a, 0]]] = model.actuator_gainprm[a, 0]
+    return gains
+
+
 def set_grasp(model, data, t_m, r6d, theta_rad) -> None:
     """Place the hand at g = (t_m, r6d, theta_rad) in ``data`` and hold it there.
 

@@ -62,6 +62,52 @@ def test_force_closure_zero_when_balanced_positive_otherwise():
     # all normals the same way: net force
     n3 = torch.tensor([[[-1.0, 0, 0]] * 4], dtype=torch.float64)
     assert force_closure_energy(x, n3, 1.0).item() == pytest.approx(16.0)
+    # ... which no admissible force magnitudes can balance either
+    assert force_closure_energy(x, n3, 1.0, (0.5, 2.0)).item() == pytest.approx(16.0)
+
+
+def test_force_closure_with_solved_forces_balances_a_thumb_against_three_fingers():
+    """Unit forces cannot balance one thumb against three fingers side by side (net 2 units); the
+    solved shares press the thumb three times harder, within the bounds and with mean 1."""
+    import torch
+
+    from stages.grasp_energy import contact_force_shares, force_closure_energy
+
+    x = torch.tensor([[[0.03, 0, 0], [-0.03, -0.015, 0], [-0.03, 0, 0], [-0.03, 0.015, 0]]], dtype=torch.float64)
+    n = torch.tensor([[[1.0, 0, 0], [-1.0, 0, 0], [-1.0, 0, 0], [-1.0, 0, 0]]], dtype=torch.float64)
+    assert force_closure_energy(x, n, 0.03).item() == pytest.approx(4.0)
+    assert force_closure_energy(x, n, 0.03, (0.25, 2.5)).item() == pytest.approx(0.0, abs=1e-9)
+    shares = contact_force_shares(x, n, 0.03, 0.25, 2.5)[0].numpy()
+    assert shares == pytest.approx([2.0, 2 / 3, 2 / 3, 2 / 3], abs=1e-6)
+    # the bound binds: a thumb allowed at most 1.5x the mean leaves a net force of 4 - 2 * 1.5 ... 
+    bound = force_closure_energy(x, n, 0.03, (0.25, 1.5)).item()
+    tight = contact_force_shares(x, n, 0.03, 0.25, 1.5)[0].numpy()
+    assert tight[0] == pytest.approx(1.5, abs=1e-6) and tight.sum() == pytest.approx(4.0)
+    assert bound == pytest.approx((tight[1:].sum() - tight[0]) ** 2, rel=1e-6) and bound > 0.1
+    # the gradient flows through the geometry (the shares are held fixed by Danskin's theorem)
+    x.requires_grad_(True)
+    torque_off = torch.tensor([[[0.0, 0.01, 0]] + [[0.0, 0.0, 0.0]] * 3], dtype=torch.float64)
+    e = force_closure_energy(x + torque_off, n, 0.03, (0.25, 2.5))
+    (grad,) = torch.autograd.grad(e.sum(), x)
+    assert e.item() > 0 and grad.abs().max() > 0
+
+
+def test_smoothed_normals_turn_with_the_contact_point(problem):
+    """The smoothed normal field has a gradient along the surface (the nearest sample's normal is
+    piecewise constant: zero gradient), still faces the query point and stays unit."""
+    import torch
+
+    from stages import grasp_energy as ge
+
+    prob, _, _ = problem
+    r = cup_profile()(0.05)
+    x = torch.tensor([[[r + 0.002, 0.0, 0.05]]], requires_grad=True)
+    _, _, n_plain = ge.nearest_surface(prob.cloud, x)
+    _, _, n_smooth = ge.nearest_surface(prob.cloud, x, smoothing_m=0.003)
+    assert n_plain.requires_grad is False or torch.autograd.grad(n_plain[0, 0, 1], x, allow_unused=True)[0] is None
+    (grad,) = torch.autograd.grad(n_smooth[0, 0, 1], x)
+    assert grad[0, 0, 1] > 1.0                      # n_y grows as the point moves round to +y (~1/r)
+    assert n_smooth[0, 0, 0] > 0.95 and n_smooth.norm().item() == pytest.approx(1.0, abs=1e-5)
 
 
 def test_penetration_positive_for_a_finger_inside_the_wall_zero_outside(problem):
@@ -145,7 +191,10 @@ def test_optimisation_lowers_the_energy_and_respects_limits_and_coupling(problem
     assert (after["theta_rad"] >= lower - 1e-6).all() and (after["theta_rad"] <= upper + 1e-6).all()
     j0, j1 = prob.j0.numpy(), prob.j1.numpy()
     assert np.allclose(after["theta_rad"][:, j0], prob.ratio * after["theta_rad"][:, j1], atol=1e-6)
-    assert after["tip_pos_m"].shape == (6, 5, 3) and after["contact_pos_m"].shape == (6, 4, 3)
+    slots = len(cfg.candidates.contacts.slots)
+    assert after["tip_pos_m"].shape == (6, 5, 3) and after["contact_pos_m"].shape == (6, slots, 3)
+    assert after["contact_force_share"].shape == (6, slots)
+    assert np.allclose(after["contact_force_share"].sum(axis=1), slots, atol=1e-4)
     # reproducible: same seed, same grasps
     again = C.optimise(prob, C.initial_grasps(prob, mesh, cfg.candidates), cfg2.candidates)
     assert np.array_equal(after["t_m"], again["t_m"])
@@ -205,18 +254,28 @@ def test_grip_loop_closes_guarded_then_regulates_the_force(problem):
 
     _, _, cfg = problem
     vcfg = cfg.candidates.validation.copy()
-    vcfg.press_rate_m_s = 0.05  # the loop on (the default squeeze is open loop: rate 0)
-    plan = {"active": np.array([[True, True, True, False, True]]), "force_n": 0.5}
+    assert vcfg.press_rate_m_s > 0  # the loop is on by default
+    plan = {"active": np.array([[True, True, True, False, True]]),
+            "finger_force_n": np.array([[1.0, 0.5, 0.5, 0.0, 0.5]])}
     step = vcfg.press_rate_m_s * vcfg.control_period_s
+    gain = vcfg.press_gain_m_per_n
     press = np.full((1, 5), 0.01)
     # the little finger has not touched: the others hold, it moves on; the inactive ring stays
-    closing = C.grip_update(press, np.array([[0.3, 0.6, 10.0, 0.0, 0.0]]), plan, vcfg)
+    as_vectors = lambda f: np.asarray(f, dtype=np.float64)[..., None] * np.array([0.0, 0.6, 0.8])
+    closing = C.grip_update(press, as_vectors([[0.3, 0.6, 10.0, 0.0, 0.0]]), plan, vcfg)
     assert np.allclose(closing[0], [0.01, 0.01, 0.01, 0.01, 0.01 + step])
-    # all touched: under the target presses on, within the band holds, above backs off
-    holding = C.grip_update(press, np.array([[0.3, 0.6, 10.0, 0.0, 0.1]]), plan, vcfg)
-    assert np.allclose(holding[0], [0.01 + step, 0.01, 0.01 - step, 0.01, 0.01 + step])
-    deep = C.grip_update(np.full((1, 5), vcfg.max_press_m), np.zeros((1, 5)), plan, vcfg)
+    # all touched: each finger moves by gain x (its own target - its force), at most one step
+    forces = np.array([[0.9, 0.6, 10.0, 0.0, 0.4]])
+    holding = C.grip_update(press, as_vectors(forces), plan, vcfg)
+    expected = 0.01 + np.clip(gain * (plan["finger_force_n"][0] - forces[0]), -step, step)
+    expected[3] = 0.01
+    assert np.allclose(holding[0], expected)
+    assert holding[0, 0] > 0.01 and holding[0, 1] < 0.01 and holding[0, 2] == pytest.approx(0.01 - step)
+    # depths stay within +-max_press_m of the plan
+    deep = C.grip_update(np.full((1, 5), vcfg.max_press_m), as_vectors(np.zeros((1, 5))), plan, vcfg)
     assert deep.max() == pytest.approx(vcfg.max_press_m)
+    shallow = C.grip_update(np.full((1, 5), -vcfg.max_press_m), as_vectors(np.full((1, 5), 50.0)), plan, vcfg)
+    assert shallow.min() == pytest.approx(-vcfg.max_press_m)
 
 
 def test_squeeze_plan_reaches_the_surface_and_presses_along_the_inward_normal(problem):
@@ -228,9 +287,14 @@ def test_squeeze_plan_reaches_the_surface_and_presses_along_the_inward_normal(pr
     from stages import shadow_hand as sh
 
     prob, mesh, cfg = problem
-    grasps = C.finish(prob, *C.initial_grasps(prob, mesh, cfg.candidates).values())
+    init = C.initial_grasps(prob, mesh, cfg.candidates)
+    grasps = C.finish(prob, init["pose"], init["index"])
     plan = C.squeeze_plan(prob, grasps, cfg.candidates.validation)
     assert plan["force_n"] >= cfg.candidates.validation.min_force_n
+    # each finger's planned force is its contacts' shares x the mean force (sum = S x mean)
+    slots = grasps["contact_pos_m"].shape[1]
+    assert np.allclose(plan["finger_force_n"].sum(axis=1), slots * plan["force_n"], rtol=1e-5)
+    assert (plan["finger_force_n"][~plan["active"]] == 0).all()
     t = torch.as_tensor(grasps["t_m"], dtype=torch.float32)
     rot = sh.rotation_from_r6d(torch.as_tensor(grasps["r6d"], dtype=torch.float32))
     index = C._contact_indices(prob, t, rot, torch.as_tensor(grasps["theta_rad"], dtype=torch.float32), grasps)
@@ -292,10 +356,24 @@ def test_thin_sections_come_from_the_radius_profile(problem):
 
     problem, mesh, cfg = problem
     init = cfg.candidates.init
-    width = C._pinch_geometry(problem, init)[2]
+    width = C._pinch_geometry(problem, init.pinch_theta_rad)[2]
     assert len(C.thin_heights(mesh, width, init)) == 0                          # a cup has no stem
     heights = C.thin_heights(_goblet_like_mesh(), width, init)
     assert len(heights) > 0 and heights.min() > 0.006 and heights.max() < 0.066
+
+
+def test_wide_section_pinch_spans_the_cup_and_the_narrow_one_only_a_stem(problem):
+    from stages import candidates as C
+
+    problem, mesh, cfg = problem
+    init = cfg.candidates.init
+    narrow, wide = (C._pinch_geometry(problem, shape)[2] for shape in init.section_pinch_theta_rad)
+    assert narrow < 0.04 < 0.08 < wide
+    cup_heights = C.thin_heights(mesh, wide, init)
+    assert len(cup_heights) > 0 and len(C.thin_heights(mesh, narrow, init)) == 0
+    init_k = C.initial_grasps(problem, mesh, _cfg(**{"init.top_fraction": 0.0, "init.section_fraction": 1.0,
+                                                       "num_candidates": 6}).candidates)
+    assert set(init_k["kind"]) == {"section_pinch"}
 
 
 def test_stem_pinch_template_puts_thumb_and_fingers_on_opposite_sides_of_the_stem(problem):
@@ -306,8 +384,8 @@ def test_stem_pinch_template_puts_thumb_and_fingers_on_opposite_sides_of_the_ste
 
     problem, _, cfg = problem
     init = cfg.candidates.init
-    heights = C.thin_heights(_goblet_like_mesh(), C._pinch_geometry(problem, init)[2], init)
-    rot, t = C._stem_pinch_poses(problem, heights, 8, init, np.random.default_rng(0))
+    heights = C.thin_heights(_goblet_like_mesh(), C._pinch_geometry(problem, init.pinch_theta_rad)[2], init)
+    rot, t = C._section_pinch_poses(problem, init.pinch_theta_rad, heights, 8, np.random.default_rng(0))
     theta = torch.as_tensor(np.tile(np.asarray(init.pinch_theta_rad), (8, 1)), dtype=torch.float32)
     with torch.no_grad():
         frames = problem.kin.forward(torch.as_tensor(t, dtype=torch.float32),

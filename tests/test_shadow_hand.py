@@ -54,6 +54,20 @@ def test_hand_has_24_hinges_in_mjcf_order_and_a_mocap_root(hand_model):
         assert root in chain  # the tip lies in the finger root's subtree
 
 
+def test_servo_gains_are_the_mjcf_position_gains_and_zero_for_the_coupled_joints(hand_cfg, hand_model):
+    import mujoco
+
+    gains = sh.servo_gains(hand_model)
+    j0, _, _ = sh.coupled_indices(hand_cfg)
+    assert (gains[j0] == 0).all()
+    for a in range(hand_model.nu):
+        joint = hand_model.joint(int(hand_model.actuator_trnid[a, 0])).name
+        assert hand_model.actuator_gaintype[a] == mujoco.mjtGain.mjGAIN_FIXED
+        # a position servo: force = kp (ctrl - q), i.e. gain kp and bias -kp on q
+        assert gains[sh.JOINT_NAMES.index(joint)] == pytest.approx(-hand_model.actuator_biasprm[a, 1])
+    assert (np.delete(gains, j0) > 0).all()
+
+
 def test_coupling_ratio_matches_the_mjcf_tendons(hand_cfg, hand_model):
     import mujoco
 

@@ -12,21 +12,32 @@ object:
   # collision-model samples whose face meets another geom of the object within this distance along
   # its normal are seams inside the wall (faces between stacked ring bands), not surface: dropped
   seam_m: 0.001
+  # contact normals: Gaussian mean of the 8 nearest samples' normals over this width, so that
+  # E_fc's force balance has a gradient (0 = the nearest sample's normal, piecewise constant)
+  normal_smoothing_m: 0.003
   pen_bound_m: 0.004        # slack of the bounding-sphere pre-filter on penetration pairs
   clearance_m: 0.0015       # E_pen keeps the surface this far off the contact links' geoms ...
   link_clearance_m: 0.005   # ... and this far off every other link (no unplanned contacts)
 
 contacts:
   # Contact slots: each slot takes one candidate point on one of the listed fingers; slots with one
-  # finger each force that finger into contact. Thumb + three distinct fingers (DESIGN §5: failing
-  # grasps used fewer distinct fingers and rarely the thumb).
-  slots: [["th"], ["ff"], ["mf"], ["rf", "lf"]]
+  # finger each force that finger into contact. A tripod, thumb + first + middle finger (DESIGN §5:
+  # failing grasps used fewer distinct fingers and rarely the thumb); measured on paper_cup with
+  # balanced forces, 14/50 passed with the tripod and 14/50 with a fourth ring/little slot, whose
+  # finger often lost its light contact at release.
+  slots: [["th"], ["ff"], ["mf"]]
 
 energy:
   # Weights of E = w_fc E_fc + w_dis E_dis + w_pen E_pen + w_self E_self + w_joint E_joint
   # + w_table E_table (DexGraspNet: w_dis 100, w_pen 100, w_spen 10, w_joints 1; distances in m).
   w_fc: 1.0
-  fc_torque_length_m: 1.0    # torques in E_fc are divided by this; 1 m = DexGraspNet's (metres)
+  # torques in E_fc are divided by this length; null = the object's bounding radius, so a torque
+  # imbalance at the object's own scale counts like a force imbalance (DexGraspNet divides by 1 m,
+  # which on a 5 cm cup leaves torques almost free: grasps then twist the object out at release)
+  fc_torque_length_m: null
+  # contact normal forces E_fc may choose, as shares of their mean (DexGraspNet: all 1); measured
+  # on paper_cup: a thumb against three fingers cannot balance unit forces (E_fc >= 4)
+  fc_force_share: [0.5, 2.0]
   w_dis: 100.0
   w_pen: 100.0
   w_self: 10.0
@@ -36,7 +47,7 @@ energy:
 init:
   # Hand placed around the object's convex hull, palm facing it (DexGraspNet's hull start), the
   # approach spread over the object: from above (rims) and from the side at uniform heights.
-  top_fraction: 0.6          # share of hands coming from above (palm down); the rest from the side
+  top_fraction: 0.5          # share of hands coming from above (palm down); the rest from the side
   gap_m: [0.01, 0.03]        # distance of the palm point from the hull along the approach, uniform
   top_gap_m: [0.03, 0.06]    # the same from above (lower, the fingers lie on the rim and press it
                              # into the table instead of pinching it)
@@ -56,8 +67,8 @@ init:
      0.0, 0.0, 0.1, 0.1, 0.11,
      0.9, 0.2, 0.0, 0.0, 0.0]
   # rim pinch template: this share of the top hands pinch the rim, thumb inside, fingers outside
-  pinch_fraction: 0.7
-  rim_depth_m: 0.008         # pinch point this far below the hull's top (on the wall under the bead)
+  pinch_fraction: 0.9
+  rim_depth_m: [0.002, 0.012]  # pinch point this far below the hull's top, uniform (bead to upper wall)
   rim_inset_m: 0.0005        # ... and this far inside the hull's outer edge (mid-wall)
   pinch_theta_rad:           # JOINT_NAMES order: fingers curled (J3 0, J2/J1 0.6), thumb opposed
     [0.0, 0.0,               # (THJ4 toward the palm, THJ3 flexed, THJ1 0.3) so that its tip
@@ -66,12 +77,24 @@ init:
      0.0, 0.6, 0.6, 0.69,
      0.0, 0.0, 0.6, 0.6, 0.69,
      1.0, 1.0, 0.0, 0.3, 0.0]
-  # stem pinch template: the same share of the side hands pinch a thin section of the object
-  # (from its radius profile: 2 r under the pinch pre-shape's opening), pinch point on the axis
+  # section pinch templates: this share of the side hands pinch a horizontal section of the
+  # object across its axis, with one of these pre-shapes wherever the section fits its opening
+  # (from the radius profile: 2 r under the opening less stem_clearance_m per side), pinch point
+  # on the axis: the narrow rim pinch (3.1 cm: stems) and a wide one (9.7 cm between the thumb and
+  # the first/middle finger pads, pads facing within 19 deg: cup walls, bowls)
+  section_fraction: 0.9
+  section_pinch_theta_rad:
+    - ${candidates.init.pinch_theta_rad}
+    - [0.0, 0.0,
+       0.0, 0.0, 0.6, 0.69,
+       0.0, 0.0, 0.6, 0.69,
+       0.0, 0.0, 0.6, 0.69,
+       0.0, 0.0, 0.0, 0.6, 0.69,
+       0.7, 1.0, 0.0, 0.4, 0.0]
   profile_samples: 20000     # surface samples of the radius profile
   profile_bin_m: 0.005       # height bins of the radius profile
-  stem_clearance_m: 0.005    # a thin section leaves at least this between it and each pad
-  stem_margin_m: 0.01        # stem pinches at least this far from the object's bottom and top
+  stem_clearance_m: 0.005    # a pinched section leaves at least this between it and each pad
+  stem_margin_m: 0.01        # section pinches at least this far from the object's bottom and top
   theta_sigma_rad: 0.15      # Gaussian joint jitter, truncated to the limits
   wrist_sigma_rad: 0.05      # smaller jitter for WRJ1, WRJ0
 
@@ -120,25 +143,25 @@ validation:
     # boxes is 80% of a step; the optimiser keeps it off the object with its bounding box (E_pen)
     exclude_object_contacts: ["robot0:forearm"]
     memory_mb: 64            # MuJoCo arena per MjData (contacts + constraints)
-  # DexGraspNet's squeeze: reach targets = the remaining distance + this far into the object along
-  # -n (the position servos then press with kp x error within the MJCF's force ranges); measured
-  # on paper_cup: 0.0 with the closed loop 0/50, 0.007 open loop 2/50, 0.01 (+ dis x20) 2/50
-  squeeze_m: 0.007
+  # the squeeze: contacts onto the surface, then each servo's target offset by J^T F / kp, F the
+  # balanced normal forces E_fc chose (shares x the mean force below)
   backoff_m: 0.004           # the simulation starts with the fingers this far off their contacts
   squeeze_ramp_s: 0.1        # targets ramp from there to the reach over this time
-  # closed-loop press (run every control_period_s from each finger's contact sensor, throughout):
-  # a guarded close until every finger touches, then a finger under its target force moves its
-  # contacts deeper along -n at press_rate_m_s, one above hold_band x the target backs off,
-  # within [0, max_press_m]
-  grip_safety: 2.0           # target per contact: grip_safety x 2 m g / (mu S) (weight + disturbance)
-  min_force_n: 0.2           # ... and at least this (contact noise of a few grams' object)
+  # closed-loop press (run every control_period_s from each finger's contact sensor while the weld
+  # holds; from the release on the targets are frozen and the position servos hold the posture --
+  # a force loop left running has no stiffness, and the released object drifts with it):
+  # a guarded close until every finger touches, then each finger moves its contacts along -n by
+  # press_gain_m_per_n x (its planned force - its force), at most press_rate_m_s, within
+  # +-max_press_m of the plan
+  grip_safety: 2.0           # mean force per contact: grip_safety x 2 m g / (mu S) (weight + disturbance)
+  min_force_n: 0.5           # ... and at least this (above the force error of a contact 0.5 mm off)
   control_period_s: 0.02     # 50 Hz grip loop (10 steps of 2 ms)
-  press_rate_m_s: 0.0        # 0 = the closed-loop press off (open-loop squeeze); 0.05 = on
+  press_rate_m_s: 0.05       # 0 = the closed-loop press off (open-loop squeeze)
+  press_gain_m_per_n: 0.003  # ~ a fingertip's compliance on its kp = 1 N m/rad servos (~3 mm/N)
   max_press_m: 0.03
-  hold_band: 3.0
   touch_fraction: 0.1        # guarded close: a finger has touched at this share of the target force
   press_probe_m: 0.01        # probe depth of the press direction's least-squares solve
-  settle_s: 0.2              # squeeze held (object still welded) before the release
+  settle_s: 0.4              # squeeze held (object still welded) before the release
   # the object is welded to the world (equality weld object<->world, at its start pose) during
   # placement and squeeze, so the first finger to touch cannot push it away; the weld is switched
   # off after settle_s and nothing but the hand holds it from then on
