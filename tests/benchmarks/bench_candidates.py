@@ -11,11 +11,11 @@ Upstream artifacts (perceive, asset) are built with run.py into --root first. Pr
 from __future__ import annotations
 
 import argparse
-import glob
 import json
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
 import warnings
 from pathlib import Path
@@ -25,17 +25,13 @@ sys.path.insert(0, str(REPO))
 
 
 def upstream(obj: str, root: str) -> tuple[Path, Path]:
-    subprocess.run([sys.executable, "run.py", f"object={obj}", "until=asset", f"artifacts.root={root}"],
-                   cwd=REPO, check=True, capture_output=True)
-    record = sorted(glob.glob(f"{root}/asset/*/manifest.json"), key=lambda p: Path(p).stat().st_mtime)
-    asset = Path(record[-1]).parent
-    inputs = json.loads((asset / "manifest.json").read_text())["inputs"]
-    for folder in glob.glob(f"{root}/perceive/*/"):
-        from stages.store import sha256_json
-        manifest = json.loads((Path(folder) / "manifest.json").read_text())
-        if sha256_json(manifest["files"]) == inputs["perceive"]:
-            return Path(folder), asset
-    raise RuntimeError("perceive artifact of the asset not found")
+    """The perceive and asset artifact folders of ``obj``, from the run record of run.py until=asset
+    (the newest folder on disk may belong to another object)."""
+    with tempfile.TemporaryDirectory() as run_dir:
+        subprocess.run([sys.executable, "run.py", f"object={obj}", "until=asset", f"artifacts.root={root}",
+                        f"hydra.run.dir={run_dir}"], cwd=REPO, check=True, capture_output=True)
+        stages = {s["name"]: Path(s["dir"]) for s in json.loads((Path(run_dir) / "run.json").read_text())["stages"]}
+    return stages["perceive"], stages["asset"]
 
 
 def main() -> None:
