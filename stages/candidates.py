@@ -842,7 +842,9 @@ def validate(problem: Problem, grasps: dict, vcfg) -> dict:
     object is held by the weld :data:`HOLD_WELD` until the squeeze has settled, then released and
     the loop's targets frozen;
     the object's weight m g is applied along each disturbance direction in turn. The object's pose
-    is compared with its pose at release (:func:`released_change`).
+    is compared with its pose at release (:func:`released_change`). A grasp is simulated only as
+    long as its verdict is open: not at all when its start penetration fails it, and no further
+    once its object is lost (its reported displacement is then the one it was lost at).
     """
     import mujoco
     from mujoco import rollout
@@ -874,26 +876,41 @@ def validate(problem: Problem, grasps: dict, vcfg) -> dict:
     spec = (mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_MOCAP_POS | mujoco.mjtState.mjSTATE_EQ_ACTIVE
             | mujoco.mjtState.mjSTATE_MOCAP_QUAT | mujoco.mjtState.mjSTATE_XFRC_APPLIED)
     press = np.zeros((k, len(sh.FINGERS)))
-    poses, squeeze_theta = [], None
+    squeeze_theta = None
+    # the object's pose per step; a grasp that has already failed (too deep at the start, or the
+    # object lost after the release) is simulated no further: its object stays where it was lost
+    poses = np.tile(np.array([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]), (k, n, 1))
+    alive = penetration < float(vcfg.max_penetration_m)
+    n_held = int((schedule["phase"] == -2).sum())
     for a in range(0, n, period):
         steps = range(a, min(n, a + period))
-        ctrl = np.stack([np.array([sh.actuator_targets(model, th) for th in
-                                   joint_targets(plan, schedule["ramp"][j], press)]) for j in steps], axis=1)
-        pos = np.repeat(mocap[:, None, :3], len(steps), axis=1)
-        quat = np.repeat(mocap[:, None, 3:], len(steps), axis=1)
-        xfrc = np.repeat(schedule["xfrc"][list(steps)].reshape(1, len(steps), -1), k, axis=0)
-        hold = np.repeat(schedule["eq_active"][list(steps)][None], k, axis=0)
+        live = np.flatnonzero(alive)
+        if a > 0:
+            poses[:, a:a + len(steps)] = poses[:, a - 1:a]
+        if not live.size:
+            continue
+        targets = [joint_targets(plan, schedule["ramp"][j], press)[live] for j in steps]
+        ctrl = np.stack([np.array([sh.actuator_targets(model, th) for th in t]) for t in targets], axis=1)
+        pos = np.repeat(mocap[live, None, :3], len(steps), axis=1)
+        quat = np.repeat(mocap[live, None, 3:], len(steps), axis=1)
+        xfrc = np.repeat(schedule["xfrc"][list(steps)].reshape(1, len(steps), -1), live.size, axis=0)
+        hold = np.repeat(schedule["eq_active"][list(steps)][None], live.size, axis=0)
         control = np.concatenate([ctrl, xfrc, hold, pos, quat], axis=2)  # mjtState bit order
-        state_out, sensor_out = rollout.rollout(model, datas, states, control, control_spec=int(spec),
+        state_out, sensor_out = rollout.rollout(model, datas, states[live], control, control_spec=int(spec),
                                                 persistent_pool=True)
-        states = state_out[:, -1]
-        poses.append(object_pose(model, state_out))
+        states[live] = state_out[:, -1]
+        poses[live, a:a + len(steps)] = object_pose(model, state_out)
         if squeeze_theta is None and schedule["phase"][steps[-1]] != -2:
             squeeze_theta = joint_targets(plan, 1.0, press)
         if schedule["phase"][steps[-1]] == -2:  # regulate while held; frozen from the release on
-            press = grip_update(press, finger_force_vectors(model, sensor_out[:, -1]), plan, vcfg)
+            rows = {"finger_force_n": plan["finger_force_n"][live], "active": plan["active"][live]}
+            press[live] = grip_update(press[live], finger_force_vectors(model, sensor_out[:, -1]), rows, vcfg)
+        else:
+            disp, rot = pose_change(poses[live, n_held - 1][:, None], poses[live, a:a + len(steps)])
+            lost = ((disp > float(vcfg.max_displacement_m)) | (rot > float(vcfg.max_rotation_deg))).any(axis=1)
+            alive[live[lost]] = False
 
-    disp, rot = released_change(np.concatenate(poses, axis=1), schedule["phase"])
+    disp, rot = released_change(poses, schedule["phase"])
     return judge(penetration, disp, rot, schedule["phase"], vcfg) | {"squeeze_theta_rad": squeeze_theta}
 
 

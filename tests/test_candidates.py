@@ -215,7 +215,10 @@ def test_validation_is_not_lenient_and_replay_agrees_with_rollout(problem, cup):
 
     from stages import shadow_hand as sh
 
-    i = int(np.argmin(outcome["max_displacement_m"]))
+    # the steadiest grasp that was simulated (a start penetration fails a grasp before it runs)
+    simulated = outcome["penetration_m"] < cfg.candidates.validation.max_penetration_m
+    assert simulated.any()
+    i = int(np.flatnonzero(simulated)[np.argmin(outcome["max_displacement_m"][simulated])])
     physics = json.loads((cup / "physics.json").read_text())
     fresh = C.validation_model(cup / "collision.xml", physics, cfg.hand, cfg.candidates.validation)
     result = C.replay(prob, {k: v[i] for k, v in grasps.items()}, cfg.candidates.validation, model=fresh)

@@ -102,17 +102,17 @@ optimiser:
   # DexGraspNet's annealing (MALA-like): RMSProp-normalised gradient steps, contact switching and a
   # Metropolis test at a falling temperature. DexGraspNet: 6000 iterations, step 0.005,
   # T0 18, decay 0.95 every 30 steps (step every 50), switch 0.5, mu 0.98.
-  iterations: 400
+  iterations: 300             # measured on paper_cup: 300 + 100 refine 16/50 passed, 400 + 200 15/50
   step_size: 0.005
-  stepsize_period: 7          # step decays 0.95 every 7: x0.05 after 400 (DexGraspNet: 50 over 6000)
+  stepsize_period: 7          # step decays 0.95 every 7: x0.11 after 300 (DexGraspNet: 50 over 6000)
   starting_temperature: 18.0
   temperature_decay: 0.95
-  annealing_period: 4         # 400 iterations end at T ~ 0.1 (DexGraspNet: 30 over 6000)
+  annealing_period: 4         # 300 iterations end at T ~ 0.4 (DexGraspNet: 30 over 6000)
   switch_possibility: 0.2     # per slot per step (DexGraspNet 0.5 over 7.5x more steps)
   mu: 0.98
   eps: 1.0e-6
   # then a descent-only phase with the contacts fixed and E_dis sharpened (contacts onto the surface)
-  refine_iterations: 200
+  refine_iterations: 100
   refine_step_size: 0.002     # decays like step_size
   refine_dis_factor: 5.0      # w_dis multiplied by this in the refinement
   # last: finger joints alone (damped least squares) put every contact on the surface; a grasp
