@@ -8,7 +8,9 @@ torch_threads: 1            # batch 50 is too small to gain from threads on 2 sh
 
 object:
   n_points: 6000            # surface samples for distances and normals (~1.5 mm apart on a cup)
-  n_pen_points: 6000        # all of them probed against the hand's geoms (sparser lets a capsule sink between points)
+  n_pen_points: 3000        # probed against the hand's geoms: ~2 mm apart, a 8 mm fingertip capsule
+                            # sinks s^2 / 8r = 0.07 mm between them; half the cost of all 6000
+                            # (measured on paper_cup: 24/50 passed in 31 s of optimisation, 6000: 20/50 in 48 s)
   # collision-model samples whose face meets another geom of the object within this distance along
   # its normal are seams inside the wall (faces between stacked ring bands), not surface: dropped
   seam_m: 0.001
@@ -21,11 +23,11 @@ object:
 
 contacts:
   # Contact slots: each slot takes one candidate point on one of the listed fingers; slots with one
-  # finger each force that finger into contact. A tripod, thumb + first + middle finger (DESIGN §5:
-  # failing grasps used fewer distinct fingers and rarely the thumb); measured on paper_cup with
-  # balanced forces, 14/50 passed with the tripod and 14/50 with a fourth ring/little slot, whose
-  # finger often lost its light contact at release.
-  slots: [["th"], ["ff"], ["mf"]]
+  # finger each force that finger into contact. Thumb + three distinct fingers (DESIGN §5: failing
+  # grasps used fewer distinct fingers and rarely the thumb). Measured on paper_cup (K = 50):
+  # tripod th/ff/mf 16 passed, + ring or little 20, all five 16 -- a fourth finger resists the
+  # rotation about the thumb-fingers line that a tripod pinch leaves to friction.
+  slots: [["th"], ["ff"], ["mf"], ["rf", "lf"]]
 
 energy:
   # Weights of E = w_fc E_fc + w_dis E_dis + w_pen E_pen + w_self E_self + w_joint E_joint
