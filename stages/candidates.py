@@ -337,8 +337,11 @@ def initial_grasps(problem: Problem, mesh, cfg) -> dict:
                 for h in thin_heights(mesh, _pinch_geometry(problem, shape)[2], init)]
     if sections:
         side = ~top & (rng.uniform(size=k) < float(init.section_fraction))
-        for i, (shape, height) in zip(np.flatnonzero(side), (sections[j] for j in rng.integers(len(sections), size=side.sum()))):
-            rot[i], t[i] = (a[0] for a in _section_pinch_poses(problem, shape, np.array([height]), 1, rng))
+        picks = rng.integers(len(sections), size=side.sum())
+        for i, j in zip(np.flatnonzero(side), picks):
+            shape, height = sections[j]
+            rot_i, t_i = _section_pinch_poses(problem, shape, np.array([height]), 1, rng)
+            rot[i], t[i] = rot_i[0], t_i[0]
             mu[i] = np.asarray(shape, dtype=np.float64)
             kind[i] = "section_pinch"
     sigma = np.full(24, float(init.theta_sigma_rad))
@@ -644,8 +647,9 @@ def finish(problem: Problem, pose, index) -> dict:
         total, terms, extra = energy(problem, pose, index)
         tips = problem.kin.tip_positions(extra["frames"])
     r6d = sh.r6d_from_rotation(sh.rotation_from_r6d(pose[:, 3:9]))
-    bounds = problem.force_bounds or (1.0, 1.0)
-    shares = ge.contact_force_shares(extra["x"], extra["normal"], problem.fc_scale_m, *bounds)
+    shares = (torch.ones(extra["x"].shape[:2], dtype=extra["x"].dtype, device=extra["x"].device)
+              if problem.force_bounds is None else
+              ge.contact_force_shares(extra["x"], extra["normal"], problem.fc_scale_m, *problem.force_bounds))
     out = {"contact_force_share": shares, "t_m": pose[:, :3], "r6d": r6d, "theta_rad": pose[:, 9:], "tip_pos_m": tips,
            "contact_pos_m": extra["x"], "contact_normal": extra["normal"],
            "contact_distance_m": extra["distance"],
@@ -798,9 +802,9 @@ def joint_targets(plan: dict, ramp: float, press_m) -> np.ndarray:
     return base + np.einsum("kf,kfj->kj", press_m, plan["press"])
 
 
-def grip_update(press_m, force_vectors_n, plan: dict, vcfg) -> np.ndarray:
+def grip_update(press_m, force_n, plan: dict, vcfg) -> np.ndarray:
     """The closed loop, once per control period while the object is held, from each finger's net
-    contact force on the object (K,5,3) N (:func:`finger_force_vectors`).
+    contact force on the object (K,5) N (:func:`finger_forces`).
 
     A guarded close first: while some active finger has not touched the object (force under
     touch_fraction x its target), the fingers that have touched hold still and the others move
@@ -811,7 +815,6 @@ def grip_update(press_m, force_vectors_n, plan: dict, vcfg) -> np.ndarray:
     Depths stay within +-max_press_m of the plan (a finger the plan put too deep backs off).
     Returns the new press_m (K,5) m."""
     step = float(vcfg.press_rate_m_s) * float(vcfg.control_period_s)
-    force_n = np.linalg.norm(force_vectors_n, axis=-1)
     target = plan["finger_force_n"]
     touched = force_n >= float(vcfg.touch_fraction) * target
     all_touched = (touched | ~plan["active"]).all(axis=1, keepdims=True)
@@ -820,16 +823,15 @@ def grip_update(press_m, force_vectors_n, plan: dict, vcfg) -> np.ndarray:
     return np.clip(press_m + change * plan["active"], -float(vcfg.max_press_m), float(vcfg.max_press_m))
 
 
-def finger_force_vectors(model, sensordata) -> np.ndarray:
-    """(..., 5, 3) N: the net contact force of each finger on the object, world frame, from
-    sensordata (..., nsensor) (the contact sensors of shadow_hand.grasp_scene_spec: netforce)."""
+def finger_forces(model, sensordata) -> np.ndarray:
+    """(..., 5) N: the net contact force of each finger on the object from sensordata (..., nsensor)."""
     from . import shadow_hand as sh
 
     forces = []
     for f in sh.FINGERS:
         adr = int(model.sensor_adr[model.sensor(sh.CONTACT_SENSORS[f]).id])
-        forces.append(sensordata[..., adr + 1:adr + 4])
-    return np.stack(forces, axis=-2)
+        forces.append(np.linalg.norm(sensordata[..., adr + 1:adr + 4], axis=-1))
+    return np.stack(forces, axis=-1)
 
 
 def validate(problem: Problem, grasps: dict, vcfg) -> dict:
@@ -904,7 +906,7 @@ def validate(problem: Problem, grasps: dict, vcfg) -> dict:
             squeeze_theta = joint_targets(plan, 1.0, press)
         if schedule["phase"][steps[-1]] == -2:  # regulate while held; frozen from the release on
             rows = {"finger_force_n": plan["finger_force_n"][live], "active": plan["active"][live]}
-            press[live] = grip_update(press[live], finger_force_vectors(model, sensor_out[:, -1]), rows, vcfg)
+            press[live] = grip_update(press[live], finger_forces(model, sensor_out[:, -1]), rows, vcfg)
         else:
             disp, rot = pose_change(poses[live, n_held - 1][:, None], poses[live, a:a + len(steps)])
             lost = ((disp > float(vcfg.max_displacement_m)) | (rot > float(vcfg.max_rotation_deg))).any(axis=1)
@@ -940,7 +942,6 @@ def protocol_schedule(model, mass_kg: float, vcfg) -> dict:
         phase[start:start + n_dist] = d
         xfrc[start:start + n_dist, obj, :3] = weight * direction / np.linalg.norm(direction)
     return {"ramp": ramp, "eq_active": eq_active, "xfrc": xfrc, "phase": phase, "directions": directions}
-
 
 
 def released_change(poses, phase):
@@ -1035,7 +1036,7 @@ def replay(problem: Problem, grasp: dict, vcfg, model=None) -> dict:
         mujoco.mj_step(model, data)
         poses.append(data.qpos[adr:adr + 7].copy())
         if ((step + 1) % period == 0 or step + 1 == len(schedule["ramp"])) and schedule["phase"][step] == -2:
-            press = grip_update(press, finger_force_vectors(model, data.sensordata)[None], plan, vcfg)
+            press = grip_update(press, finger_forces(model, data.sensordata)[None], plan, vcfg)
     disp, rot = released_change(np.array(poses)[None], schedule["phase"])
     verdict = judge(np.array([penetration]), disp, rot, schedule["phase"], vcfg)
     return {"penetration_m": penetration, "max_displacement_m": float(disp.max()),

@@ -264,20 +264,19 @@ def test_grip_loop_closes_guarded_then_regulates_the_force(problem):
     gain = vcfg.press_gain_m_per_n
     press = np.full((1, 5), 0.01)
     # the little finger has not touched: the others hold, it moves on; the inactive ring stays
-    as_vectors = lambda f: np.asarray(f, dtype=np.float64)[..., None] * np.array([0.0, 0.6, 0.8])
-    closing = C.grip_update(press, as_vectors([[0.3, 0.6, 10.0, 0.0, 0.0]]), plan, vcfg)
+    closing = C.grip_update(press, np.array([[0.3, 0.6, 10.0, 0.0, 0.0]]), plan, vcfg)
     assert np.allclose(closing[0], [0.01, 0.01, 0.01, 0.01, 0.01 + step])
     # all touched: each finger moves by gain x (its own target - its force), at most one step
     forces = np.array([[0.9, 0.6, 10.0, 0.0, 0.4]])
-    holding = C.grip_update(press, as_vectors(forces), plan, vcfg)
+    holding = C.grip_update(press, forces, plan, vcfg)
     expected = 0.01 + np.clip(gain * (plan["finger_force_n"][0] - forces[0]), -step, step)
     expected[3] = 0.01
     assert np.allclose(holding[0], expected)
     assert holding[0, 0] > 0.01 and holding[0, 1] < 0.01 and holding[0, 2] == pytest.approx(0.01 - step)
     # depths stay within +-max_press_m of the plan
-    deep = C.grip_update(np.full((1, 5), vcfg.max_press_m), as_vectors(np.zeros((1, 5))), plan, vcfg)
+    deep = C.grip_update(np.full((1, 5), vcfg.max_press_m), np.zeros((1, 5)), plan, vcfg)
     assert deep.max() == pytest.approx(vcfg.max_press_m)
-    shallow = C.grip_update(np.full((1, 5), -vcfg.max_press_m), as_vectors(np.full((1, 5), 50.0)), plan, vcfg)
+    shallow = C.grip_update(np.full((1, 5), -vcfg.max_press_m), np.full((1, 5), 50.0), plan, vcfg)
     assert shallow.min() == pytest.approx(-vcfg.max_press_m)
 
 

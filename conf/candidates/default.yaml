@@ -117,8 +117,6 @@ optimiser:
   refine_iterations: 100
   refine_step_size: 0.002     # decays like step_size
   refine_dis_factor: 5.0      # w_dis multiplied by this in the refinement
-  # last: finger joints alone (damped least squares) put every contact on the surface; a grasp
-  # keeps the result only if its worst contact got closer and its penetration stays off
   # last: each slot's candidate nearest the surface, then finger joints + hand translation (damped
   # least squares, backtracking) put every contact on the surface; a step is kept only if the
   # worst contact gets closer and the hand's penetration stays off
