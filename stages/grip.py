@@ -16,7 +16,9 @@ Writes  grip.mcap  every control step: per-finger force, admissible bound and ra
 Config  grip.* · hand.* · task.lambda
 
 Steps (all in MuJoCo, world = object frame at the start, table z = 0):
-1. scene: the Shadow Hand on a mocap root + the object free body (shadow_hand.grasp_scene_spec);
+1. scene: the Shadow Hand + the object free body (shadow_hand.grasp_scene_spec); the hand root is
+   a free body welded to a mocap target (shadow_hand.weld_root_to_mocap: a mocap-driven hand has
+   zero velocity for MuJoCo, and friction would never see it lift);
    the hand compensates its own weight (gravcomp), joint torques are clamped to the MJCF's actuator
    force ranges, and each finger gets a Cartesian impedance: three site actuators (normal + two
    tangents) between its tip site and a reference site on the palm -- MuJoCo evaluates them every
@@ -62,7 +64,7 @@ from .errors import UserError
 from .workflow import Context, Stage
 
 STAGE = Stage(name="grip", reads=("select", "candidates", "forcemap", "asset"),
-              config=("grip", "hand", "task.lambda"), code_version=3, writes=("grip.mcap", "grip.json", "grip.png"))
+              config=("grip", "hand", "task.lambda"), code_version=4, writes=("grip.mcap", "grip.json", "grip.png"))
 
 CONDITIONS = ("adaptive", "nominal", "under", "over")
 GRASPS = ("ours", "baseline")
@@ -361,6 +363,7 @@ def build_scene(collision_xml: Path, physics: dict, hand_cfg, cfg, points: dict 
                               "implicit": mujoco.mjtIntegrator.mjINT_IMPLICIT,
                               "euler": mujoco.mjtIntegrator.mjINT_EULER}[str(cfg.sim.integrator)]
     hand_bodies = _subtree_names(spec.body(str(hand_cfg.base.root_body)))
+    sh.weld_root_to_mocap(spec, cfg.sim.root_weld_solref)
     compensate_gravity(spec, hand_bodies)
     clamp_joint_torques(spec)
     add_impedance_actuators(spec, "robot0:palm", control_sites, sh.FINGERS)
@@ -477,7 +480,7 @@ def index_scene(model, fingers, tip_sites, finger_roots, palm_body: str, object_
     obj_joint = [j for j in range(model.njnt) if model.jnt_bodyid[j] == obj
                  and model.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE]
     object_qpos = (np.arange(7) + model.jnt_qposadr[obj_joint[0]]) if obj_joint else np.zeros(0, int)
-    root_mocap = int(model.body_mocapid[model.body(root_body).id]) if root_body else -1
+    root_mocap = sh.root_mocap_id(model) if root_body else -1
     all_joint_acts = np.array([a for a in range(model.nu)
                                if model.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_JOINT], int)
     ref_site = np.array([model.site(f"grip_ref_{f}").id for f in fingers])

@@ -58,6 +58,9 @@ FINGER_ROOT_BODIES: dict[str, str] = {
     "rf": "robot0:rfknuckle", "lf": "robot0:lfmetacarpal"}
 #: The mocap body the hand hangs from (its pose is (t, R)).
 ROOT_BODY = "hand_root"
+#: The mocap body a dynamic hand root is welded to (:func:`weld_root_to_mocap`).
+ROOT_TARGET_BODY = "hand_root_target"
+ROOT_FREE_JOINT = "hand_root_free"
 #: The object's body and free joint in collision.xml (stages/README.md).
 OBJECT_BODY = "object"
 OBJECT_JOINT = "object_free"
@@ -177,7 +180,7 @@ def grasp_scene_spec(collision_xml: Path, physics: dict, hand_cfg: Any, sim_cfg:
     for geom in _subtree_geoms(obj):
         geom.priority = 1
         geom.friction = [mu, float(sim_cfg["torsional_friction"]), float(sim_cfg["rolling_friction"])]
-        geom.condim = 6 if float(sim_cfg["rolling_friction"]) > 0 else 4
+        geom.condim = contact_dimension(sim_cfg)
         geom.solref = [float(v) for v in sim_cfg["solref"]]
         geom.solimp = [float(v) for v in sim_cfg["solimp"]]
         geom.contype, geom.conaffinity = 1, 1
@@ -195,6 +198,14 @@ def grasp_scene_spec(collision_xml: Path, physics: dict, hand_cfg: Any, sim_cfg:
                         reftype=mujoco.mjtObj.mjOBJ_BODY, refname=OBJECT_BODY,
                         intprm=[3, 3, 1])  # data = found|force, reduce = netforce, num = 1
     return spec
+
+
+def contact_dimension(sim_cfg) -> int:
+    """MuJoCo condim of hand-object contacts: 3 (point contact with friction, the model E_fc plans
+    with) when ``torsional_friction`` is 0, 4 with torsional friction, 6 with rolling friction too."""
+    if float(sim_cfg["rolling_friction"]) > 0:
+        return 6
+    return 4 if float(sim_cfg["torsional_friction"]) > 0 else 3
 
 
 def _subtree_geoms(body) -> list:
@@ -288,21 +299,56 @@ def servo_gains(model) -> np.ndarray:
     return gains
 
 
+def weld_root_to_mocap(spec, solref) -> None:
+    """Make the hand root a dynamic body that follows a mocap target through a weld constraint.
+
+    A mocap body moves kinematically: MuJoCo gives it zero velocity, so a hand hanging from one
+    and moved by it slides through contacts that friction never sees (friction acts on relative
+    velocity). Lifting an object needs the hand to move dynamically: :data:`ROOT_BODY` gets a free
+    joint (:data:`ROOT_FREE_JOINT`) and an equality weld to a new mocap body
+    :data:`ROOT_TARGET_BODY`, ``solref`` = [timeconst_s, dampratio] (the weld's softness).
+    :func:`set_grasp` places both.
+    """
+    import mujoco
+
+    root = spec.body(ROOT_BODY)
+    root.mocap = False
+    root.add_freejoint(name=ROOT_FREE_JOINT)
+    spec.worldbody.add_body(name=ROOT_TARGET_BODY, mocap=True)
+    weld = spec.add_equality(type=mujoco.mjtEq.mjEQ_WELD, objtype=mujoco.mjtObj.mjOBJ_BODY,
+                             name1=ROOT_BODY, name2=ROOT_TARGET_BODY, solref=[float(v) for v in solref])
+    # anchor 0, relative pose identity (root frame = target frame), torque scale 1
+    weld.data = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0])
+
+
+def root_mocap_id(model) -> int:
+    """The mocap index that positions the hand: the root's own, or its weld target's."""
+    own = int(model.body_mocapid[model.body(ROOT_BODY).id])
+    return own if own >= 0 else int(model.body_mocapid[model.body(ROOT_TARGET_BODY).id])
+
+
 def set_grasp(model, data, t_m, r6d, theta_rad) -> None:
     """Place the hand at g = (t_m, r6d, theta_rad) in ``data`` and hold it there.
 
     Sets the mocap pose of :data:`ROOT_BODY` to (t_m, R(r6d)) -- world = object frame at the
-    start of a grasp scene --, the 24 joint angles (velocities zeroed) and the position actuators'
-    targets to theta_rad; then runs ``mj_forward``. The object's state is left as it is.
+    start of a grasp scene -- (with a welded dynamic root, :func:`weld_root_to_mocap`, the target's
+    pose and the root's free joint, at rest), the 24 joint angles (velocities zeroed) and the
+    position actuators' targets to theta_rad; then runs ``mj_forward``. The object's state is
+    left as it is.
     """
     import mujoco
 
-    root = model.body(ROOT_BODY)
-    mocap = model.body_mocapid[root.id]
+    mocap = root_mocap_id(model)
     quat = np.empty(4)
     mujoco.mju_mat2Quat(quat, rotation_from_r6d(np.asarray(r6d, dtype=np.float64)).reshape(-1))
     data.mocap_pos[mocap] = np.asarray(t_m, dtype=np.float64)
     data.mocap_quat[mocap] = quat
+    if int(model.body_mocapid[model.body(ROOT_BODY).id]) < 0:
+        joint = model.joint(ROOT_FREE_JOINT)
+        adr, dof = int(joint.qposadr[0]), int(joint.dofadr[0])
+        data.qpos[adr:adr + 3] = np.asarray(t_m, dtype=np.float64)
+        data.qpos[adr + 3:adr + 7] = quat
+        data.qvel[dof:dof + 6] = 0.0
     data.qpos[joint_qpos_addresses(model)] = np.asarray(theta_rad, dtype=np.float64)
     data.qvel[joint_dof_addresses(model)] = 0.0
     data.ctrl[:] = actuator_targets(model, theta_rad)

@@ -160,3 +160,46 @@ def test_cup_stands_on_the_table_and_a_pressing_finger_is_sensed(scene):
     found = {f: data.sensor(sh.CONTACT_SENSORS[f]).data[0] for f in sh.FINGERS}
     assert found["mf"] > 0 and found["th"] == 0
     assert np.linalg.norm(data.sensor(sh.CONTACT_SENSORS["mf"]).data[1:]) > 0
+
+
+TRAY = f"""<mujoco><option timestep="0.002" cone="elliptic" impratio="10"/>
+<worldbody>
+ <body name="{sh.ROOT_BODY}" mocap="true" pos="0 0 0.1">
+  <geom name="tray" type="box" size="0.05 0.05 0.005" friction="1 0.005 0.0001" mass="0.5"/>
+ </body>
+ <body name="box" pos="0 0 0.11"><freejoint/><geom type="box" size="0.01 0.01 0.005" mass="0.01"/></body>
+</worldbody></mujoco>"""
+
+
+def _carry_box(welded: bool) -> tuple[float, float]:
+    """Move the tray (the hand root) 3 cm sideways in 0.6 s (peak ~0.5 m/s^2, under mu g): how far
+    did the root and the box resting on it go (m)?"""
+    import mujoco
+
+    spec = mujoco.MjSpec.from_string(TRAY)
+    if welded:
+        sh.weld_root_to_mocap(spec, [0.02, 1.0])
+    model = spec.compile()
+    data = mujoco.MjData(model)
+    mocap = sh.root_mocap_id(model)
+    data.mocap_pos[mocap] = [0.0, 0.0, 0.1]
+    mujoco.mj_forward(model, data)
+    for _ in range(100):  # settle
+        mujoco.mj_step(model, data)
+    root, box = model.body(sh.ROOT_BODY).id, model.body("box").id
+    root0, box0 = data.xpos[root, 0], data.xpos[box, 0]
+    steps = int(0.6 / model.opt.timestep)
+    for i in range(steps + 200):
+        s = min((i + 1) / steps, 1.0)
+        data.mocap_pos[mocap, 0] = 0.03 * s * s * s * (10 - 15 * s + 6 * s * s)
+        mujoco.mj_step(model, data)
+    return data.xpos[root, 0] - root0, data.xpos[box, 0] - box0
+
+
+def test_a_root_welded_to_its_mocap_carries_what_friction_holds():
+    # a mocap body has zero velocity for MuJoCo: friction never sees it move and the box stays
+    root, box = _carry_box(welded=False)
+    assert root == pytest.approx(0.03, abs=1e-6) and abs(box) < 0.005
+    # welded to the mocap target, the root is dynamic: the box rides along (the grip's lift)
+    root, box = _carry_box(welded=True)
+    assert root == pytest.approx(0.03, abs=0.001) and box == pytest.approx(root, abs=0.001)

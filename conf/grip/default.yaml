@@ -101,6 +101,10 @@ sim:                       # MuJoCo settings (shadow_hand.grasp_scene_spec; DESI
   table_friction: 0.5
   solref: [0.004, 1.0]     # hand-object contacts: time constant >= 2x the timestep, critical damping
   solimp: [0.95, 0.99, 0.001, 0.5, 2.0]
+  root_weld_solref: [0.02, 1.0]   # the hand root is a free body welded to the mocap target
+                           # (shadow_hand.weld_root_to_mocap): a mocap-driven hand has zero velocity
+                           # for MuJoCo, so during the lift friction never saw the fingers move
+                           # and they slid up the cup; MuJoCo's default weld softness
   exclude_object_contacts: ["robot0:forearm"]   # the forearm's mesh hull against hundreds of ring
                            # boxes dominated a step; the approach planner keeps it off the object
 
