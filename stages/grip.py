@@ -42,9 +42,9 @@ Steps (all in MuJoCo, world = object frame at the start, table z = 0):
    d = 2 zeta sqrt(m k), m the finger's apparent mass; a light touch force until every grip finger
    touches, then a ramp to F_tar; the set-point depth integrates the measured force error (closed
    loop); the Cartesian target goes to joint commands by damped least-squares IK (mj_jacSite).
-   F_tar per condition (DESIGN §6; adaptive: balance weights of the planned normals scaled to
-   lambda F* of the most loaded contact), clipped to the finger's own force limit; the lift starts when
-   the ramp has settled.
+   F_tar per condition (DESIGN §6; adaptive: weights that balance force and torque at the planned
+   contacts, scaled to lambda F* of the most loaded contact), clipped to the finger's own force
+   limit; the lift starts when the ramp has settled.
 5. lift and hold: the hand root rises ``lift.height_m``, then holds ``hold_s``; no weld and no
    scripted force on the object: it feels gravity and contacts only.
 6. bookkeeping: window-averaged force and ratio per finger, violations, held, margin, f_hold.
@@ -803,10 +803,10 @@ def grip_targets(condition: str, lam: float, grasp: Grasp, f_max_n: float, limit
     if condition == "adaptive":
         k_base = gamma * f_max_n / delta
         factor = np.where(grasp.grip, bound / f_max_n * lam, 0.0)
-        # the object is free: the grip fingers' normal forces balance (sum f_k n_k = 0), so a finger
-        # opposing several others carries their sum -- targets follow the balance weights w_k,
+        # the object is free: the grip fingers' normal forces balance (net force and torque 0), so a
+        # finger opposing several others carries their sum -- targets follow the balance weights w_k,
         # scaled so that the most loaded contact relative to its F* gets fraction * lambda * F*
-        weights = balance_weights(grasp.normal_in, grasp.grip, float(t.min_balance_weight))
+        weights = balance_weights(grasp.contact_m, grasp.normal_in, grasp.grip, t.balance_share)
         wanted = balanced_targets(weights, bound, float(t.adaptive_fraction) * lam)
     else:
         k_base = gamma * float(t.nominal_force_n) / delta
@@ -823,26 +823,32 @@ def grip_targets(condition: str, lam: float, grasp: Grasp, f_max_n: float, limit
         f"{f_hold['f_hold_n']:.4g} N: no grip inside the bound can hold")
     return Targets(condition, target, limit_n, saturated, factor, k_base, f_max_n, bool(feasible), reason,
                    condition == "adaptive", lam, bound,
-                   balance_weights(grasp.normal_in, grasp.grip, float(t.min_balance_weight)))
+                   balance_weights(grasp.contact_m, grasp.normal_in, grasp.grip, t.balance_share))
 
 
-def balance_weights(normal_in: np.ndarray, grip: np.ndarray, min_weight: float) -> np.ndarray:
-    """(F,) relative normal forces w >= 0 (max 1) of the grip fingers that balance on a free object:
-    non-negative least squares of |sum_k w_k n_k| with sum w = 1; a finger below ``min_weight``
-    keeps that much (it still touches). 0 off the grip."""
-    from scipy.optimize import nnls
+def balance_weights(contact_m: np.ndarray, normal_in: np.ndarray, grip: np.ndarray, share_bounds) -> np.ndarray:
+    """(F,) relative normal forces w (max 1) of the grip fingers that balance a free object best:
+    the least squared net wrench -- force and torque -- of the normal forces at the contacts
+    ``contact_m`` (F, 3) along ``normal_in`` (F, 3), each force within ``share_bounds`` = (lower,
+    upper) times the grip fingers' mean (grasp_energy.contact_force_shares, the planner's own
+    force-closure QP; torques in units of the contacts' spread about their centroid). Balancing
+    torques matters: fingers stacked along a wall opposite one thumb press unevenly, and forces
+    that do not balance make the force loops fight through the free object. 0 off the grip."""
+    import torch
+
+    from .grasp_energy import contact_force_shares
 
     idx = np.flatnonzero(grip)
     w = np.zeros(len(grip))
-    if len(idx) == 0:
+    if len(idx) <= 1:
+        w[idx] = 1.0
         return w
-    n = np.nan_to_num(normal_in[idx])
-    scale = 10.0  # weight of the sum-to-one row against the three balance rows (unitless)
-    a = np.vstack([n.T, scale * np.ones((1, len(idx)))])
-    b = np.array([0.0, 0.0, 0.0, scale])
-    sol, _ = nnls(a, b)
-    sol = sol / sol.max() if sol.max() > 0 else np.ones(len(idx))
-    w[idx] = np.maximum(sol, min_weight)
+    x = contact_m[idx] - contact_m[idx].mean(axis=0)
+    spread_m = max(float(np.linalg.norm(x, axis=1).max()), 1e-6)
+    lower, upper = (float(v) for v in share_bounds)
+    shares = contact_force_shares(torch.as_tensor(x[None]), torch.as_tensor(normal_in[idx][None]),
+                                  spread_m, lower, upper)[0].numpy()
+    w[idx] = shares / shares.max()
     return w
 
 

@@ -176,14 +176,27 @@ def test_balance_weights_load_the_opposing_finger():
     by its own F* (the most loaded contact sits at fraction * lambda * F*)."""
     c, s_ = np.cos(np.pi / 6), np.sin(np.pi / 6)
     n = np.array([[1.0, 0, 0], [-c, s_, 0], [-c, -s_, 0], [0, 0, 1.0], [0, 0, 1.0]])
+    points = -0.03 * n   # on a circle, normals through its centre: no torque
     grip_mask = np.array([True, True, True, False, False])
-    w = grip.balance_weights(n, grip_mask, 0.2)
+    w = grip.balance_weights(points, n, grip_mask, CFG.targets.balance_share)
     assert w[0] == pytest.approx(1.0, abs=1e-6)
     assert np.allclose(w[1:3], 1.0 / (2 * c), atol=1e-6) and np.all(w[3:] == 0)
     bound = np.array([1.0, 10.0, 10.0, np.nan, np.nan])
     target = grip.balanced_targets(w, bound, 0.7)
     assert target[0] == pytest.approx(0.7) and np.allclose(target[1:3], 0.7 / (2 * c))
     assert np.isnan(target[3:]).all()
+
+
+def test_balance_weights_balance_torque_of_stacked_fingers():
+    """Two fingers stacked 2 cm above and 1 cm below a thumb: only f_up * 0.02 = f_down * 0.01
+    cancels the torque, so the lower finger presses twice as hard (f_thumb = f_up + f_down)."""
+    n = np.array([[1.0, 0, 0], [-1.0, 0, 0], [-1.0, 0, 0], [0, 0, 1.0], [0, 0, 1.0]])
+    points = np.array([[-0.03, 0, 0], [0.03, 0, 0.02], [0.03, 0, -0.01], [0, 0, 0], [0, 0, 0]])
+    w = grip.balance_weights(points, n, np.array([True, True, True, False, False]), [0.25, 2.0])
+    assert np.allclose(w[:3], [1.0, 1.0 / 3.0, 2.0 / 3.0], atol=1e-6)
+    net_force = (w[:3, None] * n[:3]).sum(axis=0)
+    net_torque = np.cross(points[:3], w[:3, None] * n[:3]).sum(axis=0)
+    assert np.allclose(net_force, 0.0, atol=1e-9) and np.allclose(net_torque, 0.0, atol=1e-9)
 
 
 def test_geom_distance_and_approach_axes():

@@ -9,10 +9,14 @@ targets:
   nominal_force_n: 0.5     # nominal: the force-map-blind setpoint of every finger through K_base (DESIGN §6)
   under_factor: 0.3        # under-stiffness = 0.3 K_base, blind to the map (paper Exp. 2)
   over_factor: 2.0         # over-stiffness = 2.0 K_base, blind to the map (paper Exp. 2)
-  adaptive_fraction: 0.95  # adaptive target = fraction * lambda * F*_k: a little under the bound so
-                           # that "firmly" (lambda = 1) still never crosses it (DESIGN §6)
-  min_balance_weight: 0.2  # adaptive: a grip finger whose planned normal is not needed to balance the
-                           # others still presses with this share of the most loaded finger's force
+  adaptive_fraction: 0.9   # adaptive target = fraction * lambda * F*_k: under the bound so that
+                           # "firmly" (lambda = 1) still never crosses it (DESIGN §6); stick-slip on
+                           # the ring colliders gives peaks ~8% over the set force (plastic cup,
+                           # lambda 1: 0.438 N against 0.403 N at 0.95, a violation of its 0.424 N wall)
+  balance_share: [0.5, 2.0]  # adaptive: each grip finger's normal force within these multiples of the
+                           # grip fingers' mean, chosen to balance force and torque on the free
+                           # object (grip.balance_weights): the least loaded presses >= 1/4 of the most
+                           # (at 1/8 a barely loaded finger lost and regained contact with a jolt)
   force_limit_fraction: 0.8  # share of the finger's own force limit (joint torque limits through its
                              # Jacobian) a normal-force target may use; the rest is left for
                              # tangential holding. A target above it is clipped: saturated = true
