@@ -79,13 +79,42 @@ def run(ctx: Context) -> dict:
     cfg, hand_cfg = ctx.cfg.grip, ctx.cfg.hand
     lam = check_config(cfg, ctx.cfg.task)
     selection = json.loads(ctx.input("select", "selection.json").read_text())
-    pick = selection.get(str(cfg.grasp))
-    zones = json.loads(ctx.input("forcemap", "zones.json").read_text())
     physics = json.loads(ctx.input("asset", "physics.json").read_text())
-    if pick is None:
-        reason = selection.get("error") or f"selection.json has no {cfg.grasp!r} pick"
-        return write_unavailable(ctx.out, cfg, lam, reason)
+    episode = prepare_episode(ctx, selection, physics, lam)
+    if isinstance(episode, str):
+        return write_unavailable(ctx.out, cfg, lam, episode)
+    trace = simulate(episode.model, episode.data, episode.index, episode.grasp, episode.approach,
+                     episode.targets, episode.forcemap, cfg)
+    summary = summarize(trace, episode.grasp, episode.targets, episode.f_hold, lam, cfg)
+    write_mcap(ctx.out / "grip.mcap", trace)
+    draw_picture(ctx.out / "grip.png", trace, episode.forcemap, summary, cfg)
+    record = grip_record(summary, episode.approach, episode.targets, episode.f_hold, physics, selection, lam,
+                         cfg, hand_cfg)
+    (ctx.out / "grip.json").write_text(json.dumps(record, indent=2, sort_keys=True) + "\n")
+    return result_record(record)
 
+
+@dataclass
+class Episode:
+    """Everything ``simulate`` needs for the pick named by ``grip.grasp`` (steps 1, 2 and 4)."""
+
+    model: object
+    data: object
+    index: "SceneIndex"
+    grasp: "Grasp"
+    approach: "Approach"
+    targets: "Targets"
+    forcemap: "ForceMap"
+    f_hold: dict
+
+
+def prepare_episode(ctx: Context, selection: dict, physics: dict, lam: float) -> "Episode | str":
+    """Scene, grasp, approach plan and targets of the pick; the reason (str) when there is no pick."""
+    cfg, hand_cfg = ctx.cfg.grip, ctx.cfg.hand
+    pick = selection.get(str(cfg.grasp))
+    if pick is None:
+        return selection.get("error") or f"selection.json has no {cfg.grasp!r} pick"
+    zones = json.loads(ctx.input("forcemap", "zones.json").read_text())
     forcemap = ForceMap.from_usda(ctx.input("forcemap", "forcemap.usda"))
     slots = planned_slots(ctx.input("candidates", "candidates.npz"), pick)
     collision_xml = ctx.input("asset", "collision.xml")
@@ -96,13 +125,7 @@ def run(ctx: Context) -> dict:
     f_hold = holding_force(physics, grasp, model, cfg)
     targets = grip_targets(str(cfg.condition), lam, grasp, forcemap.f_max(zones),
                            finger_force_limits(model, index, grasp, approach), f_hold, cfg)
-    trace = simulate(model, data, index, grasp, approach, targets, forcemap, cfg)
-    summary = summarize(trace, grasp, targets, f_hold, lam, cfg)
-    write_mcap(ctx.out / "grip.mcap", trace)
-    draw_picture(ctx.out / "grip.png", trace, forcemap, summary, cfg)
-    record = grip_record(summary, approach, targets, f_hold, physics, selection, lam, cfg, hand_cfg)
-    (ctx.out / "grip.json").write_text(json.dumps(record, indent=2, sort_keys=True) + "\n")
-    return result_record(record)
+    return Episode(model, data, index, grasp, approach, targets, forcemap, f_hold)
 
 
 def check_config(cfg, task) -> float:
@@ -1049,9 +1072,14 @@ class FingerImpedance:
         data.ctrl[acts] = cmd
 
     def disable(self, model, index: SceneIndex) -> None:
-        acts = index.imp_act[self.k]
-        model.actuator_gainprm[acts, 0] = 0.0
-        model.actuator_biasprm[acts, 1:3] = 0.0
+        disable_impedance(model, index, [self.k])
+
+
+def disable_impedance(model, index: SceneIndex, fingers=None) -> None:
+    """Zero the site-actuator impedance of ``fingers`` (default: all): no force whatever the ctrl."""
+    acts = index.imp_act if fingers is None else index.imp_act[list(fingers)]
+    model.actuator_gainprm[acts, 0] = 0.0
+    model.actuator_biasprm[acts, 1:3] = 0.0
 
 
 def force_reference(targets_n: np.ndarray, ramp_from_s: float | None, t_s: float, cfg) -> np.ndarray:
@@ -1212,6 +1240,7 @@ def simulate(model, data, index: SceneIndex, grasp: Grasp, approach: Approach, t
     place(model, data, index, approach.pose_pre, approach.theta_open)
     set_servo_gains(model, index.approach_act, float(cfg.approach.kp_nm_per_rad),
                     float(cfg.approach.kv_nms_per_rad))
+    disable_impedance(model, index)  # an earlier episode on this model leaves its gains behind
     bound_fn = object_bound_fn(data, index, forcemap)
     n_f = len(index.fingers)
     window = max(1, int(round(float(cfg.violation_window_s) / control_dt)))

@@ -4,10 +4,13 @@ Builds the stage's own scene (Shadow Hand + a test cup on the table, tests/candi
 and times (a) bare physics: mocap update + mj_step, with the per-tick contact state (mj_contactForce
 + nearest-vertex F*) at grip.control_rate_hz, and (b) the stage's whole episode ``grip.simulate``
 (approach PD, guarded closing with the per-physics-step touch check, impedance + IK per finger,
-lift, hold) on a side grasp of the cup. Prints medians of 3 runs.
-Run: python tests/benchmarks/bench_grip.py
+lift, hold) on a side grasp of the cup; then (c) the stage's episode on the real scene of each
+run record given (``--runs``: run.json files of ``python run.py object=...``: their pick, collider
+and force map, e.g. the 625 ring boxes of the paper cup). Prints medians of 3 runs.
+Run: python tests/benchmarks/bench_grip.py [--runs outputs/DAY/TIME/run.json ...]
 """
 
+import argparse
 import json
 import statistics
 import sys
@@ -71,5 +74,38 @@ def main(sim_seconds: float = 2.0) -> None:
           "goal >= 20x")
 
 
+def run_record_episode(run_json: Path, repeats: int = 3) -> None:
+    """(c): grip.simulate on the episode grip.run would build from a run record's artifacts."""
+    from stages import workflow
+
+    record = json.loads(Path(run_json).read_text())
+    cfg = OmegaConf.load(Path(run_json).parent / ".hydra" / "config.yaml")
+    cfg.task = OmegaConf.create(record["task"])
+    upstream = {s["name"]: Path(s["dir"]) for s in record["stages"]}
+    ctx = workflow.Context(grip.STAGE, cfg, Path(tempfile.mkdtemp()), upstream, {})
+    lam = grip.check_config(cfg.grip, cfg.task)
+    selection = json.loads(ctx.input("select", "selection.json").read_text())
+    physics = json.loads(ctx.input("asset", "physics.json").read_text())
+    episode = grip.prepare_episode(ctx, selection, physics, lam)
+    if isinstance(episode, str):
+        print(f"{run_json}: no episode ({episode})")
+        return
+    rates = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        trace = grip.simulate(episode.model, episode.data, episode.index, episode.grasp, episode.approach,
+                              episode.targets, episode.forcemap, cfg.grip)
+        simulated = trace.t_s[-1] + trace.control_dt_s
+        rates.append(simulated / (time.perf_counter() - start))
+    print(f"{record['task']['object']} ({episode.model.ngeom} geoms, {cfg.grip.condition}, "
+          f"{simulated:.2f} s simulated): median {statistics.median(rates):.1f}x real time "
+          f"(runs: {', '.join(f'{r:.1f}' for r in rates)}); goal >= 20x")
+
+
 if __name__ == "__main__":
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--runs", nargs="*", default=[], help="run.json files whose grip episode to time")
+    args = parser.parse_args()
     main()
+    for path in args.runs:
+        run_record_episode(Path(path))
