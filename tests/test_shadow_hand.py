@@ -203,3 +203,12 @@ def test_a_root_welded_to_its_mocap_carries_what_friction_holds():
     # welded to the mocap target, the root is dynamic: the box rides along (the grip's lift)
     root, box = _carry_box(welded=True)
     assert root == pytest.approx(0.03, abs=0.001) and box == pytest.approx(root, abs=0.001)
+
+
+def test_contact_dimension_follows_the_friction_settings():
+    """Point contacts with friction (condim 3, the model E_fc plans with) without torsional
+    friction; soft-finger torsion (4) with it; rolling too (6)."""
+    base = {"torsional_friction": 0.0, "rolling_friction": 0.0}
+    assert sh.contact_dimension(base) == 3
+    assert sh.contact_dimension(base | {"torsional_friction": 0.005}) == 4
+    assert sh.contact_dimension(base | {"torsional_friction": 0.005, "rolling_friction": 1e-4}) == 6
