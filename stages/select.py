@@ -1,6 +1,8 @@
 """Grasp selection: functional filter, baseline utility, force-map-aware re-ranking (§III-D.3-4).
 
-Reads   candidates: candidates.npz (t_m, r6d, theta_rad, tip_pos_m, penetration_m, passed, ...)
+Reads   candidates: candidates.npz (t_m, r6d, theta_rad, tip_pos_m, penetration_m, passed; the
+                    planned contacts contact_pos_m, contact_distance_m, contact_normal,
+                    contact_finger where present)
         forcemap:   forcemap.usda (through ``forcemap.read_vertex_forces``: the one source of
                     admissible force), zones.json (zone z extents, only to name zones)
 Writes  rankings.csv   every candidate, every score, the reason it was discarded
@@ -10,8 +12,10 @@ Writes  rankings.csv   every candidate, every score, the reason it was discarded
 Config  select.* · task.action · task.lambda
 
 Steps, for the K candidates (only validated ones can be picked):
-1. contacts: fingertips within ``select.contacts.tolerance_m`` of the surface, each projected to its
-   closest triangle; F_k by barycentric interpolation of the vertex forces (paper eq. 5);
+1. contacts: per finger, the surface point of the contact the validation squeezed with it (the
+   candidate's planned contacts, candidates.npz) or, for a finger without one, its fingertip site
+   when within ``select.contacts.tolerance_m`` of the surface; each projected to its closest
+   triangle; F_k by barycentric interpolation of the vertex forces (paper eq. 5);
 2. S_F = min_k F_k - alpha Var_k F_k (eq. 6) over the contacts;
 3. functional filter: P(c_F | o, a) >= tau_F (eq. 3) from a geometric task-affordance evaluator
    (``TaskAffordanceEvaluator``; a learned one can replace it);
@@ -42,7 +46,7 @@ from .task import check_lambda
 from .workflow import Context, Stage
 
 STAGE = Stage(name="select", reads=("candidates", "forcemap"),
-              config=("select", "task.action", "task.lambda"), code_version=1,
+              config=("select", "task.action", "task.lambda"), code_version=2,
               writes=("rankings.csv", "selection.json"))
 
 FLOAT_FORMAT = "{:.6g}"  # rankings.csv: fixed formatting keeps the bytes deterministic
@@ -118,7 +122,8 @@ def run(ctx: Context) -> dict:
     obj = object_info(surface.mesh, cfg.functional.opening)
     f_max_n = float(surface.force_n.max())
 
-    contacts = locate_contacts(surface.mesh, cand["tip_pos_m"], float(cfg.contacts.tolerance_m))
+    query = contact_query_points(cand["tip_pos_m"], cand.get("planned_surface_m"), cand.get("planned_finger"))
+    contacts = locate_contacts(surface.mesh, query, float(cfg.contacts.tolerance_m))
     force_n = contact_forces(surface.faces, surface.force_n, contacts.triangle,
                              contacts.barycentric)
     f_min_n, f_var_n2, s_f = force_score(force_n, contacts.in_contact, float(cfg.alpha_per_n))
@@ -157,19 +162,43 @@ def run(ctx: Context) -> dict:
 
 # -- inputs --------------------------------------------------------------------------------
 CANDIDATE_KEYS = ("t_m", "r6d", "theta_rad", "tip_pos_m", "penetration_m", "passed")
+PLAN_KEYS = ("contact_pos_m", "contact_distance_m", "contact_normal", "contact_finger")
 
 
 def load_candidates(path) -> dict[str, np.ndarray]:
     """The arrays of candidates.npz this stage uses: t_m (K,3), r6d (K,6), theta_rad (K,24),
-    tip_pos_m (K,5,3) metres in FINGERS order, penetration_m (K,), passed (K,) bool."""
+    tip_pos_m (K,5,3) metres in FINGERS order, penetration_m (K,), passed (K,) bool; with the
+    planned contacts also planned_surface_m (K,S,3) m, their surface points (hand point - distance
+    along the outward normal), and planned_finger (K,S) int, the finger holding each."""
     with np.load(path) as data:
         missing = [k for k in CANDIDATE_KEYS if k not in data]
         if missing:
             raise ValueError(f"{path}: candidates.npz lacks {', '.join(missing)}")
         cand = {k: np.asarray(data[k]) for k in CANDIDATE_KEYS}
+        if all(k in data for k in PLAN_KEYS) and np.asarray(data["contact_finger"]).ndim == 2:
+            pos, dist = np.asarray(data["contact_pos_m"], float), np.asarray(data["contact_distance_m"], float)
+            cand["planned_surface_m"] = pos - dist[..., None] * np.asarray(data["contact_normal"], float)
+            cand["planned_finger"] = np.asarray(data["contact_finger"], np.int64)
     cand["passed"] = cand["passed"].astype(bool)
     cand["tip_pos_m"] = cand["tip_pos_m"].astype(float).reshape(-1, len(FINGERS), 3)
     return cand
+
+
+def contact_query_points(tip_pos_m: np.ndarray, planned_surface_m: np.ndarray | None = None,
+                         planned_finger: np.ndarray | None = None) -> np.ndarray:
+    """(K,5,3) m: where each finger's contact is looked for. A finger holding a planned contact
+    (the contacts the validation squeezed; its first one if it holds several) is located at that
+    contact's surface point: its pad, which the tip site sits 5-9 mm behind -- on a cup's 3 mm
+    rim bead the tip site's nearest surface point is often the wall under it. Every other finger
+    at its tip site (tip_pos_m (K,5,3)), a contact when within the tolerance."""
+    query = np.array(tip_pos_m, float, copy=True)
+    if planned_surface_m is None or planned_finger is None:
+        return query
+    for s in reversed(range(planned_finger.shape[1])):   # the first slot of a finger wins
+        finger = planned_finger[:, s]
+        ok = (finger >= 0) & (finger < query.shape[1])
+        query[np.flatnonzero(ok), finger[ok]] = planned_surface_m[ok, s]
+    return query
 
 
 def load_surface(usda_path) -> Surface:

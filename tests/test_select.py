@@ -165,6 +165,39 @@ def test_barycentric_lookup_matches_hand_computation():
     assert not far.in_contact[0, 0]
 
 
+def test_planned_contacts_locate_the_fingers_that_hold_them(tmp_path):
+    """A finger holding a planned contact is located at that contact's surface point, not at its
+    tip site (which here sits 9 mm out, its nearest surface point on the wall under the rim band);
+    fingers without one keep their tip sites, contacts only within the tolerance."""
+    import trimesh
+
+    vertices, faces = cup_mesh()
+    mesh = trimesh.Trimesh(vertices, faces, process=False)
+    force = band_forces(vertices)
+    z_rim, z_wall = H - 0.002, H - BAND - 0.01           # in the rim band / on the wall under it
+    rim_point = np.array([outer_radius(z_rim), 0.0, z_rim])
+    normal = np.array([1.0, 0.0, 0.0])
+    tips = np.full((1, 5, 3), 1.0)                       # far from the cup ...
+    tips[0, 0] = [outer_radius(z_wall) + 0.009, 0.0, z_wall]   # ... but the thumb's site: wall
+    r_rf = outer_radius(z_wall) + 0.005
+    tips[0, 3] = [r_rf * np.cos(0.5), r_rf * np.sin(0.5), z_wall]   # rf near the wall, no plan
+    np.savez(tmp_path / "candidates.npz", t_m=np.zeros((1, 3)), r6d=np.zeros((1, 6)),
+             theta_rad=np.zeros((1, 24)), tip_pos_m=tips, penetration_m=np.zeros(1),
+             passed=np.ones(1, bool), contact_pos_m=(rim_point + 0.003 * normal)[None, None],
+             contact_distance_m=np.full((1, 1), 0.003), contact_normal=normal[None, None],
+             contact_finger=np.zeros((1, 1), np.int64))
+    cand = select.load_candidates(tmp_path / "candidates.npz")
+    np.testing.assert_allclose(cand["planned_surface_m"][0, 0], rim_point, atol=1e-12)
+    query = select.contact_query_points(cand["tip_pos_m"], cand["planned_surface_m"], cand["planned_finger"])
+    contacts = select.locate_contacts(mesh, query, tolerance_m=0.012)
+    f = select.contact_forces(faces, force, contacts.triangle, contacts.barycentric)
+    assert contacts.in_contact[0].tolist() == [True, False, False, True, False]
+    assert f[0, 0] == pytest.approx(F_RIM) and f[0, 3] == pytest.approx(F_WALL)
+    by_site = select.locate_contacts(mesh, cand["tip_pos_m"], tolerance_m=0.012)
+    by_site_f = select.contact_forces(faces, force, by_site.triangle, by_site.barycentric)
+    assert by_site.in_contact[0, 0] and by_site_f[0, 0] == pytest.approx(F_WALL)   # what the site says
+
+
 def test_force_score_is_min_minus_alpha_variance_over_contacts():
     force = np.array([[4.0, 10.0, 6.0, 100.0, 8.0]])
     touch = np.array([[True, True, True, False, True]])
