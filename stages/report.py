@@ -218,6 +218,19 @@ def _value(row, column):
     return None if value is None or _is_nan(value) else value
 
 
+def _prefixed(row, prefix: str) -> dict:
+    """{suffix: value} of a summary row's flattened columns ``prefix.<suffix>`` (NaN dropped),
+    e.g. ``candidates.validated_by_zone`` -> {"rim": 3, "wall": 21}."""
+    keys = row.keys() if hasattr(row, "keys") else []
+    out = {}
+    for key in keys:
+        if str(key).startswith(prefix + "."):
+            value = _value(row, key)
+            if value is not None:
+                out[str(key)[len(prefix) + 1:]] = int(value) if float(value).is_integer() else value
+    return out
+
+
 def ok_rows(table):
     """Rows of jobs that did not fail."""
     if table.empty:
@@ -393,7 +406,7 @@ def _notes_table_ii(r: dict, pick, run) -> list[str]:
     if r["zone"] is None:
         return [f"{name}: no pick — {_value(pick, 'select.error') or 'the select stage found none'}."]
     if r["zone"] != r["paper_zone"]:
-        by_zone = _value(pick, "candidates.validated_by_zone")
+        by_zone = _value(pick, "candidates.validated_by_zone") or _prefixed(pick, "candidates.validated_by_zone")
         why = ("U carries no force-map information, so the baseline lands wherever the "
                "highest-utility validated grasp is" if r["method"] == "baseline" else
                "S_F picks the strongest weakest contact among the top M by U")
@@ -511,11 +524,11 @@ def table_iv(table):
                 row.update({"paper_f_max_n": paper["f_max_n"], "paper_margin": paper["margin"],
                             "paper_success": paper["success"]})
             rows.append(row)
-            notes += _notes_table_iv(row, paper)
+            notes += _notes_table_iv(row, paper, run)
     return pd.DataFrame(rows), notes
 
 
-def _notes_table_iv(r: dict, paper: dict) -> list[str]:
+def _notes_table_iv(r: dict, paper: dict, run=None) -> list[str]:
     name, notes = f"{r['object']} {r['mode']}", []
     if r.get("saturated"):
         notes.append(f"{name}: saturated — λ·F* ({fmt(r['f_star_min_n'])} N at the weakest contact) "
@@ -536,8 +549,10 @@ def _notes_table_iv(r: dict, paper: dict) -> list[str]:
     if r["margin"] is not None and not _close(r["margin"], paper["margin"]):
         notes.append(f"{name}: margin {r['margin']:.3g} vs {paper['margin']:g}.")
     if r["success"] is not None and bool(r["success"]) != paper["success"]:
-        notes.append(f"{name}: success {fmt(bool(r['success']))} vs the paper's yes — see grip.json "
-                     f"(held, violations, feasible) of this run.")
+        error = _value(run, "grip.error") if run is not None else None
+        why = (f"no grasp to execute: {error}" if error else
+               "see grip.json (held, violations, feasible) of this run")
+        notes.append(f"{name}: success {fmt(bool(r['success']))} vs the paper's yes — {why}.")
     return notes
 
 

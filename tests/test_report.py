@@ -123,3 +123,12 @@ def test_command_line_prints_the_tables_and_rejects_a_missing_folder(sweep, tmp_
     assert report.main(["render", str(tmp_path / "nowhere")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "nowhere" in err[0]
+
+
+def test_flattened_summary_columns_are_gathered_by_prefix():
+    """A summary row keeps nested results as flat columns: ``_prefixed`` puts them back together
+    (the Table II note lists the validated candidates by zone from them)."""
+    row = pd.Series({"candidates.validated_by_zone.rim": 3.0, "candidates.validated_by_zone.wall": 21.0,
+                     "candidates.validated_by_zone.base": float("nan"), "candidates.validated": 24.0})
+    assert report._prefixed(row, "candidates.validated_by_zone") == {"rim": 3, "wall": 21}
+    assert report._prefixed(row, "select.ours") == {}
