@@ -56,7 +56,8 @@ TIP_SITES: dict[str, str] = {f: f"robot0:S_{f}tip" for f in FINGERS}
 FINGER_ROOT_BODIES: dict[str, str] = {
     "th": "robot0:thbase", "ff": "robot0:ffknuckle", "mf": "robot0:mfknuckle",
     "rf": "robot0:rfknuckle", "lf": "robot0:lfmetacarpal"}
-#: The mocap body the hand hangs from (its pose is (t, R)).
+#: The hand's root body (its pose is (t, R)): a mocap body, or in the grip scene a free body welded
+#: to the mocap body :data:`ROOT_TARGET_BODY` (:func:`weld_root_to_mocap`).
 ROOT_BODY = "hand_root"
 #: The mocap body a dynamic hand root is welded to (:func:`weld_root_to_mocap`).
 ROOT_TARGET_BODY = "hand_root_target"
@@ -317,7 +318,8 @@ def weld_root_to_mocap(spec, solref) -> None:
     spec.worldbody.add_body(name=ROOT_TARGET_BODY, mocap=True)
     weld = spec.add_equality(type=mujoco.mjtEq.mjEQ_WELD, objtype=mujoco.mjtObj.mjOBJ_BODY,
                              name1=ROOT_BODY, name2=ROOT_TARGET_BODY, solref=[float(v) for v in solref])
-    # anchor 0, relative pose identity (root frame = target frame), torque scale 1
+    # anchor 0, relative pose identity (root frame = target frame), torque scale 1; left at its
+    # default, MuJoCo would take the relative pose at qpos0, where the free root is not at the target
     weld.data = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0])
 
 
