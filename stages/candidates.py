@@ -647,9 +647,7 @@ def finish(problem: Problem, pose, index) -> dict:
         total, terms, extra = energy(problem, pose, index)
         tips = problem.kin.tip_positions(extra["frames"])
     r6d = sh.r6d_from_rotation(sh.rotation_from_r6d(pose[:, 3:9]))
-    shares = (torch.ones(extra["x"].shape[:2], dtype=extra["x"].dtype, device=extra["x"].device)
-              if problem.force_bounds is None else
-              ge.contact_force_shares(extra["x"], extra["normal"], problem.fc_scale_m, *problem.force_bounds))
+    shares = ge.normal_force_shares(extra["x"], extra["normal"], problem.fc_scale_m, problem.force_bounds)
     out = {"contact_force_share": shares, "t_m": pose[:, :3], "r6d": r6d, "theta_rad": pose[:, 9:], "tip_pos_m": tips,
            "contact_pos_m": extra["x"], "contact_normal": extra["normal"],
            "contact_distance_m": extra["distance"],
@@ -661,6 +659,14 @@ def finish(problem: Problem, pose, index) -> dict:
 
 
 # -- 4. validation in MuJoCo -----------------------------------------------------------------------
+
+def planned_surface_points(grasps: dict) -> np.ndarray:
+    """(K,S,3) m: the surface points of the planned contacts -- each contact's hand point
+    ``contact_pos_m`` moved ``contact_distance_m`` against its outward normal ``contact_normal``
+    (candidates.npz's arrays, or a grasp batch with the same keys)."""
+    return (np.asarray(grasps["contact_pos_m"], float)
+            - np.asarray(grasps["contact_distance_m"], float)[..., None] * np.asarray(grasps["contact_normal"], float))
+
 
 def squeeze_plan(problem: Problem, grasps: dict, vcfg) -> dict:
     """Joint-space plan of the squeeze for K grasps.
@@ -693,8 +699,7 @@ def squeeze_plan(problem: Problem, grasps: dict, vcfg) -> dict:
     rot = sh.rotation_from_r6d(torch.as_tensor(grasps["r6d"], dtype=dt, device=dev))
     theta = torch.as_tensor(grasps["theta_rad"], dtype=dt, device=dev)
     normal = torch.as_tensor(grasps["contact_normal"], dtype=dt, device=dev)
-    surface = torch.as_tensor(grasps["contact_pos_m"] - grasps["contact_distance_m"][..., None]
-                              * grasps["contact_normal"], dtype=dt, device=dev)
+    surface = torch.as_tensor(planned_surface_points(grasps), dtype=dt, device=dev)
     share = torch.as_tensor(grasps.get("contact_force_share", np.ones(normal.shape[:2])), dtype=dt, device=dev)
     # contact candidates hit by each grasp: recover their indices from finger + position
     index = _contact_indices(problem, t, rot, theta, grasps)

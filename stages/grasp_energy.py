@@ -182,21 +182,16 @@ def nearest_surface(cloud: ObjectCloud, x, smoothing_m: float = 0.0, neighbours:
     k = max(1, int(neighbours)) if smoothing_m > 0 else 1
     with torch.no_grad():
         index = torch.cdist(flat, cloud.points).topk(k, dim=1, largest=False).indices      # (Q,k)
-    p = cloud.points[index[:, 0]].reshape(x.shape)
-    offset = x - p
-    if k == 1:
-        n = cloud.normals[index[:, 0]].reshape(x.shape)
-        side = torch.sign((offset * n).sum(-1, keepdim=True).detach())
-        side = torch.where(side == 0, torch.ones_like(side), side)
-        return offset.norm(dim=-1), p, n * side
     rel = flat[:, None] - cloud.points[index]                                         # (Q,k,3)
     n = cloud.normals[index]
     side = torch.sign((rel * n).sum(-1, keepdim=True).detach())
-    n = n * torch.where(side == 0, torch.ones_like(side), side)
-    weight = torch.softmax(-(rel ** 2).sum(-1) / (2 * smoothing_m ** 2), dim=1)       # (Q,k)
-    n = (weight[..., None] * n).sum(dim=1)
-    n = n / n.norm(dim=-1, keepdim=True).clamp(min=1e-9)
-    return offset.norm(dim=-1), p, n.reshape(x.shape)
+    n = n * torch.where(side == 0, torch.ones_like(side), side)                       # facing x
+    if k > 1:
+        weight = torch.softmax(-(rel ** 2).sum(-1) / (2 * smoothing_m ** 2), dim=1)   # (Q,k)
+        n = (weight[..., None] * n).sum(dim=1, keepdim=True)
+        n = n / n.norm(dim=-1, keepdim=True).clamp(min=1e-9)
+    p = cloud.points[index[:, 0]].reshape(x.shape)
+    return (x - p).norm(dim=-1), p, n[:, 0].reshape(x.shape)
 
 
 def grasp_matrix(x, n, scale_m: float):
@@ -258,14 +253,19 @@ def force_closure_energy(x, n, scale_m: float, force_bounds=None):
     bounds): zero when *some* admissible set of normal forces balances -- a thumb can press as hard
     as three fingers together, which unit forces cannot express.
     """
+    f = normal_force_shares(x, n, scale_m, force_bounds)
+    wrench = (grasp_matrix(x, n, scale_m) @ f.unsqueeze(-1)).squeeze(-1)
+    return (wrench ** 2).sum(-1)
+
+
+def normal_force_shares(x, n, scale_m: float, force_bounds=None):
+    """(B,S) the contact normal force magnitudes E_fc uses (mean 1): :func:`contact_force_shares`
+    within force_bounds (lower, upper), or 1 each without bounds."""
     import torch
 
     if force_bounds is None:
-        f = torch.ones(n.shape[:2], dtype=n.dtype, device=n.device)
-    else:
-        f = contact_force_shares(x, n, scale_m, *force_bounds)
-    wrench = (grasp_matrix(x, n, scale_m) @ f.unsqueeze(-1)).squeeze(-1)
-    return (wrench ** 2).sum(-1)
+        return torch.ones(n.shape[:2], dtype=n.dtype, device=n.device)
+    return contact_force_shares(x, n, scale_m, *force_bounds)
 
 
 def distance_energy(distance):

@@ -774,7 +774,7 @@ class Targets:
     adaptive: bool
     lam: float
     planned_bound_n: np.ndarray = None   # (5,) F* at the planned contacts (nan off contact)
-    weights: np.ndarray = None           # (5,) balance weights of the adaptive targets (balance_weights)
+    weights: np.ndarray = None           # (5,) balance weights of the adaptive targets (balance_weights); None otherwise
 
 
 def finger_force_limits(model, index: SceneIndex, grasp: Grasp, approach: Approach) -> np.ndarray:
@@ -832,6 +832,7 @@ def grip_targets(condition: str, lam: float, grasp: Grasp, f_max_n: float, limit
         weights = balance_weights(grasp.contact_m, grasp.normal_in, grasp.grip, t.balance_share)
         wanted = balanced_targets(weights, bound, float(t.adaptive_fraction) * lam)
     else:
+        weights = None  # the blind conditions ignore the contacts' balance
         k_base = gamma * float(t.nominal_force_n) / delta
         factor = np.where(grasp.grip, blind[condition], 0.0)
         wanted = np.where(grasp.grip, blind[condition] * float(t.nominal_force_n), np.nan)
@@ -845,8 +846,7 @@ def grip_targets(condition: str, lam: float, grasp: Grasp, f_max_n: float, limit
         f"min over grip fingers of min(lambda*F*, hand limit) = {worst:.4g} N < f_hold = "
         f"{f_hold['f_hold_n']:.4g} N: no grip inside the bound can hold")
     return Targets(condition, target, limit_n, saturated, factor, k_base, f_max_n, bool(feasible), reason,
-                   condition == "adaptive", lam, bound,
-                   balance_weights(grasp.contact_m, grasp.normal_in, grasp.grip, t.balance_share))
+                   condition == "adaptive", lam, bound, weights)
 
 
 def balance_weights(contact_m: np.ndarray, normal_in: np.ndarray, grip: np.ndarray, share_bounds) -> np.ndarray:

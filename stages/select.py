@@ -40,6 +40,7 @@ from typing import Protocol
 
 import numpy as np
 
+from .candidates import planned_surface_points
 from .errors import UserError
 from .shadow_hand import FINGERS, rotation_from_r6d
 from .task import check_lambda
@@ -176,8 +177,7 @@ def load_candidates(path) -> dict[str, np.ndarray]:
             raise ValueError(f"{path}: candidates.npz lacks {', '.join(missing)}")
         cand = {k: np.asarray(data[k]) for k in CANDIDATE_KEYS}
         if all(k in data for k in PLAN_KEYS) and np.asarray(data["contact_finger"]).ndim == 2:
-            pos, dist = np.asarray(data["contact_pos_m"], float), np.asarray(data["contact_distance_m"], float)
-            cand["planned_surface_m"] = pos - dist[..., None] * np.asarray(data["contact_normal"], float)
+            cand["planned_surface_m"] = planned_surface_points(data)
             cand["planned_finger"] = np.asarray(data["contact_finger"], np.int64)
     cand["passed"] = cand["passed"].astype(bool)
     cand["tip_pos_m"] = cand["tip_pos_m"].astype(float).reshape(-1, len(FINGERS), 3)
