@@ -51,7 +51,7 @@ from .errors import UserError
 from .workflow import Stage
 
 STAGE = Stage(name="candidates", reads=("perceive", "asset"),
-              config=("hand", "candidates", "material.friction_static"), code_version=5,
+              config=("hand", "candidates", "material.friction_static"), code_version=6,
               writes=("candidates.npz", "candidates.csv", "protocol.json", "best.png"))
 
 log = logging.getLogger("graspsense.candidates")
@@ -512,7 +512,7 @@ def optimise(problem: Problem, init: dict, cfg) -> dict:
         step = float(opt.step_size) * float(opt.temperature_decay) ** (i // int(opt.stepsize_period))
         temperature = float(opt.starting_temperature) * float(opt.temperature_decay) ** (i // int(opt.annealing_period))
         ema = float(opt.mu) * ema + (1 - float(opt.mu)) * (grad ** 2).mean(0)
-        new_pose = pose - step * grad / (ema.sqrt() + float(opt.eps))
+        new_pose = pose - step * grad / (_unbiased(ema, i, opt).sqrt() + float(opt.eps))
         new_index = index.clone()
         switch = rand(*index.shape) < float(opt.switch_possibility)
         for s, choices in enumerate(problem.slots):
@@ -618,13 +618,24 @@ def refine(problem: Problem, pose, index, opt):
     for i in range(int(opt.refine_iterations)):
         step = float(opt.refine_step_size) * float(opt.temperature_decay) ** (i // int(opt.stepsize_period))
         ema = float(opt.mu) * ema + (1 - float(opt.mu)) * (grad ** 2).mean(0)
-        new_pose = pose - step * grad / (ema.sqrt() + float(opt.eps))
+        new_pose = pose - step * grad / (_unbiased(ema, i, opt).sqrt() + float(opt.eps))
         new_e, new_grad, _ = _energy_and_grad(sharp, new_pose, index)
         better = new_e < e
         pose = torch.where(better[:, None], new_pose, pose)
         grad = torch.where(better[:, None], new_grad, grad)
         e = torch.where(better, new_e, e)
     return pose
+
+
+def _unbiased(ema, i: int, opt):
+    """RMSProp's running mean of squared gradients after i + 1 updates from zero, divided by
+    1 - mu^(i+1) where ``optimiser.bias_correction`` (Adam's correction). Uncorrected, the first
+    steps are 1/sqrt(1 - mu) = 7x step_size (3.5 cm of hand translation at step 0.005, on every
+    coordinate at once), which throws every start -- the pinch templates' placements included --
+    centimetres off before the search begins."""
+    if not bool(opt.bias_correction):
+        return ema
+    return ema / (1.0 - float(opt.mu) ** (i + 1))
 
 
 def _energy_and_grad(problem, pose, index):

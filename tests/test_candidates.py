@@ -427,3 +427,21 @@ def test_settle_contacts_pulls_contacts_in_without_penetrating(problem):
     assert (d1 <= d0 + 1e-6).all() and (d1 < d0).any()
     assert (deep1 <= torch.clamp(deep0, min=float(opt.settle_max_penetration_m)) + 1e-6).all()
     assert torch.equal(pose[:, 3:9], init["pose"][:, 3:9].detach())        # orientation kept
+
+
+def test_bias_corrected_rmsprop_steps_start_at_the_step_size():
+    import torch
+
+    from stages import candidates as C
+
+    opt = OmegaConf.create({"mu": 0.98, "bias_correction": True})
+    grad = torch.tensor([3.0, -0.02, 400.0])
+    ema = (1 - opt.mu) * grad ** 2                      # the running mean after its first update
+    first = grad / C._unbiased(ema, 0, opt).sqrt()
+    assert torch.allclose(first.abs(), torch.ones(3))   # one step_size per coordinate
+    for _ in range(1, 50):                               # a constant gradient keeps it there
+        ema = opt.mu * ema + (1 - opt.mu) * grad ** 2
+    assert torch.allclose((grad / C._unbiased(ema, 49, opt).sqrt()).abs(), torch.ones(3), atol=1e-5)
+    plain = OmegaConf.create({"mu": 0.98, "bias_correction": False})
+    raw = grad / C._unbiased((1 - opt.mu) * grad ** 2, 0, plain).sqrt()
+    assert torch.allclose(raw.abs(), torch.full((3,), 1 / np.sqrt(1 - 0.98)))  # uncorrected: 7x

@@ -112,6 +112,10 @@ optimiser:
   annealing_period: 4         # 300 iterations end at T ~ 0.4 (DexGraspNet: 30 over 6000)
   switch_possibility: 0.2     # per slot per step (DexGraspNet 0.5 over 7.5x more steps)
   mu: 0.98
+  # RMSProp's running mean divided by 1 - mu^(i+1) (Adam's bias correction), so the first steps are
+  # step_size, not 7x it (DexGraspNet: none). Measured (K = 50, seed 0): plastic cup 18 -> 25
+  # passed, paper cup 24 -> 24
+  bias_correction: true
   eps: 1.0e-6
   # then a descent-only phase with the contacts fixed and E_dis sharpened (contacts onto the surface)
   refine_iterations: 100
