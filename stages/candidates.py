@@ -51,7 +51,7 @@ from .errors import UserError
 from .workflow import Stage
 
 STAGE = Stage(name="candidates", reads=("perceive", "asset"),
-              config=("hand", "candidates", "material.friction_static"), code_version=6,
+              config=("hand", "candidates", "material.friction_static"), code_version=8,
               writes=("candidates.npz", "candidates.csv", "protocol.json", "best.png"))
 
 log = logging.getLogger("graspsense.candidates")
@@ -279,10 +279,12 @@ def initial_grasps(problem: Problem, mesh, cfg) -> dict:
     ``jitter_tilt_deg``, rolled within ``roll_jitter_deg``, and the palm point ``palm_point_m``
     put ``gap_m`` off the hull; joints are the open pre-grasp ``theta_mu_rad`` with Gaussian
     jitter. A share ``init.pinch_fraction`` of the top hands is replaced by the thumb-opposed rim
-    pinch template (:func:`_rim_pinch_poses`, joints ``pinch_theta_rad`` with the same jitter).
+    pinch template (:func:`_rim_pinch_poses`, joints ``pinch_theta_rad`` with the same jitter), and
+    a share ``init.top_section_fraction`` by a pinch across the top (:func:`_section_pinch_poses`,
+    palm down).
 
     Returns {"pose": (K,33) float32 tensor, "index": (K,S) long contact choices, "kind": (K,) str
-    the start's family: top, side, rim_pinch or section_pinch}.
+    the start's family: top, side, rim_pinch, top_section or section_pinch}.
     """
     import torch
 
@@ -335,6 +337,21 @@ def initial_grasps(problem: Problem, mesh, cfg) -> dict:
     # wall with the wide one)
     sections = [(shape, h) for shape in init.section_pinch_theta_rad
                 for h in thin_heights(mesh, _pinch_geometry(problem, shape)[2], init)]
+    # top sections: a share of the top hands (replacing rim pinches) pinch across the object's
+    # top, palm down over it -- the thumb pad on one side of the rim, the finger pads on the
+    # other, all at one height -- with a section pre-shape whose pad opening spans the top
+    top_width = 2 * float(np.hypot(hull.vertices[:, 0], hull.vertices[:, 1]).max())
+    top_shapes = [shape for shape in init.section_pinch_theta_rad
+                  if _pinch_geometry(problem, shape, pads=True)[2] > top_width]
+    across = top & (rng.uniform(size=k) < float(init.top_section_fraction))
+    z_top = hull.bounds[1, 2] - rng.uniform(*[float(d) for d in init.top_section_depth_m], size=k)
+    for i in np.flatnonzero(across if top_shapes else []):
+        shape = top_shapes[rng.integers(len(top_shapes))]
+        rot_i, t_i = _section_pinch_poses(problem, shape, np.array([z_top[i]]), 1, rng,
+                                          palm_down=True, pads=True)
+        rot[i], t[i] = rot_i[0], t_i[0]
+        mu[i] = np.asarray(shape, dtype=np.float64)
+        kind[i] = "top_section"
     if sections:
         side = ~top & (rng.uniform(size=k) < float(init.section_fraction))
         picks = rng.integers(len(sections), size=side.sum())
@@ -380,12 +397,13 @@ def _rim_pinch_poses(problem: Problem, hull, n: int, init, rng):
     return rot, t
 
 
-def _pinch_geometry(problem: Problem, shape_rad):
+def _pinch_geometry(problem: Problem, shape_rad, pads: bool = False):
     """A pinch pre-shape (24,) rad (``init.pinch_theta_rad``, ``init.section_pinch_theta_rad``) by
     forward kinematics, in the hand root frame:
-    its pinch point (3,) m midway between the thumb tip and the first/middle finger tips, the
-    frame ``local`` (3,3) whose columns are the opening (thumb -> fingers), the palm normal made
-    orthogonal to it and their cross product, and the opening's length (m)."""
+    its pinch point (3,) m midway between the thumb tip and the first/middle finger tips (with
+    ``pads``, the centres of their contact candidates: where the pads, not the tips, meet the
+    object), the frame ``local`` (3,3) whose columns are the opening (thumb -> fingers), the palm
+    normal made orthogonal to it and their cross product, and the opening's length (m)."""
     import torch
 
     from . import shadow_hand as sh
@@ -398,6 +416,11 @@ def _pinch_geometry(problem: Problem, shape_rad):
                                      torch.eye(3, dtype=dt, device=problem.device)[None],
                                      coupled(problem, theta))
         tips = problem.kin.tip_positions(frames)[0].cpu().numpy().astype(np.float64)  # (5,3) root
+        if pads:
+            c = problem.kin.contacts
+            points = problem.kin.points_in_world(frames, c["body"], c["local"])[0].cpu().numpy()
+            finger = c["finger"].cpu().numpy()
+            tips = np.stack([points[finger == f].mean(axis=0) for f in range(len(sh.FINGERS))])
     th, ff, mf = (tips[sh.FINGERS.index(f)] for f in ("th", "ff", "mf"))
     pinch_point = (th + (ff + mf) / 2) / 2
     opening = (ff + mf) / 2 - th
@@ -433,18 +456,22 @@ def thin_heights(mesh, opening_m: float, init) -> np.ndarray:
     return mids[thin]
 
 
-def _section_pinch_poses(problem: Problem, shape_rad, heights, n: int, rng):
+def _section_pinch_poses(problem: Problem, shape_rad, heights, n: int, rng, palm_down: bool = False,
+                         pads: bool = False):
     """n hand poses (rot (n,3,3) object <- root, t (n,3) m) of a pinch across a horizontal section.
 
-    The pinch point of the pre-shape ``shape_rad`` (:func:`_pinch_geometry`) is put on the symmetry
-    axis at a height drawn from ``heights`` (:func:`thin_heights` for its opening), the opening
-    horizontal at a uniform azimuth (thumb and fingers on opposite sides of the section) and the
-    palm normal horizontal too (the hand comes from the side), facing either way."""
-    pinch_point, local, _ = _pinch_geometry(problem, shape_rad)
+    The pinch point of the pre-shape ``shape_rad`` (:func:`_pinch_geometry`, of its pads' centres
+    with ``pads``) is put on the symmetry axis at a height drawn from ``heights`` (:func:`thin_heights`
+    for its opening), the opening horizontal at a uniform azimuth (thumb and fingers on opposite
+    sides of the section) and the palm normal horizontal too (the hand comes from the side), facing
+    either way -- or, ``palm_down``, pointing down (the hand over the object's top)."""
+    pinch_point, local, _ = _pinch_geometry(problem, shape_rad, pads)
     azimuth = rng.uniform(0.0, 2 * np.pi, size=n)
     opening = np.stack([np.cos(azimuth), np.sin(azimuth), np.zeros(n)], axis=1)
     side = np.where(rng.uniform(size=n) < 0.5, 1.0, -1.0)[:, None]
     palm = side * np.cross(opening, [0.0, 0.0, 1.0])
+    if palm_down:
+        palm = np.broadcast_to([0.0, 0.0, -1.0], (n, 3))
     world = np.stack([opening, palm, np.cross(opening, palm)], axis=2)
     rot = world @ local.T
     centre = np.stack([np.zeros(n), np.zeros(n), rng.choice(heights, size=n)], axis=1)
@@ -985,11 +1012,28 @@ def hand_object_penetration(model, data) -> float:
 
 
 def object_pose(model, states) -> np.ndarray:
-    """(..., 7) object position + quaternion from FULLPHYSICS states (..., nstate)."""
+    """(..., 7) the object's centre of mass + quaternion from FULLPHYSICS states (..., nstate)."""
     from . import shadow_hand as sh
 
     adr = model.jnt_qposadr[model.joint(sh.OBJECT_JOINT).id]
-    return states[..., 1 + adr:1 + adr + 7]  # state = [time, qpos, qvel, ...]
+    return centre_of_mass_pose(model, states[..., 1 + adr:1 + adr + 7])  # state = [time, qpos, ...]
+
+
+def centre_of_mass_pose(model, pose) -> np.ndarray:
+    """(..., 7) the object's free-joint pose (frame origin + quaternion, (..., 7)) with its position
+    moved to the centre of mass. The validation judges how far the object moves there: the frame's
+    origin is wherever the mesh put it (a cup's or goblet's is its base, 7-10 cm below a grip on
+    the rim or bowl), so a turn within the 15 deg bound would otherwise read as centimetres."""
+    from . import shadow_hand as sh
+
+    pose = np.array(pose, dtype=np.float64)
+    com = model.body_ipos[model.body(sh.OBJECT_BODY).id]                        # body frame
+    w, u = pose[..., 3:4], pose[..., 4:7]
+    u = u / np.linalg.norm(pose[..., 3:7], axis=-1, keepdims=True)
+    w = w / np.linalg.norm(pose[..., 3:7], axis=-1, keepdims=True)
+    turn = np.cross(u, com)
+    pose[..., :3] += com + 2 * w * turn + 2 * np.cross(u, turn)                   # p + R com
+    return pose
 
 
 def pose_change(pose0, pose):
@@ -1053,7 +1097,7 @@ def replay(problem: Problem, grasp: dict, vcfg, model=None) -> dict:
         poses.append(data.qpos[adr:adr + 7].copy())
         if ((step + 1) % period == 0 or step + 1 == len(schedule["ramp"])) and schedule["phase"][step] == -2:
             press = grip_update(press, finger_forces(model, data.sensordata)[None], plan, vcfg)
-    disp, rot = released_change(np.array(poses)[None], schedule["phase"])
+    disp, rot = released_change(centre_of_mass_pose(model, np.array(poses))[None], schedule["phase"])
     verdict = judge(np.array([penetration]), disp, rot, schedule["phase"], vcfg)
     return {"penetration_m": penetration, "max_displacement_m": float(disp.max()),
             "max_rotation_deg": float(rot.max()),

@@ -64,7 +64,7 @@ from .errors import UserError
 from .workflow import Context, Stage
 
 STAGE = Stage(name="grip", reads=("select", "candidates", "forcemap", "asset"),
-              config=("grip", "hand", "task.lambda"), code_version=4, writes=("grip.mcap", "grip.json", "grip.png"))
+              config=("grip", "hand", "task.lambda"), code_version=8, writes=("grip.mcap", "grip.json", "grip.png"))
 
 CONDITIONS = ("adaptive", "nominal", "under", "over")
 GRASPS = ("ours", "baseline")
@@ -875,6 +875,29 @@ def balance_weights(contact_m: np.ndarray, normal_in: np.ndarray, grip: np.ndarr
     return w
 
 
+def rebalanced(targets: Targets, state: ContactState, grasp: Grasp, balanced: np.ndarray, cfg):
+    """(targets, balanced): adaptive targets with balance weights (:func:`balance_weights`) from the
+    contacts MuJoCo reports -- points and normals of the grip fingers touching now, world frame --
+    instead of the planned ones (``targets.rebalance_on_contact``): pads land millimetres from the
+    plan, on a rim bead with normals tens of degrees off, or a finger never reaches its contact,
+    and forces balanced for the plan then do not balance (the fingers fight through the free
+    object: the critical finger stops short of its target, or is pushed past it by the others).
+    Redone whenever the touching grip fingers ``balanced`` (F,) bool were last balanced over grow
+    to a larger set of at least three (or every grip finger): two fingers, often both on one side
+    while the others are still closing, say nothing about the balance; a grip finger not touching
+    keeps seeking its contact with the smallest weight. The blind conditions are never rebalanced."""
+    import dataclasses
+
+    touching = grasp.grip & state.in_contact
+    enough = touching.sum() >= min(3, int(grasp.grip.sum()))
+    grown = enough and (touching >= balanced).all() and (touching > balanced).any()
+    if not targets.adaptive or not bool(cfg.targets.rebalance_on_contact) or not grown:
+        return targets, balanced
+    weights = balance_weights(state.point_w, state.normal_w, touching, cfg.targets.balance_share)
+    weights[grasp.grip & ~touching] = weights[touching].min()
+    return dataclasses.replace(targets, weights=weights), touching
+
+
 def balanced_targets(weights: np.ndarray, bound_n: np.ndarray, share: float) -> np.ndarray:
     """(F,) N: c w_k with c the largest scale keeping every c w_k <= share F*_k (nan off the grip)."""
     grip = weights > 0
@@ -1258,6 +1281,7 @@ def simulate(model, data, index: SceneIndex, grasp: Grasp, approach: Approach, t
     stiffness = np.zeros(n_f)
     target_now = np.zeros(n_f)
     seen_bound = np.full(n_f, np.nan)
+    balanced = np.zeros(n_f, bool)   # the grip fingers the adaptive targets were last balanced over
     step = 0
     while step * dt < sched["end"] - 1e-12:
         t = step * dt
@@ -1283,6 +1307,8 @@ def simulate(model, data, index: SceneIndex, grasp: Grasp, approach: Approach, t
                 start_lift(sched, min(sched["lift"], t + float(cfg.impedance.ramp_s)
                                       + float(cfg.squeeze.settle_s)), cfg)
                 phase = phase_at(t, sched)
+            if sched["ramp"] is not None:
+                targets, balanced = rebalanced(targets, state, grasp, balanced, cfg)
             seen = np.isfinite(state.bound_n)
             seen_bound[seen] = np.fmin(seen_bound[seen], state.bound_n[seen])
             for k in grip_fingers:  # the weakest F* each grip finger has touched (see grip_targets)

@@ -325,9 +325,10 @@ def test_rim_pinch_template_straddles_the_rim_thumb_inside_fingers_outside(probl
     from stages import shadow_hand as sh
 
     cfg = _cfg(**{"init.top_fraction": 1.0, "init.pinch_fraction": 1.0, "init.theta_sigma_rad": 0.0,
-                  "init.wrist_sigma_rad": 0.0, "num_candidates": 8})
+                  "init.wrist_sigma_rad": 0.0, "init.top_section_fraction": 0.0, "num_candidates": 8})
     problem, mesh, _ = problem
     init = C.initial_grasps(problem, mesh, cfg.candidates)
+    assert (init["kind"] == "rim_pinch").all()
     pose = init["pose"]
     with torch.no_grad():
         frames = problem.kin.forward(pose[:, :3], sh.rotation_from_r6d(pose[:, 3:9]),
@@ -338,6 +339,38 @@ def test_rim_pinch_template_straddles_the_rim_thumb_inside_fingers_outside(probl
     thumb, fingers = radius[:, 0], radius[:, 1:3].mean(axis=1)                  # th; ff, mf
     assert (thumb < rim_r).all() and (fingers > rim_r).all()
     assert (np.abs(tips[:, 0, 2] - mesh.bounds[1, 2]) < 0.03).all()
+
+
+def test_top_section_template_pinches_across_the_rim_pads_at_its_height_palm_down(problem):
+    """Palm down over the cup, the thumb pad's centre and the first/middle finger pads' centre on
+    opposite sides of the axis, outside the rim, at the template's depth under the top."""
+    import torch
+
+    from stages import candidates as C
+    from stages import shadow_hand as sh
+
+    cfg = _cfg(**{"init.top_fraction": 1.0, "init.top_section_fraction": 1.0, "init.theta_sigma_rad": 0.0,
+                  "init.wrist_sigma_rad": 0.0, "init.jitter_tilt_deg": 0.0, "num_candidates": 6})
+    problem, mesh, _ = problem
+    init = C.initial_grasps(problem, mesh, cfg.candidates)
+    assert (init["kind"] == "top_section").all()
+    pose = init["pose"]
+    with torch.no_grad():
+        rot = sh.rotation_from_r6d(pose[:, 3:9])
+        frames = problem.kin.forward(pose[:, :3], rot, C.coupled(problem, pose[:, 9:]))
+        c = problem.kin.contacts
+        points = problem.kin.points_in_world(frames, c["body"], c["local"]).cpu().numpy()   # (K,P,3)
+    finger = c["finger"].cpu().numpy()
+    pad = lambda name: points[:, finger == sh.FINGERS.index(name)].mean(axis=1)            # (K,3)
+    thumb, fingers = pad("th"), (pad("ff") + pad("mf")) / 2
+    rim_r = np.hypot(*mesh.convex_hull.vertices[:, :2].T).max()
+    assert (np.hypot(thumb[:, 0], thumb[:, 1]) > rim_r).all() and (np.hypot(fingers[:, 0], fingers[:, 1]) > rim_r).all()
+    assert (np.einsum("ki,ki->k", thumb[:, :2], fingers[:, :2]) < 0).all()            # across the axis
+    depth = mesh.convex_hull.bounds[1, 2] - (thumb[:, 2] + fingers[:, 2]) / 2
+    lo, hi = cfg.candidates.init.top_section_depth_m
+    assert ((depth > lo - 1e-6) & (depth < hi + 1e-6)).all()
+    palm_normal = -rot[:, :, 1].cpu().numpy()                                       # root -y, object frame
+    assert (palm_normal[:, 2] < -0.8).all()                                         # facing down
 
 
 def _goblet_like_mesh():

@@ -199,6 +199,39 @@ def test_balance_weights_balance_torque_of_stacked_fingers():
     assert np.allclose(net_force, 0.0, atol=1e-9) and np.allclose(net_torque, 0.0, atol=1e-9)
 
 
+def test_adaptive_targets_rebalance_on_the_contacts_mujoco_reports():
+    """Planned: a thumb against two fingers level with it; measured: the fingers landed 2 cm above
+    and 1 cm below it. Once every grip finger touches, the balance weights are redone from the
+    measured points and normals (the stacked fingers' torque balance); not before, never for the
+    blind conditions."""
+    n = np.array([[1.0, 0, 0], [-1.0, 0, 0], [-1.0, 0, 0], [0, 0, 1.0], [0, 0, 1.0]])
+    planned = np.array([[-0.03, 0, 0], [0.03, 0.01, 0], [0.03, -0.01, 0], [0, 0, 0], [0, 0, 0]])
+    grip_mask = np.array([True, True, True, False, False])
+    grasp = grip.Grasp(np.eye(4), np.zeros(24), np.zeros((5, 3)), planned, n, grip_mask,
+                       np.array([1.0, 1.0, 1.0, np.nan, np.nan]), 0)
+    limit = np.array([12.0, 12.0, 12.0, np.nan, np.nan])
+    cfg = grip.plain_config(CFG)
+    adaptive = grip.grip_targets("adaptive", 1.0, grasp, 8.0, limit, {"f_hold_n": 0.05}, cfg)
+    assert np.allclose(adaptive.weights[:3], [1.0, 0.5, 0.5], atol=1e-6)
+    measured = np.array([[-0.03, 0, 0], [0.03, 0, 0.02], [0.03, 0, -0.01], [0, 0, 0], [0, 0, 0]])
+
+    def state(touching):
+        return grip.ContactState(force_n=np.zeros(5), bound_n=np.full(5, np.nan), ratio=np.zeros(5),
+                                 normal_w=n, point_w=measured, in_contact=np.array(touching))
+
+    none = np.zeros(5, bool)
+    alone, used = grip.rebalanced(adaptive, state([True, False, False, False, False]), grasp, none, cfg)
+    assert alone is adaptive and not used.any()                     # one finger balances nothing
+    two, used = grip.rebalanced(adaptive, state([True, False, True, False, False]), grasp, none, cfg)
+    assert two is adaptive and not used.any()                       # two of three: not yet
+    after, used = grip.rebalanced(two, state([True, True, True, False, False]), grasp, used, cfg)
+    assert used[:3].all() and np.allclose(after.weights[:3], [1.0, 1.0 / 3.0, 2.0 / 3.0], atol=1e-6)
+    again, _ = grip.rebalanced(after, state([True, True, True, False, False]), grasp, used, cfg)
+    assert again is after                                           # no growth, no redo
+    blind = grip.grip_targets("nominal", 1.0, grasp, 8.0, limit, {"f_hold_n": 0.05}, cfg)
+    assert grip.rebalanced(blind, state([True, True, True, False, False]), grasp, none, cfg)[0] is blind
+
+
 def test_geom_distance_and_approach_axes():
     """Planned contacts are attributed to the nearest link (exact capsule / box / sphere distances);
     the approach axes are unit vectors in the configured order."""

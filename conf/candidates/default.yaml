@@ -93,6 +93,13 @@ init:
        0.0, 0.0, 0.6, 0.69,
        0.0, 0.0, 0.0, 0.6, 0.69,
        0.7, 1.0, 0.0, 0.4, 0.0]
+  # top section pinches: this share of the top hands (replacing rim pinches) pinch across the
+  # object's top, palm down over it, with a section pre-shape whose pad opening spans it: the thumb
+  # pad on one side of the rim, the finger pads on the other, all at one height. Measured (K = 50,
+  # seed 0): paper cup 25 passed (0: 22), among them the only grasps with every contact on the rim
+  # bead (what select's lambda = 0.3 filter keeps); plastic cup 24 (0: 23)
+  top_section_fraction: 0.5
+  top_section_depth_m: [0.0005, 0.003]  # the pads' centre this far below the hull's top (a rim bead's side)
   profile_samples: 20000     # surface samples of the radius profile
   profile_bin_m: 0.005       # height bins of the radius profile
   stem_clearance_m: 0.005    # a pinched section leaves at least this between it and each pad

@@ -17,6 +17,8 @@ targets:
                            # grip fingers' mean, chosen to balance force and torque on the free
                            # object (grip.balance_weights): the least loaded presses >= 1/4 of the most
                            # (at 1/8 a barely loaded finger lost and regained contact with a jolt)
+  rebalance_on_contact: true  # adaptive: balance weights redone from MuJoCo's contact points and normals
+                             # once every grip finger touches (grip.rebalanced), not the plan's
   force_limit_fraction: 0.8  # share of the finger's own force limit (joint torque limits through its
                              # Jacobian) a normal-force target may use; the rest is left for
                              # tangential holding. A target above it is clipped: saturated = true
@@ -29,8 +31,11 @@ impedance:                 # M dx'' + D dx' + K dx = f - f_des per finger (paper
   tangential_zeta: 1.0     # damping ratio of the tangential axes
   integral_time_s: 0.15    # closed-loop force correction: the set-point depth integrates
                            # (f_ref - f) / (K * integral_time_s); slower than the impedance transient
-  depth_limit_factor: 1.5  # |set-point depth| <= factor * delta_max / gamma, i.e. k * depth <= 1.5 F_tar
-                           # (anti-windup; the depth also stops growing while the finger has no contact)
+  depth_limit_factor: 3.0  # |set-point depth| <= factor * delta_max / gamma, i.e. k * depth <= 3 F_tar
+                           # (anti-windup; the depth also stops growing while the finger has no contact).
+                           # The finger's stiffness in contact is well under k (posture servos, the
+                           # opposing fingers' give): at 1.5 the integral hit the cap with fingers 30-50%
+                           # under F_tar (plastic cup margins 1.84 / 1.52 at lambda 0.7 / 1; 3: 1.50 / 1.04)
   ramp_s: 0.4              # after first contact the force reference ramps to F_tar (smoothstep)
   posture_kp_nm_per_rad: 0.02   # weak joint servos towards the least-squares IK of the Cartesian target
   posture_kv_nms_per_rad: 0.002
