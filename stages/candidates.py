@@ -1166,8 +1166,8 @@ def protocol(cfg, physics: dict, problem: Problem) -> dict:
                         "(weld off), then a force = the object's weight m g along each "
                         "disturbance direction in turn",
             "hand": "gymnasium-robotics Shadow Hand MJCF, mocap root, position actuators and force ranges as in the MJCF",
-            "reference_pose": "the object's pose at release; displacement and rotation are the "
-                              "worst from release to the end of the last disturbance",
+            "reference_pose": "the object's pose at release; displacement (of its centre of mass) "
+                              "and rotation are the worst from release to the end of the last disturbance",
             "optimiser": OmegaConf.to_container(cfg.optimiser, resolve=True),
             "energy_weights": OmegaConf.to_container(cfg.energy, resolve=True),
             "contact_slots": problem.slot_fingers, "num_candidates": int(cfg.num_candidates),

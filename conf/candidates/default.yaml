@@ -181,7 +181,8 @@ validation:
   squeeze_iterations: 10     # damped least-squares steps solving the squeeze targets
   squeeze_damping: 0.001     # Levenberg-Marquardt damping, m^2
   # then a force = the object's weight (m g, gravity itself off: DexGraspNet's simulator test)
-  # along each direction in turn; displacement and rotation are measured from the released pose
+  # along each direction in turn; displacement (of the centre of mass: a cup's frame origin is its
+  # base, centimetres from a grip on the rim) and rotation are measured from the released pose
   disturbance_directions: [[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]]
   disturbance_s: 1.0
   gravity_m_s2: 9.81         # g of the disturbance force m g (the simulation has no gravity)
