@@ -64,7 +64,7 @@ from .errors import UserError
 from .workflow import Context, Stage
 
 STAGE = Stage(name="grip", reads=("select", "candidates", "forcemap", "asset"),
-              config=("grip", "hand", "task.lambda"), code_version=8, writes=("grip.mcap", "grip.json", "grip.png"))
+              config=("grip", "hand", "task.lambda"), code_version=9, writes=("grip.mcap", "grip.json", "grip.png"))
 
 CONDITIONS = ("adaptive", "nominal", "under", "over")
 GRASPS = ("ours", "baseline")
@@ -1426,7 +1426,9 @@ def summarize(trace: Trace, grasp: Grasp, targets: Targets, f_hold: dict, lam: f
             "finger_bound_n": bound_at_peak, "finger_violated": violated, "finger_touched": touched,
             "violations": int(violated.sum()), "margin": margin, "held": held,
             "success": bool(held and not violated.any()), "slip_m": slip, "object_rise_m": rise,
-            "ticks": len(trace.t_s), "sim_seconds": float(trace.t_s[-1] + trace.control_dt_s)}
+            "ticks": len(trace.t_s), "sim_seconds": float(trace.t_s[-1] + trace.control_dt_s),
+            "final_target_n": np.asarray(trace.target_n[-1], float) if len(trace.target_n) else
+            np.full(len(trace.fingers), np.nan)}
 
 
 def _num(x):
@@ -1451,6 +1453,9 @@ def grip_record(summary: dict, approach: Approach, targets: Targets, f_hold: dic
         "finger_violated": [bool(v) for v in summary["finger_violated"]],
         "finger_touched": [bool(v) for v in summary["finger_touched"]],
         "finger_target_n": vec(targets.target_n), "finger_force_limit_n": vec(targets.limit_n),
+        # adaptive targets move at run time (the weakest F* each finger touched, the rebalancing on
+        # MuJoCo's contacts): the planned ones above, the last control step's here
+        "finger_final_target_n": vec(np.where(np.isfinite(targets.target_n), summary["final_target_n"], np.nan)),
         "finger_saturated": [bool(s) for s in targets.saturated],
         "finger_stiffness_factor": vec(targets.stiffness_factor),
         "k_base_n_per_m": targets.k_base_n_per_m, "f_max_n": targets.f_max_n,
