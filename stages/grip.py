@@ -609,11 +609,10 @@ def approach_axes(palm_m: np.ndarray, grasp: Grasp, directions) -> list[np.ndarr
     return [made[d]() for d in directions]
 
 
-def place(model, data, index: SceneIndex, pose: np.ndarray, theta: np.ndarray) -> None:
-    """Kinematics only: hand root at pose (4, 4), joints at theta (24,), object at rest at the origin."""
-    import mujoco
-
-    sh.set_grasp(model, data, pose[:3, 3], np.concatenate([pose[:3, 0], pose[:3, 1]]), theta)
+def place(model, data, index: SceneIndex, pose: np.ndarray, theta: np.ndarray, forward: bool = False) -> None:
+    """Hand root at pose (4, 4), joints at theta (24,), object at rest at the origin; kinematics
+    only (the planner's poses and Jacobians), or a full ``mj_forward`` with ``forward``."""
+    sh.set_grasp(model, data, pose[:3, 3], np.concatenate([pose[:3, 0], pose[:3, 1]]), theta, forward=forward)
 
 
 def flat_fingers(model, theta: np.ndarray) -> np.ndarray:
@@ -1260,7 +1259,7 @@ def simulate(model, data, index: SceneIndex, grasp: Grasp, approach: Approach, t
     dt, sub = sched["dt"], sched["sub"]
     control_dt = dt * sub
     mujoco.mj_resetData(model, data)
-    place(model, data, index, approach.pose_pre, approach.theta_open)
+    place(model, data, index, approach.pose_pre, approach.theta_open, forward=True)
     set_servo_gains(model, index.approach_act, float(cfg.approach.kp_nm_per_rad),
                     float(cfg.approach.kv_nms_per_rad))
     disable_impedance(model, index)  # an earlier episode on this model leaves its gains behind

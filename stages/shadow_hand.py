@@ -329,14 +329,15 @@ def root_mocap_id(model) -> int:
     return own if own >= 0 else int(model.body_mocapid[model.body(ROOT_TARGET_BODY).id])
 
 
-def set_grasp(model, data, t_m, r6d, theta_rad) -> None:
+def set_grasp(model, data, t_m, r6d, theta_rad, forward: bool = True) -> None:
     """Place the hand at g = (t_m, r6d, theta_rad) in ``data`` and hold it there.
 
     Sets the mocap pose of :data:`ROOT_BODY` to (t_m, R(r6d)) -- world = object frame at the
     start of a grasp scene -- (with a welded dynamic root, :func:`weld_root_to_mocap`, the target's
     pose and the root's free joint, at rest), the 24 joint angles (velocities zeroed) and the
-    position actuators' targets to theta_rad; then runs ``mj_forward``. The object's state is
-    left as it is.
+    position actuators' targets to theta_rad; then runs ``mj_forward`` (or, with ``forward``
+    False, only ``mj_kinematics``: poses for planning, no contacts or constraint forces). The
+    object's state is left as it is.
     """
     import mujoco
 
@@ -354,7 +355,7 @@ def set_grasp(model, data, t_m, r6d, theta_rad) -> None:
     data.qpos[joint_qpos_addresses(model)] = np.asarray(theta_rad, dtype=np.float64)
     data.qvel[joint_dof_addresses(model)] = 0.0
     data.ctrl[:] = actuator_targets(model, theta_rad)
-    mujoco.mj_forward(model, data)
+    (mujoco.mj_forward if forward else mujoco.mj_kinematics)(model, data)
 
 
 def joint_limits(model) -> np.ndarray:
