@@ -468,10 +468,8 @@ def _section_pinch_poses(problem: Problem, shape_rad, heights, n: int, rng, palm
     pinch_point, local, _ = _pinch_geometry(problem, shape_rad, pads)
     azimuth = rng.uniform(0.0, 2 * np.pi, size=n)
     opening = np.stack([np.cos(azimuth), np.sin(azimuth), np.zeros(n)], axis=1)
-    side = np.where(rng.uniform(size=n) < 0.5, 1.0, -1.0)[:, None]
-    palm = side * np.cross(opening, [0.0, 0.0, 1.0])
-    if palm_down:
-        palm = np.broadcast_to([0.0, 0.0, -1.0], (n, 3))
+    side = np.where(rng.uniform(size=n) < 0.5, 1.0, -1.0)[:, None]  # drawn either way: one seeded stream
+    palm = np.broadcast_to([0.0, 0.0, -1.0], (n, 3)) if palm_down else side * np.cross(opening, [0.0, 0.0, 1.0])
     world = np.stack([opening, palm, np.cross(opening, palm)], axis=2)
     rot = world @ local.T
     centre = np.stack([np.zeros(n), np.zeros(n), rng.choice(heights, size=n)], axis=1)
@@ -1028,9 +1026,8 @@ def centre_of_mass_pose(model, pose) -> np.ndarray:
 
     pose = np.array(pose, dtype=np.float64)
     com = model.body_ipos[model.body(sh.OBJECT_BODY).id]                        # body frame
-    w, u = pose[..., 3:4], pose[..., 4:7]
-    u = u / np.linalg.norm(pose[..., 3:7], axis=-1, keepdims=True)
-    w = w / np.linalg.norm(pose[..., 3:7], axis=-1, keepdims=True)
+    quat = pose[..., 3:7] / np.linalg.norm(pose[..., 3:7], axis=-1, keepdims=True)
+    w, u = quat[..., :1], quat[..., 1:]
     turn = np.cross(u, com)
     pose[..., :3] += com + 2 * w * turn + 2 * np.cross(u, turn)                   # p + R com
     return pose

@@ -318,22 +318,31 @@ def test_squeeze_plan_reaches_the_surface_and_presses_along_the_inward_normal(pr
         assert np.abs(moved[~mine]).max() < 1e-6
 
 
-def test_rim_pinch_template_straddles_the_rim_thumb_inside_fingers_outside(problem):
+def _template_starts(problem, kind: str, **overrides):
+    """Start grasps of one template family, unjittered: (rot (K,3,3) object <- root, frames of the
+    hand's forward kinematics); asserts every start is of that family."""
     import torch
 
     from stages import candidates as C
     from stages import shadow_hand as sh
 
-    cfg = _cfg(**{"init.top_fraction": 1.0, "init.pinch_fraction": 1.0, "init.theta_sigma_rad": 0.0,
-                  "init.wrist_sigma_rad": 0.0, "init.top_section_fraction": 0.0, "num_candidates": 8})
     problem, mesh, _ = problem
+    cfg = _cfg(**{"init.top_fraction": 1.0, "init.theta_sigma_rad": 0.0, "init.wrist_sigma_rad": 0.0,
+                  **overrides})
     init = C.initial_grasps(problem, mesh, cfg.candidates)
-    assert (init["kind"] == "rim_pinch").all()
+    assert (init["kind"] == kind).all()
     pose = init["pose"]
     with torch.no_grad():
-        frames = problem.kin.forward(pose[:, :3], sh.rotation_from_r6d(pose[:, 3:9]),
-                                     C.coupled(problem, pose[:, 9:]))
-        tips = problem.kin.tip_positions(frames).cpu().numpy()                # (K,5,3)
+        rot = sh.rotation_from_r6d(pose[:, 3:9])
+        frames = problem.kin.forward(pose[:, :3], rot, C.coupled(problem, pose[:, 9:]))
+    return rot, frames
+
+
+def test_rim_pinch_template_straddles_the_rim_thumb_inside_fingers_outside(problem):
+    _, frames = _template_starts(problem, "rim_pinch", **{"init.pinch_fraction": 1.0,
+                                                          "init.top_section_fraction": 0.0, "num_candidates": 8})
+    prob, mesh, _ = problem
+    tips = prob.kin.tip_positions(frames).cpu().numpy()                           # (K,5,3)
     radius = np.hypot(tips[..., 0], tips[..., 1])
     rim_r = np.hypot(*mesh.convex_hull.vertices[:, :2].T).max()
     thumb, fingers = radius[:, 0], radius[:, 1:3].mean(axis=1)                  # th; ff, mf
@@ -344,22 +353,13 @@ def test_rim_pinch_template_straddles_the_rim_thumb_inside_fingers_outside(probl
 def test_top_section_template_pinches_across_the_rim_pads_at_its_height_palm_down(problem):
     """Palm down over the cup, the thumb pad's centre and the first/middle finger pads' centre on
     opposite sides of the axis, outside the rim, at the template's depth under the top."""
-    import torch
-
-    from stages import candidates as C
     from stages import shadow_hand as sh
 
-    cfg = _cfg(**{"init.top_fraction": 1.0, "init.top_section_fraction": 1.0, "init.theta_sigma_rad": 0.0,
-                  "init.wrist_sigma_rad": 0.0, "init.jitter_tilt_deg": 0.0, "num_candidates": 6})
-    problem, mesh, _ = problem
-    init = C.initial_grasps(problem, mesh, cfg.candidates)
-    assert (init["kind"] == "top_section").all()
-    pose = init["pose"]
-    with torch.no_grad():
-        rot = sh.rotation_from_r6d(pose[:, 3:9])
-        frames = problem.kin.forward(pose[:, :3], rot, C.coupled(problem, pose[:, 9:]))
-        c = problem.kin.contacts
-        points = problem.kin.points_in_world(frames, c["body"], c["local"]).cpu().numpy()   # (K,P,3)
+    rot, frames = _template_starts(problem, "top_section", **{"init.top_section_fraction": 1.0,
+                                                             "init.jitter_tilt_deg": 0.0, "num_candidates": 6})
+    prob, mesh, _ = problem
+    c = prob.kin.contacts
+    points = prob.kin.points_in_world(frames, c["body"], c["local"]).cpu().numpy()     # (K,P,3)
     finger = c["finger"].cpu().numpy()
     pad = lambda name: points[:, finger == sh.FINGERS.index(name)].mean(axis=1)            # (K,3)
     thumb, fingers = pad("th"), (pad("ff") + pad("mf")) / 2
@@ -367,7 +367,7 @@ def test_top_section_template_pinches_across_the_rim_pads_at_its_height_palm_dow
     assert (np.hypot(thumb[:, 0], thumb[:, 1]) > rim_r).all() and (np.hypot(fingers[:, 0], fingers[:, 1]) > rim_r).all()
     assert (np.einsum("ki,ki->k", thumb[:, :2], fingers[:, :2]) < 0).all()            # across the axis
     depth = mesh.convex_hull.bounds[1, 2] - (thumb[:, 2] + fingers[:, 2]) / 2
-    lo, hi = cfg.candidates.init.top_section_depth_m
+    lo, hi = _cfg().candidates.init.top_section_depth_m
     assert ((depth > lo - 1e-6) & (depth < hi + 1e-6)).all()
     palm_normal = -rot[:, :, 1].cpu().numpy()                                       # root -y, object frame
     assert (palm_normal[:, 2] < -0.8).all()                                         # facing down
