@@ -12,17 +12,23 @@ Steps:
 2. ``initial_grasps``   hand around the convex hull, palm facing it at a gap: from above (rims)
                         and from the side at uniform heights, jittered (tilt, roll, joints), seeded;
                         shares of them as thumb-opposed pinch templates: across the rim, and across
-                        a horizontal section that a pre-shape's opening spans (stems, cup walls)
-3. ``optimise``         K grasps in one torch batch: annealed RMSProp steps, contact switching and
-                        Metropolis acceptance on E = E_fc + E_dis + E_pen + E_self + E_joint (+ table),
-                        E_fc with solved contact force shares (grasp_energy.contact_force_shares) on
-                        a smoothed normal field; then ``refine`` (descent only, contacts fixed,
-                        E_dis sharpened) and ``settle_contacts`` (contacts onto the surface)
+                        a horizontal section that a pre-shape's opening spans (stems, cup walls);
+                        on heavy objects, enveloping starts with the palm on the hull
+3. ``synthesise``       the fingertip starts by ``optimise``: one torch batch of annealed RMSProp
+                        steps, contact switching and Metropolis acceptance on E = E_fc + E_dis +
+                        E_pen + E_self + E_joint (+ table), E_fc with solved contact force shares
+                        (grasp_energy.contact_force_shares) on a smoothed normal field; then
+                        ``refine`` (descent only, contacts fixed, E_dis sharpened) and
+                        ``settle_contacts`` (contacts onto the surface). The enveloping starts of a
+                        heavy object (palm on the hull) by ``seat_wraps``: closed by the finger
+                        servos in MuJoCo and seated in the hand, the grasp recorded relative to
+                        the seated object
 4. ``validate``         MuJoCo, DexGraspNet's simulator test (the asset's collision model, the
                         object a free body at its real mass, no table, gravity off, the MJCF's
                         actuators and force ranges): place (penetration measured at the grasp),
                         fingers backed off, close onto the surface and press each contact with
-                        its share of the grip force through the servos (J^T F / kp: ``squeeze_plan``),
+                        its share of the grip force through the servos (J^T F / kp: ``squeeze_plan``;
+                        an enveloping grasp closes its servos toward its closing targets instead),
                         a guarded closed loop on the fingers' contact sensors holding each finger
                         at its planned force (``grip_update``) while a weld holds the object at its
                         pose; settle, release (weld off, targets frozen), then a force
@@ -51,12 +57,15 @@ from .errors import UserError
 from .workflow import Stage
 
 STAGE = Stage(name="candidates", reads=("perceive", "asset"),
-              config=("hand", "candidates", "material.friction_static"), code_version=8,
+              config=("hand", "candidates", "material.friction_static"), code_version=11,
               writes=("candidates.npz", "candidates.csv", "protocol.json", "best.png"))
 
 log = logging.getLogger("graspsense.candidates")
 
 TERMS = ("fc", "dis", "pen", "self", "joint", "table")
+
+#: Start families closed by the auto-grasp (seat_wraps) rather than optimised.
+WRAP_KINDS = ("wrap", "top_wrap")
 
 
 def run(ctx) -> dict:
@@ -71,7 +80,7 @@ def run(ctx) -> dict:
     problem = build_problem(mesh, info, collision_xml, physics, hand_cfg, cfg)
     started = time.perf_counter()
     init = initial_grasps(problem, mesh, cfg)
-    grasps = optimise(problem, init, cfg)
+    grasps = synthesise(problem, init, cfg)
     seconds_optimise = time.perf_counter() - started
     started = time.perf_counter()
     outcome = validate(problem, grasps, cfg.validation)
@@ -281,10 +290,14 @@ def initial_grasps(problem: Problem, mesh, cfg) -> dict:
     jitter. A share ``init.pinch_fraction`` of the top hands is replaced by the thumb-opposed rim
     pinch template (:func:`_rim_pinch_poses`, joints ``pinch_theta_rad`` with the same jitter), and
     a share ``init.top_section_fraction`` by a pinch across the top (:func:`_section_pinch_poses`,
-    palm down).
+    palm down). On an object at least ``init.wrap_min_weight_n`` heavy a share ``init.wrap_fraction``
+    of all hands become enveloping-grasp starts (kinds ``wrap`` from the side, ``top_wrap`` from
+    above; :func:`seat_wraps` closes them): the approach untilted (side: unrolled too), the hull
+    point ``init.wrap_palm_along_m`` from ``palm_point_m`` toward the knuckles and
+    ``init.wrap_gap_m`` off the palm, the hand open.
 
     Returns {"pose": (K,33) float32 tensor, "index": (K,S) long contact choices, "kind": (K,) str
-    the start's family: top, side, rim_pinch, top_section or section_pinch}.
+    the start's family: top, side, rim_pinch, top_section, section_pinch, wrap or top_wrap}.
     """
     import torch
 
@@ -313,8 +326,8 @@ def initial_grasps(problem: Problem, mesh, cfg) -> dict:
     normal[top] = [0.0, 0.0, 1.0]
     approach = -_tilt(normal, np.deg2rad(float(init.jitter_tilt_deg)), rng)
     # roll 0 puts the palm's thumb side (+x of the root) up for side grasps
-    roll = np.where(rng.uniform(size=k) < 0.5, 0.0, np.pi)
-    roll = roll + np.deg2rad(float(init.roll_jitter_deg)) * rng.uniform(-1.0, 1.0, size=k)
+    thumb_side = np.where(rng.uniform(size=k) < 0.5, 0.0, np.pi)
+    roll = thumb_side + np.deg2rad(float(init.roll_jitter_deg)) * rng.uniform(-1.0, 1.0, size=k)
     roll[top] = rng.uniform(0.0, 2 * np.pi, size=top.sum())
     rot = _palm_facing(approach, roll)                                   # (K,3,3) object <- root
     palm = np.asarray(init.palm_point_m, dtype=np.float64)
@@ -324,6 +337,7 @@ def initial_grasps(problem: Problem, mesh, cfg) -> dict:
     flip = ~top & (target[:, 2] < float(init.thumb_up_below_m)) & (rot[:, 2, 0] < 0)
     rot[flip] = _palm_facing(approach[flip], roll[flip] + np.pi)
     t = target - np.einsum("kij,j->ki", rot, palm)
+    hull_point = point.copy()                     # where each start meets the hull (top: its top)
     mu = np.tile(np.asarray(init.theta_mu_rad, dtype=np.float64), (k, 1))
     kind = np.where(top, "top", "side").astype("<U16")
     # rim pinches: a share of the top hands is replaced by a thumb-opposed pinch across the rim
@@ -364,13 +378,47 @@ def initial_grasps(problem: Problem, mesh, cfg) -> dict:
     sigma = np.full(24, float(init.theta_sigma_rad))
     sigma[:2] = float(init.wrist_sigma_rad)
     lower, upper = problem.lower.cpu().numpy(), problem.upper.cpu().numpy()
-    theta = np.clip(mu + sigma * rng.standard_normal((k, 24)), lower, upper)
+    joint_noise = sigma * rng.standard_normal((k, 24))
+    theta = np.clip(mu + joint_noise, lower, upper)
+    # wraps (objects at least init.wrap_min_weight_n heavy): a share of the hands, drawn last so
+    # that the other starts keep their seeded draws, put the palm on the hull, open, for
+    # seat_wraps to close round the object -- from the side (untilted, unrolled: the fingers
+    # curl round the symmetry axis) or from above (palm down on the top, fingers over its edge)
+    heavy = problem.mass_kg * float(cfg.validation.gravity_m_s2) >= float(init.wrap_min_weight_n)
+    wrap = heavy & (rng.uniform(size=k) < float(init.wrap_fraction))
+    if wrap.any():
+        along = rng.uniform(*[float(a) for a in init.wrap_palm_along_m], size=k)
+        palm_w = palm[None] + along[:, None] * np.array([0.0, 0.0, 1.0])
+        top_roll = rng.uniform(0.0, 2 * np.pi, size=k)
+        rot[wrap] = _palm_facing(-normal[wrap], np.where(top, top_roll, thumb_side)[wrap])
+        target_w = hull_point + normal * float(init.wrap_gap_m)
+        t[wrap] = target_w[wrap] - np.einsum("kij,kj->ki", rot[wrap], palm_w[wrap])
+        joint_noise[:, :2] = 0.0                                      # the wrist straight
+        theta[wrap] = np.clip(np.asarray(init.theta_mu_rad, dtype=np.float64) + joint_noise[wrap], lower, upper)
+        kind[wrap] = np.where(top[wrap], "top_wrap", "wrap")
+        # no physics keeps a closed hand off the table the object stands on (E_table does for the
+        # optimised ones): a wrap whose open hand reaches below it starts that much higher
+        t[wrap, 2] += np.maximum(0.0, -_lowest_keypoint_z(problem, t[wrap], rot[wrap], theta[wrap]))
     pose = np.concatenate([t, sh.r6d_from_rotation(rot), theta], axis=1)
     gen = torch.Generator().manual_seed(int(cfg.seed))
     index = torch.stack([s[torch.randint(len(s), (k,), generator=gen).to(s.device)]
                          for s in problem.slots], dim=1)
     return {"pose": torch.as_tensor(pose, dtype=torch.float32, device=problem.device), "index": index,
             "kind": kind}
+
+
+def _lowest_keypoint_z(problem: Problem, t, rot, theta) -> np.ndarray:
+    """(n,) m: the lowest point of the hand's keypoint spheres (E_table's) for hand poses t (n,3) m,
+    rot (n,3,3), theta (n,24) rad, in the object frame (its base at z = 0)."""
+    import torch
+
+    as_t = lambda a: torch.as_tensor(np.asarray(a), dtype=problem.kin.dtype, device=problem.device)
+    kp = problem.kin.keypoints
+    with torch.no_grad():
+        frames = problem.kin.forward(as_t(t), as_t(rot), coupled(problem, as_t(theta)))
+        spheres = problem.kin.points_in_world(frames, kp["body"], kp["local"])
+        low = (spheres[..., 2] - kp["radius"]).min(dim=1).values
+    return low.cpu().numpy().astype(np.float64)
 
 
 def _rim_pinch_poses(problem: Problem, hull, n: int, init, rng):
@@ -514,6 +562,34 @@ def _palm_facing(approach, roll):
 
 # -- 3. optimisation -------------------------------------------------------------------------------
 
+def synthesise(problem: Problem, init: dict, cfg) -> dict:
+    """The K grasps from their starts, in init's order: the fingertip starts by the annealed
+    energy minimisation (:func:`optimise`, one batch), the enveloping ones (:data:`WRAP_KINDS`) by the
+    auto-grasp in MuJoCo (:func:`seat_wraps`). Returns numpy arrays per candidate (:func:`finish`'s
+    keys, ``init_kind`` and ``wrap_target_rad``)."""
+    wrap = np.isin(np.asarray(init["kind"]), WRAP_KINDS)
+    parts = []
+    for mask, build in ((~wrap, optimise), (wrap, seat_wraps)):
+        if mask.any():
+            rows = np.flatnonzero(mask)
+            parts.append((rows, build(problem, _subset(init, rows), cfg)))
+    keys = parts[0][1].keys()
+    merged = {}
+    for key in keys:
+        first = parts[0][1][key]
+        merged[key] = np.empty((len(wrap),) + first.shape[1:], dtype=first.dtype)
+        for rows, part in parts:
+            merged[key][rows] = part[key]
+    return merged
+
+
+def _subset(init: dict, rows) -> dict:
+    import torch
+
+    index = torch.as_tensor(rows, device=init["pose"].device)
+    return {"pose": init["pose"][index], "index": init["index"][index], "kind": np.asarray(init["kind"])[rows]}
+
+
 def optimise(problem: Problem, init: dict, cfg) -> dict:
     """DexGraspNet's annealing on the whole batch; returns numpy arrays of the final grasps.
 
@@ -558,7 +634,96 @@ def optimise(problem: Problem, init: dict, cfg) -> dict:
                             pen=f"{terms['pen'].median() * 1e3:.2f}mm")
     pose = refine(problem, pose, index, opt)
     pose, index = settle_contacts(problem, pose, index, opt)
-    return finish(problem, pose, index) | {"init_kind": np.asarray(init["kind"], dtype=str)}
+    return finish(problem, pose, index) | {"init_kind": np.asarray(init["kind"], dtype="<U16"),
+                                           "wrap_target_rad": np.full((len(pose), 24), np.nan)}
+
+
+def seat_wraps(problem: Problem, init: dict, cfg) -> dict:
+    """Enveloping (power) grasps by a GraspIt!-style auto-grasp in the validation scene.
+
+    DexGraspNet's energy knows fingertip contacts only; a hand holding a heavy object with its
+    palm and phalanges is found by closing it. For each start (open hand, palm at the hull): the
+    hand comes in along its palm normal over ``wrap.approach_m`` in ``wrap.approach_s``, then the
+    finger servos' targets ramp over ``wrap.close_s`` to ``wrap.closed_theta_rad`` (the wrist held
+    at the start's) -- each finger stops where the object stops it, pressing with what its servo
+    gives within the MJCF's force range -- while the weld :data:`HOLD_WELD` holds the object; at
+    ``wrap.hold_s`` the weld is released and the object seats in the hand until ``wrap.seat_s``,
+    under ``wrap.seat_gravity`` times its weight along -z (the grip lifts it so).
+    The candidate is the hand's pose and joints relative to the seated object (J0 as its tendon
+    left it); its contacts and energies are those of the nearest pad candidates (:func:`finish`),
+    for the report; ``wrap_target_rad`` (K,24) rad are the closing targets, the validation's
+    squeeze. init: :func:`initial_grasps`'s keys for these starts. All starts in one
+    ``mujoco.rollout``."""
+    import mujoco
+    import torch
+    from mujoco import rollout
+
+    from . import shadow_hand as sh
+
+    w = cfg.wrap
+    model = problem.model_hold
+    pose = init["pose"].detach().cpu().numpy().astype(np.float64)
+    k = len(pose)
+    t, r6d, start = pose[:, :3], pose[:, 3:9], pose[:, 9:]
+    rot = np.stack([sh.rotation_from_r6d(r) for r in r6d])
+    closed = np.tile(np.asarray(w.closed_theta_rad, dtype=np.float64), (k, 1))
+    closed[:, :2] = start[:, :2]
+    back = t + rot[:, :, 1] * float(w.approach_m)             # the palm normal is the root's -y
+    dt = model.opt.timestep
+    steps = lambda seconds: max(1, int(round(float(seconds) / dt)))
+    n_app, n_close, n_hold, n = steps(w.approach_s), steps(w.close_s), steps(w.hold_s), steps(w.seat_s)
+    s = np.arange(n)
+    reach = np.clip((s - n_app) / n_close, 0.0, 1.0)[None, :, None]           # (1,n,1)
+    targets = start[:, None] + reach * (closed - start)[:, None]               # (K,n,24)
+    ctrl = np.stack([[sh.actuator_targets(model, q) for q in row] for row in targets])
+    come_in = np.minimum(1.0, s / n_app)[None, :, None]
+    root_mocap = sh.root_mocap_id(model)
+    data = mujoco.MjData(model)
+    full = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    states, mocap_pos, mocap_quat = [], [], []
+    for i in range(k):
+        mujoco.mj_resetData(model, data)
+        sh.set_grasp(model, data, back[i], r6d[i], start[i])
+        states.append(np.empty(mujoco.mj_stateSize(model, full)))
+        mujoco.mj_getState(model, data, states[-1], full)
+        mocap_pos.append(data.mocap_pos.copy())
+        mocap_quat.append(data.mocap_quat.copy())
+    pos = np.repeat(np.array(mocap_pos)[:, None], n, axis=1)                      # (K,n,nmocap,3)
+    pos[:, :, root_mocap] = back[:, None] + come_in * (t - back)[:, None]
+    quat = np.repeat(np.array(mocap_quat)[:, None], n, axis=1)
+    eq = np.zeros((k, n, model.neq))
+    eq[:, :n_hold, model.equality(HOLD_WELD).id] = 1.0
+    spec = (mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_EQ_ACTIVE
+            | mujoco.mjtState.mjSTATE_MOCAP_POS | mujoco.mjtState.mjSTATE_MOCAP_QUAT)
+    control = np.concatenate([ctrl, eq, pos.reshape(k, n, -1), quat.reshape(k, n, -1)], axis=2)
+    datas = [mujoco.MjData(model) for _ in range(max(1, int(cfg.validation.threads)))]
+    gravity = model.opt.gravity.copy()
+    # seated under its weight (world z = the object's up, as it stands and will be lifted), the
+    # validation's own scene has none
+    model.opt.gravity[:] = [0.0, 0.0, -float(cfg.validation.gravity_m_s2) * float(w.seat_gravity)]
+    try:
+        state_out, _ = rollout.rollout(model, datas, np.array(states), control, control_spec=int(spec),
+                                       persistent_pool=True)
+    finally:
+        model.opt.gravity[:] = gravity
+    final = state_out[:, -1]
+    adr = model.jnt_qposadr[model.joint(sh.OBJECT_JOINT).id]
+    theta = final[:, 1 + sh.joint_qpos_addresses(model)]                   # state = [time, qpos, ...]
+    seated_t, seated_rot = np.empty((k, 3)), np.empty((k, 3, 3))
+    for i in range(k):
+        obj_rot = np.empty(9)
+        mujoco.mju_quat2Mat(obj_rot, final[i, 1 + adr + 3:1 + adr + 7])
+        obj_rot = obj_rot.reshape(3, 3)
+        seated_t[i] = obj_rot.T @ (t[i] - final[i, 1 + adr:1 + adr + 3])
+        seated_rot[i] = obj_rot.T @ rot[i]
+    seated = torch.as_tensor(np.concatenate([seated_t, sh.r6d_from_rotation(seated_rot), theta], axis=1),
+                             dtype=init["pose"].dtype, device=problem.device)
+    with torch.no_grad():
+        frames = problem.kin.forward(seated[:, :3], sh.rotation_from_r6d(seated[:, 3:9]), coupled(problem, seated[:, 9:]))
+    index = _nearest_candidates(problem, frames, init["index"])
+    out = finish(problem, seated, index)
+    out["theta_rad"] = theta
+    return out | {"init_kind": np.asarray(init["kind"], dtype="<U16"), "wrap_target_rad": closed}
 
 
 def settle_contacts(problem: Problem, pose, index, opt):
@@ -781,8 +946,26 @@ def squeeze_plan(problem: Problem, grasps: dict, vcfg) -> dict:
     # the object, if only by a millimetre, throws a cup of a few grams), then closes guarded
     start = clamp(torch.as_tensor(grasps["theta_rad"], dtype=dt, device=dev)
                   - float(vcfg.backoff_m) * press.sum(dim=1))
-    return {"start": as_np(start), "reach": as_np(reach), "press": as_np(press),
+    plan = {"start": as_np(start), "reach": as_np(reach), "press": as_np(press),
             "active": active.cpu().numpy(), "force_n": force_n, "finger_force_n": as_np(finger_force)}
+    return _wrap_squeeze(plan, grasps)
+
+
+def _wrap_squeeze(plan: dict, grasps: dict) -> dict:
+    """Enveloping grasps (rows with ``wrap_target_rad``, :func:`seat_wraps`) squeeze as they were
+    seated: from their seated joints toward the closing targets, servos at what their force
+    ranges give, no force loop (palm and phalanges carry the grip, not planned pad forces)."""
+    target = grasps.get("wrap_target_rad")
+    if target is None:
+        return plan
+    wrap = ~np.isnan(np.asarray(target, dtype=np.float64)).any(axis=1)
+    if wrap.any():
+        plan["start"][wrap] = np.asarray(grasps["theta_rad"], dtype=np.float64)[wrap]
+        plan["reach"][wrap] = np.asarray(target, dtype=np.float64)[wrap]
+        plan["press"][wrap] = 0.0
+        plan["active"][wrap] = False
+        plan["finger_force_n"][wrap] = 0.0
+    return plan
 
 
 def _finger_joints(problem: Problem):
@@ -1165,6 +1348,11 @@ def protocol(cfg, physics: dict, problem: Problem) -> dict:
             "hand": "gymnasium-robotics Shadow Hand MJCF, mocap root, position actuators and force ranges as in the MJCF",
             "reference_pose": "the object's pose at release; displacement (of its centre of mass) "
                               "and rotation are the worst from release to the end of the last disturbance",
+            "enveloping_grasps": "wrap / top_wrap candidates (init.wrap_min_weight_n and heavier): "
+                                 "closed by the finger servos and seated in the hand (wrap settings), "
+                                 "then validated from the seated grasp, their squeeze = the servos "
+                                 "closing toward wrap_target_rad (no force loop)",
+            "wrap": OmegaConf.to_container(cfg.wrap, resolve=True),
             "optimiser": OmegaConf.to_container(cfg.optimiser, resolve=True),
             "energy_weights": OmegaConf.to_container(cfg.energy, resolve=True),
             "contact_slots": problem.slot_fingers, "num_candidates": int(cfg.num_candidates),

@@ -64,7 +64,7 @@ from .errors import UserError
 from .workflow import Context, Stage
 
 STAGE = Stage(name="grip", reads=("select", "candidates", "forcemap", "asset"),
-              config=("grip", "hand", "task.lambda"), code_version=9, writes=("grip.mcap", "grip.json", "grip.png"))
+              config=("grip", "hand", "task.lambda"), code_version=10, writes=("grip.mcap", "grip.json", "grip.png"))
 
 CONDITIONS = ("adaptive", "nominal", "under", "over")
 GRASPS = ("ours", "baseline")
@@ -90,6 +90,11 @@ def run(ctx: Context) -> dict:
     draw_picture(ctx.out / "grip.png", trace, episode.forcemap, summary, cfg)
     record = grip_record(summary, episode.approach, episode.targets, episode.f_hold, physics, selection, lam,
                          cfg, hand_cfg)
+    if episode.grasp.wrap_target is not None:  # an enveloping grasp: joint servos, not pad impedance
+        record["controller"] = "wrap: every finger's joint servos close toward the seated grasp's targets"
+        record["wrap_servo_factor"] = [float(v) for v in wrap_gain_factor(episode.targets, len(sh.FINGERS), cfg)]
+    else:
+        record["controller"] = "fingertip Cartesian impedance"
     (ctx.out / "grip.json").write_text(json.dumps(record, indent=2, sort_keys=True) + "\n")
     return result_record(record)
 
@@ -198,6 +203,7 @@ class Grasp:
     index: int | None
     planned: bool = False   # from the validation's planned contacts: theta is the pre-contact posture
     squeeze_theta: np.ndarray = None   # (24,) the validation's squeeze target (reach), if planned
+    wrap_target: np.ndarray = None     # (24,) an enveloping grasp's closing targets (candidates.seat_wraps)
 
     @classmethod
     def from_pick(cls, pick: dict, cfg) -> "Grasp":
@@ -239,7 +245,7 @@ class Grasp:
         bound[grip] = forcemap.bound(contact[grip])
         return cls(sh.pose_matrix(pick["t_m"], pick["r6d"]), np.asarray(pick["theta_rad"], np.float64),
                    tips, contact, normal, grip, bound, pick.get("index"), planned=True,
-                   squeeze_theta=slots.get("squeeze_theta_rad"))
+                   squeeze_theta=slots.get("squeeze_theta_rad"), wrap_target=slots.get("wrap_target_rad"))
 
 
 def planned_slots(npz_path: Path, pick: dict) -> dict | None:
@@ -257,7 +263,10 @@ def planned_slots(npz_path: Path, pick: dict) -> dict | None:
         finger = np.asarray(npz["contact_finger"])
         reach = (np.asarray(npz["squeeze_theta_rad"][i], np.float64) if "squeeze_theta_rad" in npz.files
                  else None)
-        return {"squeeze_theta_rad": reach,"pos_m": np.asarray(npz["contact_pos_m"][i], np.float64).reshape(-1, 3),
+        wrap = (np.asarray(npz["wrap_target_rad"][i], np.float64) if "wrap_target_rad" in npz.files
+                else np.full(24, np.nan))
+        return {"squeeze_theta_rad": reach, "wrap_target_rad": wrap if np.isfinite(wrap).all() else None,
+                "pos_m": np.asarray(npz["contact_pos_m"][i], np.float64).reshape(-1, 3),
                 "normal_out": np.asarray(npz["contact_normal"][i], np.float64).reshape(-1, 3),
                 "distance_m": np.asarray(npz["contact_distance_m"][i], np.float64).reshape(-1),
                 "finger": (finger[i] if finger.ndim == 2 else finger).astype(int).reshape(-1)}
@@ -1292,7 +1301,19 @@ def simulate(model, data, index: SceneIndex, grasp: Grasp, approach: Approach, t
                 model, (1 - s) * approach.theta_open + s * approach.theta_pre)[index.approach_act]
             next_pd += sched["pd_period"]
         state = contact_state(model, data, index, bound_fn, min_force)
-        if phase >= 2:
+        if phase >= 2 and grasp.wrap_target is not None:
+            if sched.get("wrap_from") is None:  # the grip begins: every finger's servo closes
+                sched["wrap_from"] = t
+                stiffness[:] = wrap_servo_gains(model, index, targets, cfg)
+                target_now[:] = np.where(grasp.grip, targets.target_n, 0.0)
+            s = min(1.0, (t - sched["wrap_from"]) / float(cfg.wrap.close_s))
+            data.ctrl[index.approach_act] = sh.actuator_targets(
+                model, approach.theta_pre + s * (grasp.wrap_target - approach.theta_pre))[index.approach_act]
+            if sched["ramp"] is None and s >= 1.0:
+                sched["ramp"] = t
+                start_lift(sched, t + float(cfg.squeeze.settle_s), cfg)
+                phase = phase_at(t, sched)
+        elif phase >= 2:
             if not controllers:  # the grip begins: grip fingers close (guarded move)
                 paths = squeeze_paths(model, index, grasp, approach)
                 for k in grip_fingers:
@@ -1335,6 +1356,34 @@ def simulate(model, data, index: SceneIndex, grasp: Grasp, approach: Approach, t
                      else controllers[k].touched_at for k in range(n_f)]
     trace.ramp_s, trace.lift_s = sched["ramp"], sched["lift"]
     return trace.arrays()
+
+
+def wrap_servo_gains(model, index: SceneIndex, targets: Targets, cfg) -> np.ndarray:
+    """Set every finger's joint-servo gains for an enveloping grasp (:func:`wrap_gain_factor` times
+    the MJCF's own ``approach.kp_nm_per_rad`` / ``kv_nms_per_rad``); returns the factors (F,)."""
+    factor = wrap_gain_factor(targets, len(index.fingers), cfg)
+    kp, kv = float(cfg.approach.kp_nm_per_rad), float(cfg.approach.kv_nms_per_rad)
+    for k, acts in enumerate(index.posture_act):
+        set_servo_gains(model, acts, kp * factor[k], kv * factor[k])
+    return factor
+
+
+def wrap_gain_factor(targets: Targets, n_fingers: int, cfg) -> np.ndarray:
+    """(F,) servo-gain factors of an enveloping grasp (palm and phalanges carry it,
+    candidates.seat_wraps), gripped as it was seated and validated: every finger's joint servos
+    close toward the closing targets at the condition's stiffness -- the MJCF's own gain for
+    nominal, ``under_factor`` / ``over_factor`` times it for under / over, and for adaptive
+    lambda F*_min / (force_limit_fraction x the grip fingers' limit) of it (the planned contacts'
+    weakest F*), at most 1: saturated, the servos push what their force ranges give."""
+    t = cfg.targets
+    blind = {"nominal": 1.0, "under": float(t.under_factor), "over": float(t.over_factor)}
+    if targets.condition == "adaptive":
+        usable = float(t.force_limit_fraction) * targets.limit_n
+        share = np.where(np.isfinite(targets.planned_bound_n), targets.lam * targets.planned_bound_n / usable, np.nan)
+        factor = np.full(n_fingers, min(1.0, float(np.nanmin(share))))
+    else:
+        factor = np.full(n_fingers, blind[targets.condition])
+    return factor
 
 
 def squeeze_paths(model, index: SceneIndex, grasp: Grasp, approach: Approach) -> dict:

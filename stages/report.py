@@ -423,6 +423,12 @@ def _notes_table_ii(r: dict, pick, run) -> list[str]:
                      f"(the margin and violation columns need `grip.grasp={r['method']} "
                      f"grip.condition=nominal`).")
         return notes
+    approach = (_grip_record(run) or {}).get("approach") or {}
+    if approach.get("collision_free") is False:
+        notes.append(f"{name}: the approach planner found no collision-free path "
+                     f"({approach.get('tried')} tried; the best one starts "
+                     f"{-1e3 * float(approach.get('min_distance_m') or 0.0):.1f} mm inside the object), so its "
+                     "peak force is the contact impulse of a hand placed in the object.")
     if r["margin"] is not None and not _close(r["margin"], r["paper_margin"]):
         paper_f = r["paper_f_min_n"] / r["paper_margin"]
         notes.append(f"{name}: margin {r['margin']:.3g} vs {r['paper_margin']:g} — margin = "
@@ -435,6 +441,13 @@ def _notes_table_ii(r: dict, pick, run) -> list[str]:
                      f"with f_max {fmt(r['f_max_n'])} N against F*_min {fmt(r['f_min_n'])} N that is "
                      + ("what the simulation gives." if r['f_max_n'] is not None else "unmeasured."))
     return notes
+
+
+def _grip_record(run) -> dict | None:
+    """The grip.json of a summary row (its ``dir.grip``), or None."""
+    folder = _value(run, "dir.grip")
+    path = Path(folder) / "grip.json" if isinstance(folder, str) else None
+    return json.loads(path.read_text()) if path is not None and path.exists() else None
 
 
 def table_iii(table):

@@ -478,3 +478,107 @@ def test_bias_corrected_rmsprop_steps_start_at_the_step_size():
     plain = OmegaConf.create({"mu": 0.98, "bias_correction": False})
     raw = grad / C._unbiased((1 - opt.mu) * grad ** 2, 0, plain).sqrt()
     assert torch.allclose(raw.abs(), torch.full((3,), 1 / np.sqrt(1 - 0.98)))  # uncorrected: 7x
+
+
+@pytest.fixture(scope="module")
+def heavy_cup(tmp_path_factory):
+    """The test cup at 200 g (a full glass's weight): fingertip grasps of the Shadow Hand's servos
+    yield centimetres under it, so its candidates include enveloping starts."""
+    folder = tmp_path_factory.mktemp("heavy_cup")
+    heavy = dict(CUP, mass_kg=0.2)
+    write_cup_mesh(folder, heavy)
+    write_cup_collision(folder, heavy)
+    return folder
+
+
+def _problem_for(folder, **overrides):
+    import trimesh
+
+    from stages import candidates as C
+
+    cfg = _cfg(**overrides)
+    mesh = trimesh.load(folder / "object.glb", force="mesh")
+    info = json.loads((folder / "object.json").read_text())
+    physics = json.loads((folder / "physics.json").read_text())
+    return C.build_problem(mesh, info, folder / "collision.xml", physics, cfg.hand, cfg.candidates), mesh, cfg
+
+
+def test_enveloping_starts_only_for_heavy_objects_palm_on_the_hull_untilted(problem, heavy_cup):
+    """A 7.6 g cup gets no wrap starts; a 200 g one gets side wraps (palm normal horizontal, facing
+    the axis) and top wraps (palm down), the palm surface on the convex hull, the hand open."""
+    from stages import candidates as C
+    from stages import shadow_hand as sh
+
+    prob, mesh, cfg = problem
+    assert not np.isin(C.initial_grasps(prob, mesh, cfg.candidates)["kind"], C.WRAP_KINDS).any()
+
+    prob, mesh, cfg = _problem_for(heavy_cup, num_candidates=12)
+    init = C.initial_grasps(prob, mesh, cfg.candidates)
+    kind = np.asarray(init["kind"])
+    assert set(kind) == {"wrap", "top_wrap"}
+    pose = init["pose"].numpy().astype(np.float64)
+    rot = sh.rotation_from_r6d(pose[:, 3:9])
+    palm_normal = -rot[:, :, 1]                                  # the palm faces the root's -y
+    side, top = kind == "wrap", kind == "top_wrap"
+    np.testing.assert_allclose(palm_normal[side, 2], 0.0, atol=1e-9)
+    towards_axis = -(pose[side, :2] + np.einsum("kij,j->ki", rot[side], np.asarray(cfg.candidates.init.palm_point_m))[:, :2])
+    assert (np.einsum("ki,ki->k", palm_normal[side, :2], towards_axis) > 0).all()
+    np.testing.assert_allclose(palm_normal[top], np.tile([0.0, 0.0, -1.0], (top.sum(), 1)), atol=1e-9)
+    along = np.asarray(cfg.candidates.init.wrap_palm_along_m)
+    hull = mesh.convex_hull
+    for i in range(len(kind)):
+        ends = [np.asarray(cfg.candidates.init.palm_point_m) + [0.0, 0.0, a] for a in along]
+        distances = [float(hull.nearest.signed_distance((rot[i] @ e + pose[i, :3])[None])[0]) for e in ends]
+        assert min(abs(d) for d in distances) < 0.01 or np.sign(distances[0]) != np.sign(distances[1])
+    np.testing.assert_allclose(pose[:, 9 + 2:9 + 19].mean(axis=0),
+                               np.asarray(cfg.candidates.init.theta_mu_rad)[2:19], atol=0.15)
+
+
+def test_seated_wraps_hold_a_heavy_cup_and_unseated_ones_do_not(heavy_cup):
+    """The auto-grasp closes and seats enveloping starts; validated from the seated grasp (squeeze
+    = the closing targets, no force loop) some hold the 200 g cup within the bars with under 2 mm
+    initial penetration, the same starts validated unseated (open hand, object where it started)
+    fail, and a passing seated grasp replays in a fresh model. (Of 16 starts on this small cone,
+    2 hold: side wraps squeeze it out along its taper, palm-down ones hold.)"""
+    from stages import candidates as C
+
+    prob, mesh, cfg = _problem_for(heavy_cup, num_candidates=16)
+    init = C.initial_grasps(prob, mesh, cfg.candidates)
+    seated = C.seat_wraps(prob, init, cfg.candidates)
+    assert np.isfinite(seated["wrap_target_rad"]).all()
+    outcome = C.validate(prob, seated, cfg.candidates.validation)
+    assert outcome["passed"].sum() >= 1
+    assert (outcome["penetration_m"][outcome["passed"]] < cfg.candidates.validation.max_penetration_m).all()
+
+    unseated = C.finish(prob, init["pose"], init["index"]) | {"wrap_target_rad": seated["wrap_target_rad"]}
+    naive = C.validate(prob, unseated, cfg.candidates.validation)
+    assert naive["passed"].sum() < outcome["passed"].sum()
+
+    i = int(np.flatnonzero(outcome["passed"])[0])
+    physics = json.loads((heavy_cup / "physics.json").read_text())
+    fresh = C.validation_model(heavy_cup / "collision.xml", physics, cfg.hand, cfg.candidates.validation)
+    result = C.replay(prob, {k: v[i] for k, v in seated.items()}, cfg.candidates.validation, model=fresh)
+    assert result["passed"]
+
+
+def test_wrap_squeeze_closes_toward_the_wrap_targets_without_the_force_loop():
+    """Rows with wrap targets squeeze from their own joints toward them, inactive for grip_update;
+    rows without (NaN) keep the fingertip plan."""
+    from stages import candidates as C
+
+    k = 3
+    plan = {"start": np.zeros((k, 24)), "reach": np.ones((k, 24)), "press": np.ones((k, 5, 24)),
+            "active": np.ones((k, 5), bool), "force_n": 1.0, "finger_force_n": np.ones((k, 5))}
+    theta = np.full((k, 24), 0.3)
+    target = np.full((k, 24), np.nan)
+    target[1] = 1.2
+    out = C._wrap_squeeze(plan, {"theta_rad": theta, "wrap_target_rad": target})
+    np.testing.assert_array_equal(out["start"][1], theta[1])
+    np.testing.assert_array_equal(out["reach"][1], target[1])
+    assert not out["active"][1].any() and (out["press"][1] == 0).all() and (out["finger_force_n"][1] == 0).all()
+    for row in (0, 2):
+        assert (out["start"][row] == 0).all() and (out["reach"][row] == 1).all() and out["active"][row].all()
+    press = C.grip_update(np.zeros((k, 5)), np.zeros((k, 5)), out, OmegaConf.create(
+        {"press_rate_m_s": 0.05, "control_period_s": 0.02, "touch_fraction": 0.1,
+         "press_gain_m_per_n": 0.003, "max_press_m": 0.03}))
+    assert (press[1] == 0).all() and (press[0] > 0).all()

@@ -171,6 +171,39 @@ def test_targets_follow_the_conditions():
     assert not weak.feasible and "f_hold" in weak.feasible_reason
 
 
+def test_wrap_servo_gain_follows_the_condition_and_saturates_at_the_mjcf_gain():
+    """Enveloping grasps are gripped by the joint servos: nominal = the MJCF's gain, under / over
+    scale it, adaptive = lambda F*_min / usable limit of it, at most 1 (a goblet stem saturates)."""
+    normals = np.tile([1.0, 0.0, 0.0], (5, 1))
+    grasp = grip.Grasp(np.eye(4), np.zeros(24), np.zeros((5, 3)), np.zeros((5, 3)), normals,
+                       np.array([True, True, True, False, False]),
+                       np.array([3.7, 0.3, 3.7, np.nan, np.nan]), 0)
+    hold = {"f_hold_n": 0.05}
+    limit = np.array([12.0, 12.0, 12.0, np.nan, np.nan])
+    factor = {c: grip.wrap_gain_factor(grip.grip_targets(c, 0.7, grasp, 8.0, limit, hold, CFG), 5, CFG)
+              for c in grip.CONDITIONS}
+    assert np.allclose(factor["nominal"], 1.0)
+    assert np.allclose(factor["under"], CFG.targets.under_factor)
+    assert np.allclose(factor["over"], CFG.targets.over_factor)
+    assert np.allclose(factor["adaptive"], 0.7 * 0.3 / (CFG.targets.force_limit_fraction * 12.0))
+    stem = grip.Grasp(**{**grasp.__dict__, "planned_bound_n": np.array([565.0] * 3 + [np.nan] * 2)})
+    assert np.allclose(grip.wrap_gain_factor(grip.grip_targets("adaptive", 1.0, stem, 989.0, limit, hold, CFG),
+                                             5, CFG), 1.0)
+
+
+def test_planned_slots_carry_an_enveloping_grasps_closing_targets(tmp_path):
+    """candidates.npz rows with finite wrap_target_rad are enveloping grasps (their targets reach
+    the grip); NaN rows are pad grasps (None)."""
+    k = 2
+    target = np.full((k, 24), np.nan)
+    target[1] = 1.1
+    np.savez(tmp_path / "c.npz", contact_pos_m=np.zeros((k, 4, 3)), contact_normal=np.zeros((k, 4, 3)),
+             contact_distance_m=np.zeros((k, 4)), contact_finger=np.tile(np.arange(4), (k, 1)),
+             squeeze_theta_rad=np.zeros((k, 24)), wrap_target_rad=target)
+    assert grip.planned_slots(tmp_path / "c.npz", {"index": 0})["wrap_target_rad"] is None
+    np.testing.assert_array_equal(grip.planned_slots(tmp_path / "c.npz", {"index": 1})["wrap_target_rad"], target[1])
+
+
 def test_balance_weights_load_the_opposing_finger():
     """A thumb opposing two fingers carries their sum: it gets the largest adaptive target, sized
     by its own F* (the most loaded contact sits at fraction * lambda * F*)."""

@@ -104,6 +104,20 @@ init:
   profile_bin_m: 0.005       # height bins of the radius profile
   stem_clearance_m: 0.005    # a pinched section leaves at least this between it and each pad
   stem_margin_m: 0.01        # section pinches at least this far from the object's bottom and top
+  # enveloping (power) grasps for heavy objects: this share of all hands (side and top) starts
+  # open with the palm on the hull and is closed and seated in MuJoCo (candidates.seat_wraps,
+  # settings under wrap:) instead of optimised. Under the validation's push (its weight, at its
+  # centre of mass) the 163 g goblet moves 2-3.5 cm in every fingertip grasp (the MJCF's
+  # 1 N m/rad finger and 5 N m/rad wrist servos yield: 0/50 validated), 1-6 mm seated against
+  # the palm. A closing hand flings a cup of a few grams instead (paper cup, 7 g: 0 of 16 side
+  # wraps held), whose weight fingertip grasps carry: objects lighter than wrap_min_weight_n get
+  # none (the cups weigh 0.02-0.07 N, the goblet 1.6 N). The hull point meets the palm
+  # wrap_palm_along_m from palm_point_m toward the knuckles (the fingers then reach round the
+  # object, or over its top edge), wrap_gap_m off it along the palm normal
+  wrap_min_weight_n: 0.5
+  wrap_fraction: 1.0
+  wrap_palm_along_m: [0.03, 0.05]
+  wrap_gap_m: 0.0
   theta_sigma_rad: 0.15      # Gaussian joint jitter, truncated to the limits
   wrist_sigma_rad: 0.05      # smaller jitter for WRJ1, WRJ0
 
@@ -136,6 +150,31 @@ optimiser:
   settle_damping: 1.0e-5      # Levenberg-Marquardt damping, m^2
   settle_max_penetration_m: 0.0005  # deepest hand-object penetration allowed (or the prior one)
   settle_step_scales: [1.0, 0.5, 0.25, 0.125]  # backtracking line search, shares of the step
+
+wrap:
+  # the auto-grasp of the enveloping starts (candidates.seat_wraps), in the validation scene: the
+  # open hand comes in along its palm normal, the finger servos close toward closed_theta_rad
+  # (each finger stops where the object stops it) with the object welded, then the weld is off
+  # and the object seats in the hand; the candidate is the hand relative to the seated object, and
+  # the validation's squeeze closes the same servos again from there
+  approach_m: 0.03           # start this far back along the palm normal ...
+  approach_s: 0.15           # ... reaching the start pose after this (s)
+  close_s: 0.3               # targets ramp open -> closed over this, after the approach
+  hold_s: 0.5                # weld on until this time (s) ...
+  seat_s: 1.1                # ... the object free in the hand until this one
+  # its weight on (x g along -z, the object's up) while it seats: the grip lifts it so; seated
+  # without it, a goblet's top wrap shifted 16 mm in the hand when lifted (grip's 10 mm slip bar)
+  seat_gravity: 1.0
+  # JOINT_NAMES order (the wrist keeps the start's): fingers' J2 and J1 1.5 (J0 follows its
+  # tendon), thumb opposed (THJ4 0.8) and flexed round the object. Measured on the goblet (the same
+  # 24 starts, seeds 0 / 1): fingers 1.2 / 1.3 with the thumb at THJ4 1.0: 8 / 8 held; this: 16 / 9
+  closed_theta_rad:
+    [0.0, 0.0,
+     0.0, 1.5, 1.5, 1.71,
+     0.0, 1.5, 1.5, 1.71,
+     0.0, 1.5, 1.5, 1.71,
+     0.0, 0.0, 1.5, 1.5, 1.71,
+     0.8, 1.0, 0.0, 0.3, -0.2]
 
 validation:
   # MuJoCo protocol (issue 5), written to protocol.json.

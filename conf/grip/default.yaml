@@ -74,6 +74,11 @@ closing:                   # guarded move of each grip finger from its pre-conta
 touch:
   force_n: 0.005           # f_ref of a finger that touches while others are still closing: a light
                            # touch, so the first finger does not push the object before it is enclosed
+wrap:
+  # an enveloping grasp (candidates.seat_wraps: palm and phalanges carry it) is gripped as it was
+  # seated: every finger's joint servos ramp toward its closing targets over this (s), at the
+  # condition's gain (grip.wrap_servo_gains); the Cartesian fingertip impedance is for pad grasps
+  close_s: 0.3
 squeeze:
   settle_s: 0.5            # the lift starts this long after the force ramp (impedance.ramp_s) is done
   timeout_s: 7.5           # and at the latest this long into the squeeze (closing.timeout_s + ramp + settle)

@@ -1,5 +1,7 @@
 """Benchmark of the candidates stage (issue 5): wall time for K grasps incl. validation, validated
-grasps per second, and the pass rate against the iteration count, per built-in object.
+grasps per second, and the pass rate against the iteration count, per built-in object (the
+iteration count changes only the optimised fingertip grasps; a heavy object's enveloping ones are
+seated in MuJoCo, candidates.seat_wraps).
 
     python tests/benchmarks/bench_candidates.py [--objects paper_cup,plastic_cup,glass_goblet]
         [--iterations 0,200,800] [--k 50] [--repeats 1] [--root /tmp/bench_candidates_art]
@@ -65,7 +67,7 @@ def main() -> None:
             for _ in range(args.repeats):
                 problem = C.build_problem(mesh, info, asset / "collision.xml", physics, cfg.hand, cfg.candidates)
                 t0 = time.perf_counter()
-                grasps = C.optimise(problem, C.initial_grasps(problem, mesh, cfg.candidates), cfg.candidates)
+                grasps = C.synthesise(problem, C.initial_grasps(problem, mesh, cfg.candidates), cfg.candidates)
                 t1 = time.perf_counter()
                 outcome = C.validate(problem, grasps, cfg.candidates.validation)
                 t2 = time.perf_counter()
