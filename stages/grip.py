@@ -64,7 +64,7 @@ from .errors import UserError
 from .workflow import Context, Stage
 
 STAGE = Stage(name="grip", reads=("select", "candidates", "forcemap", "asset"),
-              config=("grip", "hand", "task.lambda"), code_version=10, writes=("grip.mcap", "grip.json", "grip.png"))
+              config=("grip", "hand", "task.lambda"), code_version=11, writes=("grip.mcap", "grip.json", "grip.png"))
 
 CONDITIONS = ("adaptive", "nominal", "under", "over")
 GRASPS = ("ours", "baseline")
@@ -1131,7 +1131,8 @@ class Trace:
     t_s (T,), phase (T,) index into PHASES; per finger (T, 5): force_n (window-averaged, what
     violations and peaks use), raw_force_n, bound_n, ratio (window-averaged f/F*), target_n,
     stiffness_n_per_m, in_contact; normal_w (T, 5, 3); tip_pos (T, 5, 3), tip_quat (T, 5, 4);
-    object_pos (T, 3), object_quat (T, 4); root_pos (T, 3) hand root.
+    object_pos (T, 3), object_quat (T, 4); root_pos (T, 3) hand root target (the mocap);
+    object_in_palm (T, 3) the object's centre of mass in the palm's frame (what slip measures).
     """
 
     t_s: list = field(default_factory=list)
@@ -1149,6 +1150,7 @@ class Trace:
     object_pos: list = field(default_factory=list)
     object_quat: list = field(default_factory=list)
     root_pos: list = field(default_factory=list)
+    object_in_palm: list = field(default_factory=list)
     fingers: tuple = sh.FINGERS
     control_dt_s: float = 0.0
     window_ticks: int = 1
@@ -1161,7 +1163,7 @@ class Trace:
                     touch_s=list(self.touch_s), ramp_s=self.ramp_s, lift_s=self.lift_s)
         for name in ("t_s", "phase", "force_n", "raw_force_n", "bound_n", "ratio", "target_n",
                      "stiffness_n_per_m", "in_contact", "normal_w", "tip_pos", "tip_quat",
-                     "object_pos", "object_quat", "root_pos"):
+                     "object_pos", "object_quat", "root_pos", "object_in_palm"):
             setattr(out, name, np.asarray(getattr(self, name)))
         return out
 
@@ -1442,6 +1444,8 @@ def record_tick(trace: Trace, data, index: SceneIndex, t: float, phase: int, sta
     trace.object_pos.append(data.xpos[index.object_body].copy())
     trace.object_quat.append(data.xquat[index.object_body].copy())
     trace.root_pos.append(data.mocap_pos[index.root_mocap].copy() if index.root_mocap >= 0 else np.zeros(3))
+    palm_rot = data.xmat[index.palm_body].reshape(3, 3)
+    trace.object_in_palm.append(palm_rot.T @ (data.xipos[index.object_body] - data.xpos[index.palm_body]))
 
 
 # -- 6. bookkeeping ------------------------------------------------------------------------------
@@ -1463,9 +1467,8 @@ def summarize(trace: Trace, grasp: Grasp, targets: Targets, f_hold: dict, lam: f
     margin = float(margins.min()) if np.isfinite(margins).any() else None
     hold = trace.phase == PHASES.index("hold")
     lift0 = int(np.argmax(trace.phase == PHASES.index("lift"))) if (trace.phase >= 3).any() else len(trace.t_s) - 1
-    rel0 = trace.object_pos[lift0] - trace.root_pos[lift0]
-    rel1 = trace.object_pos[-1] - trace.root_pos[-1]
-    slip = float(np.linalg.norm(rel1 - rel0))
+    # the hand itself, not its mocap target: the root's weld gives under the load it lifts
+    slip = float(np.linalg.norm(trace.object_in_palm[-1] - trace.object_in_palm[lift0]))
     rise = float(trace.object_pos[-1, 2] - trace.object_pos[lift0, 2])
     held = bool(hold.any() and slip <= float(cfg.held.slip_threshold_m)
                 and rise >= float(cfg.held.min_lift_fraction) * float(cfg.lift.height_m))

@@ -93,7 +93,7 @@ contact:
                               # this of its planned contact point (selection.json)
 
 held:
-  slip_threshold_m: 0.01   # object displacement in the hand frame from lift start to end of hold
+  slip_threshold_m: 0.01   # displacement of the object's centre of mass in the palm's frame from lift start to end of hold
   min_lift_fraction: 0.5   # and the object rose at least this fraction of lift.height_m
   safety_factor: 2.0       # SF in f_hold = m (g + a_lift) SF / (n mu)
 
