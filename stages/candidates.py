@@ -57,7 +57,7 @@ from .errors import UserError
 from .workflow import Stage
 
 STAGE = Stage(name="candidates", reads=("perceive", "asset"),
-              config=("hand", "candidates", "material.friction_static"), code_version=11,
+              config=("hand", "candidates", "material.friction_static"), code_version=12,
               writes=("candidates.npz", "candidates.csv", "protocol.json", "best.png"))
 
 log = logging.getLogger("graspsense.candidates")
@@ -591,7 +591,8 @@ def _subset(init: dict, rows) -> dict:
 
 
 def optimise(problem: Problem, init: dict, cfg) -> dict:
-    """DexGraspNet's annealing on the whole batch; returns numpy arrays of the final grasps.
+    """DexGraspNet's annealing on the batch of starts (all at once); returns numpy arrays of the
+    final grasps.
 
     Per iteration: RMSProp-normalised step s_i = step·decay^(i // stepsize_period) on (t, r6d, θ);
     each contact slot switches to a random candidate of its fingers with probability
@@ -663,67 +664,85 @@ def seat_wraps(problem: Problem, init: dict, cfg) -> dict:
     w = cfg.wrap
     model = problem.model_hold
     pose = init["pose"].detach().cpu().numpy().astype(np.float64)
-    k = len(pose)
     t, r6d, start = pose[:, :3], pose[:, 3:9], pose[:, 9:]
     rot = np.stack([sh.rotation_from_r6d(r) for r in r6d])
-    closed = np.tile(np.asarray(w.closed_theta_rad, dtype=np.float64), (k, 1))
+    closed = np.tile(np.asarray(w.closed_theta_rad, dtype=np.float64), (len(pose), 1))
     closed[:, :2] = start[:, :2]
-    back = t + rot[:, :, 1] * float(w.approach_m)             # the palm normal is the root's -y
-    dt = model.opt.timestep
-    steps = lambda seconds: max(1, int(round(float(seconds) / dt)))
-    n_app, n_close, n_hold, n = steps(w.approach_s), steps(w.close_s), steps(w.hold_s), steps(w.seat_s)
-    s = np.arange(n)
-    reach = np.clip((s - n_app) / n_close, 0.0, 1.0)[None, :, None]           # (1,n,1)
-    targets = start[:, None] + reach * (closed - start)[:, None]               # (K,n,24)
-    ctrl = np.stack([[sh.actuator_targets(model, q) for q in row] for row in targets])
-    come_in = np.minimum(1.0, s / n_app)[None, :, None]
-    root_mocap = sh.root_mocap_id(model)
-    data = mujoco.MjData(model)
-    full = mujoco.mjtState.mjSTATE_FULLPHYSICS
-    states, mocap_pos, mocap_quat = [], [], []
-    for i in range(k):
-        mujoco.mj_resetData(model, data)
-        sh.set_grasp(model, data, back[i], r6d[i], start[i])
-        states.append(np.empty(mujoco.mj_stateSize(model, full)))
-        mujoco.mj_getState(model, data, states[-1], full)
-        mocap_pos.append(data.mocap_pos.copy())
-        mocap_quat.append(data.mocap_quat.copy())
-    pos = np.repeat(np.array(mocap_pos)[:, None], n, axis=1)                      # (K,n,nmocap,3)
-    pos[:, :, root_mocap] = back[:, None] + come_in * (t - back)[:, None]
-    quat = np.repeat(np.array(mocap_quat)[:, None], n, axis=1)
-    eq = np.zeros((k, n, model.neq))
-    eq[:, :n_hold, model.equality(HOLD_WELD).id] = 1.0
-    spec = (mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_EQ_ACTIVE
-            | mujoco.mjtState.mjSTATE_MOCAP_POS | mujoco.mjtState.mjSTATE_MOCAP_QUAT)
-    control = np.concatenate([ctrl, eq, pos.reshape(k, n, -1), quat.reshape(k, n, -1)], axis=2)
+    states, control, spec = _auto_grasp_controls(model, t, rot, start, closed, w)
     datas = [mujoco.MjData(model) for _ in range(max(1, int(cfg.validation.threads)))]
     gravity = model.opt.gravity.copy()
     # seated under its weight (world z = the object's up, as it stands and will be lifted), the
     # validation's own scene has none
     model.opt.gravity[:] = [0.0, 0.0, -float(cfg.validation.gravity_m_s2) * float(w.seat_gravity)]
     try:
-        state_out, _ = rollout.rollout(model, datas, np.array(states), control, control_spec=int(spec),
-                                       persistent_pool=True)
+        final = rollout.rollout(model, datas, states, control, control_spec=spec, persistent_pool=True)[0][:, -1]
     finally:
         model.opt.gravity[:] = gravity
-    final = state_out[:, -1]
-    adr = model.jnt_qposadr[model.joint(sh.OBJECT_JOINT).id]
+    seated_t, seated_rot = _relative_to_object(model, final, t, rot)
     theta = final[:, 1 + sh.joint_qpos_addresses(model)]                   # state = [time, qpos, ...]
-    seated_t, seated_rot = np.empty((k, 3)), np.empty((k, 3, 3))
-    for i in range(k):
-        obj_rot = np.empty(9)
-        mujoco.mju_quat2Mat(obj_rot, final[i, 1 + adr + 3:1 + adr + 7])
-        obj_rot = obj_rot.reshape(3, 3)
-        seated_t[i] = obj_rot.T @ (t[i] - final[i, 1 + adr:1 + adr + 3])
-        seated_rot[i] = obj_rot.T @ rot[i]
     seated = torch.as_tensor(np.concatenate([seated_t, sh.r6d_from_rotation(seated_rot), theta], axis=1),
                              dtype=init["pose"].dtype, device=problem.device)
     with torch.no_grad():
         frames = problem.kin.forward(seated[:, :3], sh.rotation_from_r6d(seated[:, 3:9]), coupled(problem, seated[:, 9:]))
-    index = _nearest_candidates(problem, frames, init["index"])
-    out = finish(problem, seated, index)
+    out = finish(problem, seated, _nearest_candidates(problem, frames, init["index"]))
     out["theta_rad"] = theta
     return out | {"init_kind": np.asarray(init["kind"], dtype="<U16"), "wrap_target_rad": closed}
+
+
+def _auto_grasp_controls(model, t, rot, start, closed, w):
+    """The auto-grasp's rollout inputs for K hands (t (K,3) m, rot (K,3,3), open joints start and
+    closing targets closed (K,24) rad): initial FULLPHYSICS states with each hand wrap.approach_m
+    back along its palm normal, the control sequences (K,n,·) -- servo targets, the hold weld, the
+    root's mocap pose -- and their mjtState spec."""
+    import mujoco
+
+    from . import shadow_hand as sh
+
+    k = len(t)
+    back = t + rot[:, :, 1] * float(w.approach_m)             # the palm normal is the root's -y
+    steps = lambda seconds: max(1, int(round(float(seconds) / model.opt.timestep)))
+    n_app, n_close, n_hold, n = steps(w.approach_s), steps(w.close_s), steps(w.hold_s), steps(w.seat_s)
+    s = np.arange(n)
+    reach = np.clip((s - n_app) / n_close, 0.0, 1.0)[None, :, None]           # (1,n,1)
+    targets = start[:, None] + reach * (closed - start)[:, None]               # (K,n,24)
+    ctrl = np.stack([[sh.actuator_targets(model, q) for q in row] for row in targets])
+    data = mujoco.MjData(model)
+    full = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    states, mocap_pos, mocap_quat = np.empty((k, mujoco.mj_stateSize(model, full))), [], []
+    for i in range(k):
+        mujoco.mj_resetData(model, data)
+        sh.set_grasp(model, data, back[i], sh.r6d_from_rotation(rot[i][None])[0], start[i])
+        mujoco.mj_getState(model, data, states[i], full)
+        mocap_pos.append(data.mocap_pos.copy())
+        mocap_quat.append(data.mocap_quat.copy())
+    pos = np.repeat(np.array(mocap_pos)[:, None], n, axis=1)                      # (K,n,nmocap,3)
+    come_in = np.minimum(1.0, s / n_app)[None, :, None]
+    pos[:, :, sh.root_mocap_id(model)] = back[:, None] + come_in * (t - back)[:, None]
+    quat = np.repeat(np.array(mocap_quat)[:, None], n, axis=1)
+    eq = np.zeros((k, n, model.neq))
+    eq[:, :n_hold, model.equality(HOLD_WELD).id] = 1.0
+    spec = (mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_EQ_ACTIVE
+            | mujoco.mjtState.mjSTATE_MOCAP_POS | mujoco.mjtState.mjSTATE_MOCAP_QUAT)
+    control = np.concatenate([ctrl, eq, pos.reshape(k, n, -1), quat.reshape(k, n, -1)], axis=2)  # mjtState bit order
+    return states, control, int(spec)
+
+
+def _relative_to_object(model, final, t, rot):
+    """The hand poses t (K,3) m, rot (K,3,3) in the frame of the object's final pose (FULLPHYSICS
+    states final (K, nstate)): (t (K,3) m, rot (K,3,3))."""
+    import mujoco
+
+    from . import shadow_hand as sh
+
+    adr = 1 + model.jnt_qposadr[model.joint(sh.OBJECT_JOINT).id]          # state = [time, qpos, ...]
+    seated_t, seated_rot = np.empty_like(t), np.empty_like(rot)
+    for i in range(len(t)):
+        obj_rot = np.empty(9)
+        mujoco.mju_quat2Mat(obj_rot, final[i, adr + 3:adr + 7])
+        obj_rot = obj_rot.reshape(3, 3)
+        seated_t[i] = obj_rot.T @ (t[i] - final[i, adr:adr + 3])
+        seated_rot[i] = obj_rot.T @ rot[i]
+    return seated_t, seated_rot
 
 
 def settle_contacts(problem: Problem, pose, index, opt):

@@ -505,7 +505,8 @@ def _problem_for(folder, **overrides):
 
 def test_enveloping_starts_only_for_heavy_objects_palm_on_the_hull_untilted(problem, heavy_cup):
     """A 7.6 g cup gets no wrap starts; a 200 g one gets side wraps (palm normal horizontal, facing
-    the axis) and top wraps (palm down), the palm surface on the convex hull, the hand open."""
+    the axis) and top wraps (palm down), the palm surface on the convex hull, the hand open and
+    above the table plane."""
     from stages import candidates as C
     from stages import shadow_hand as sh
 
@@ -532,6 +533,9 @@ def test_enveloping_starts_only_for_heavy_objects_palm_on_the_hull_untilted(prob
         assert min(abs(d) for d in distances) < 0.01 or np.sign(distances[0]) != np.sign(distances[1])
     np.testing.assert_allclose(pose[:, 9 + 2:9 + 19].mean(axis=0),
                                np.asarray(cfg.candidates.init.theta_mu_rad)[2:19], atol=0.15)
+    # no physics keeps a closing hand off the table the object stands on: the starts clear z = 0
+    low = C._lowest_keypoint_z(prob, pose[:, :3], rot, pose[:, 9:])
+    assert (low >= -1e-6).all()
 
 
 def test_seated_wraps_hold_a_heavy_cup_and_unseated_ones_do_not(heavy_cup):
