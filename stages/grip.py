@@ -44,7 +44,10 @@ Steps (all in MuJoCo, world = object frame at the start, table z = 0):
    loop); the Cartesian target goes to joint commands by damped least-squares IK (mj_jacSite).
    F_tar per condition (DESIGN §6; adaptive: weights that balance force and torque at the planned
    contacts, scaled to lambda F* of the most loaded contact), clipped to the finger's own force
-   limit; the lift starts when the ramp has settled.
+   limit; the lift starts when the ramp has settled. An enveloping grasp (candidates.seat_wraps:
+   palm and phalanges carry it) is gripped as it was seated and validated instead: every finger's
+   joint servos close toward its closing targets over ``wrap.close_s``, at the condition's gain
+   (``wrap_gain_factor``), and the lift follows ``squeeze.settle_s`` later.
 5. lift and hold: the hand root rises ``lift.height_m``, then holds ``hold_s``; no weld and no
    scripted force on the object: it feels gravity and contacts only.
 6. bookkeeping: window-averaged force and ratio per finger, violations, held, margin, f_hold.
