@@ -705,7 +705,7 @@ def _auto_grasp_controls(model, t, rot, start, closed, w):
     s = np.arange(n)
     reach = np.clip((s - n_app) / n_close, 0.0, 1.0)[None, :, None]           # (1,n,1)
     targets = start[:, None] + reach * (closed - start)[:, None]               # (K,n,24)
-    ctrl = np.stack([[sh.actuator_targets(model, q) for q in row] for row in targets])
+    ctrl = sh.actuator_targets(model, targets)                                  # (K,n,nu)
     data = mujoco.MjData(model)
     full = mujoco.mjtState.mjSTATE_FULLPHYSICS
     states, mocap_pos, mocap_quat = np.empty((k, mujoco.mj_stateSize(model, full))), [], []
@@ -1134,8 +1134,8 @@ def validate(problem: Problem, grasps: dict, vcfg) -> dict:
             poses[:, a:a + len(steps)] = poses[:, a - 1:a]
         if not live.size:
             continue
-        targets = [joint_targets(plan, schedule["ramp"][j], press)[live] for j in steps]
-        ctrl = np.stack([np.array([sh.actuator_targets(model, th) for th in t]) for t in targets], axis=1)
+        targets = np.stack([joint_targets(plan, schedule["ramp"][j], press)[live] for j in steps], axis=1)
+        ctrl = sh.actuator_targets(model, targets)                                  # (live,steps,nu)
         pos = np.repeat(mocap[live, None, :3], len(steps), axis=1)
         quat = np.repeat(mocap[live, None, 3:], len(steps), axis=1)
         xfrc = np.repeat(schedule["xfrc"][list(steps)].reshape(1, len(steps), -1), live.size, axis=0)

@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import importlib.util
 import warnings
+import weakref
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -270,21 +271,34 @@ def joint_dof_addresses(model) -> np.ndarray:
 
 
 def actuator_targets(model, theta_rad) -> np.ndarray:
-    """(nu,) position-actuator targets holding the hand at theta_rad (24,) radians.
+    """(..., nu) position-actuator targets holding the hand at theta_rad (..., 24) radians.
 
     Each actuator drives one joint (the J1 actuators drive J1; J0 follows by its tendon). Targets
-    are clipped to the actuators' ctrlrange.
+    are clipped to the actuators' ctrlrange; actuators that drive no hand joint get 0.
     """
+    actuators, joints = _joint_actuators(model)
+    theta = np.asarray(theta_rad, dtype=np.float64)
+    ctrl = np.zeros(theta.shape[:-1] + (model.nu,))
+    ctrl[..., actuators] = theta[..., joints]
+    return np.clip(ctrl, model.actuator_ctrlrange[:, 0], model.actuator_ctrlrange[:, 1])
+
+
+_JOINT_ACTUATORS = weakref.WeakKeyDictionary()   # model -> _joint_actuators(model)
+
+
+def _joint_actuators(model) -> tuple[np.ndarray, np.ndarray]:
+    """(actuator ids, their joints' indices into JOINT_NAMES) of the model's joint actuators,
+    computed once per model (control loops call actuator_targets every tick)."""
     import mujoco
 
-    theta = np.asarray(theta_rad, dtype=np.float64)
-    index = {model.joint(name).id: i for i, name in enumerate(JOINT_NAMES)}
-    ctrl = np.zeros(model.nu)
-    for a in range(model.nu):
-        if model.actuator_trntype[a] != mujoco.mjtTrn.mjTRN_JOINT:
-            continue
-        ctrl[a] = theta[index[model.actuator_trnid[a, 0]]]
-    return np.clip(ctrl, model.actuator_ctrlrange[:, 0], model.actuator_ctrlrange[:, 1])
+    cached = _JOINT_ACTUATORS.get(model)
+    if cached is None:
+        index = {model.joint(name).id: i for i, name in enumerate(JOINT_NAMES)}
+        pairs = [(a, index[model.actuator_trnid[a, 0]]) for a in range(model.nu)
+                 if model.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_JOINT and model.actuator_trnid[a, 0] in index]
+        cached = (np.array([a for a, _ in pairs], int), np.array([j for _, j in pairs], int))
+        _JOINT_ACTUATORS[model] = cached
+    return cached
 
 
 def servo_gains(model) -> np.ndarray:
