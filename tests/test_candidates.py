@@ -586,3 +586,30 @@ def test_wrap_squeeze_closes_toward_the_wrap_targets_without_the_force_loop():
         {"press_rate_m_s": 0.05, "control_period_s": 0.02, "touch_fraction": 0.1,
          "press_gain_m_per_n": 0.003, "max_press_m": 0.03}))
     assert (press[1] == 0).all() and (press[0] > 0).all()
+
+
+def test_synthesise_keeps_the_start_order_and_builds_each_family_its_way(heavy_cup):
+    """A batch mixing fingertip and enveloping starts: each row keeps its start's place, the
+    fingertip rows are what optimise gives for them alone, the wrap rows what seat_wraps gives
+    (their closing targets finite, NaN elsewhere)."""
+    import torch
+
+    from stages import candidates as C
+
+    prob, mesh, cfg = _problem_for(heavy_cup, num_candidates=8, **{
+        "init.wrap_fraction": 0.5, "optimiser.iterations": 4, "optimiser.refine_iterations": 2,
+        "optimiser.settle_iterations": 1})
+    init = C.initial_grasps(prob, mesh, cfg.candidates)
+    wrap = np.isin(init["kind"], C.WRAP_KINDS)
+    assert wrap.any() and (~wrap).any()
+    out = C.synthesise(prob, init, cfg.candidates)
+    np.testing.assert_array_equal(out["init_kind"], init["kind"])
+    assert np.isfinite(out["wrap_target_rad"][wrap]).all() and np.isnan(out["wrap_target_rad"][~wrap]).all()
+    rows = np.flatnonzero(~wrap)
+    alone = C.optimise(prob, {"pose": init["pose"][torch.as_tensor(rows)], "index": init["index"][torch.as_tensor(rows)],
+                              "kind": init["kind"][rows]}, cfg.candidates)
+    np.testing.assert_allclose(out["t_m"][rows], alone["t_m"])
+    seated = C.seat_wraps(prob, {"pose": init["pose"][torch.as_tensor(np.flatnonzero(wrap))],
+                                 "index": init["index"][torch.as_tensor(np.flatnonzero(wrap))],
+                                 "kind": init["kind"][wrap]}, cfg.candidates)
+    np.testing.assert_allclose(out["theta_rad"][wrap], seated["theta_rad"])
