@@ -387,12 +387,8 @@ def initial_grasps(problem: Problem, mesh, cfg) -> dict:
     heavy = problem.mass_kg * float(cfg.validation.gravity_m_s2) >= float(init.wrap_min_weight_n)
     wrap = heavy & (rng.uniform(size=k) < float(init.wrap_fraction))
     if wrap.any():
-        along = rng.uniform(*[float(a) for a in init.wrap_palm_along_m], size=k)
-        palm_w = palm[None] + along[:, None] * np.array([0.0, 0.0, 1.0])
-        top_roll = rng.uniform(0.0, 2 * np.pi, size=k)
-        rot[wrap] = _palm_facing(-normal[wrap], np.where(top, top_roll, thumb_side)[wrap])
-        target_w = hull_point + normal * float(init.wrap_gap_m)
-        t[wrap] = target_w[wrap] - np.einsum("kij,kj->ki", rot[wrap], palm_w[wrap])
+        rot_w, t_w = _wrap_poses(hull_point, normal, top, thumb_side, palm, init, rng)
+        rot[wrap], t[wrap] = rot_w[wrap], t_w[wrap]
         joint_noise[:, :2] = 0.0                                      # the wrist straight
         theta[wrap] = np.clip(np.asarray(init.theta_mu_rad, dtype=np.float64) + joint_noise[wrap], lower, upper)
         kind[wrap] = np.where(top[wrap], "top_wrap", "wrap")
@@ -405,6 +401,22 @@ def initial_grasps(problem: Problem, mesh, cfg) -> dict:
                          for s in problem.slots], dim=1)
     return {"pose": torch.as_tensor(pose, dtype=torch.float32, device=problem.device), "index": index,
             "kind": kind}
+
+
+def _wrap_poses(hull_point, normal, top, thumb_side, palm, init, rng):
+    """K hand poses (rot (K,3,3) object <- root, t (K,3) m) of enveloping starts: the palm facing
+    the hull along its outward normal (K,3) at hull_point (K,3) m, untilted; side hands (top (K,)
+    False) with the thumb side up or down (thumb_side (K,) rad, unrolled: the fingers curl round
+    the symmetry axis), top hands rolled uniformly. The hull point meets the palm
+    ``init.wrap_palm_along_m`` from palm_point ``palm`` (3,) toward the knuckles, ``init.wrap_gap_m``
+    off it."""
+    k = len(hull_point)
+    along = rng.uniform(*[float(a) for a in init.wrap_palm_along_m], size=k)
+    palm_w = palm[None] + along[:, None] * np.array([0.0, 0.0, 1.0])
+    top_roll = rng.uniform(0.0, 2 * np.pi, size=k)
+    rot = _palm_facing(-normal, np.where(top, top_roll, thumb_side))
+    t = hull_point + normal * float(init.wrap_gap_m) - np.einsum("kij,kj->ki", rot, palm_w)
+    return rot, t
 
 
 def _lowest_keypoint_z(problem: Problem, t, rot, theta) -> np.ndarray:
@@ -665,7 +677,7 @@ def seat_wraps(problem: Problem, init: dict, cfg) -> dict:
     model = problem.model_hold
     pose = init["pose"].detach().cpu().numpy().astype(np.float64)
     t, r6d, start = pose[:, :3], pose[:, 3:9], pose[:, 9:]
-    rot = np.stack([sh.rotation_from_r6d(r) for r in r6d])
+    rot = sh.rotation_from_r6d(r6d)
     closed = np.tile(np.asarray(w.closed_theta_rad, dtype=np.float64), (len(pose), 1))
     closed[:, :2] = start[:, :2]
     states, control, spec = _auto_grasp_controls(model, t, rot, start, closed, w)
@@ -709,9 +721,10 @@ def _auto_grasp_controls(model, t, rot, start, closed, w):
     data = mujoco.MjData(model)
     full = mujoco.mjtState.mjSTATE_FULLPHYSICS
     states, mocap_pos, mocap_quat = np.empty((k, mujoco.mj_stateSize(model, full))), [], []
+    r6d = sh.r6d_from_rotation(rot)
     for i in range(k):
         mujoco.mj_resetData(model, data)
-        sh.set_grasp(model, data, back[i], sh.r6d_from_rotation(rot[i][None])[0], start[i])
+        sh.set_grasp(model, data, back[i], r6d[i], start[i])
         mujoco.mj_getState(model, data, states[i], full)
         mocap_pos.append(data.mocap_pos.copy())
         mocap_quat.append(data.mocap_quat.copy())

@@ -832,7 +832,6 @@ def grip_targets(condition: str, lam: float, grasp: Grasp, f_max_n: float, limit
     """
     t = cfg.targets
     gamma, delta = float(cfg.impedance.gamma), float(cfg.impedance.delta_max_m)
-    blind = {"nominal": 1.0, "under": float(t.under_factor), "over": float(t.over_factor)}
     bound = np.where(grasp.grip, grasp.planned_bound_n, np.nan)
     if condition == "adaptive":
         k_base = gamma * f_max_n / delta
@@ -845,8 +844,8 @@ def grip_targets(condition: str, lam: float, grasp: Grasp, f_max_n: float, limit
     else:
         weights = None  # the blind conditions ignore the contacts' balance
         k_base = gamma * float(t.nominal_force_n) / delta
-        factor = np.where(grasp.grip, blind[condition], 0.0)
-        wanted = np.where(grasp.grip, blind[condition] * float(t.nominal_force_n), np.nan)
+        factor = np.where(grasp.grip, blind_factor(condition, cfg), 0.0)
+        wanted = np.where(grasp.grip, blind_factor(condition, cfg) * float(t.nominal_force_n), np.nan)
     usable = float(t.force_limit_fraction) * limit_n
     saturated = grasp.grip & np.isfinite(usable) & (wanted > usable)
     target = np.where(saturated, usable, wanted)
@@ -858,6 +857,12 @@ def grip_targets(condition: str, lam: float, grasp: Grasp, f_max_n: float, limit
         f"{f_hold['f_hold_n']:.4g} N: no grip inside the bound can hold")
     return Targets(condition, target, limit_n, saturated, factor, k_base, f_max_n, bool(feasible), reason,
                    condition == "adaptive", lam, bound, weights)
+
+
+def blind_factor(condition: str, cfg) -> float:
+    """K / K_base of a force-map-blind condition: 1 (nominal), ``under_factor``, ``over_factor``."""
+    return {"nominal": 1.0, "under": float(cfg.targets.under_factor),
+            "over": float(cfg.targets.over_factor)}[condition]
 
 
 def balance_weights(contact_m: np.ndarray, normal_in: np.ndarray, grip: np.ndarray, share_bounds) -> np.ndarray:
@@ -1295,6 +1300,7 @@ def simulate(model, data, index: SceneIndex, grasp: Grasp, approach: Approach, t
     target_now = np.zeros(n_f)
     seen_bound = np.full(n_f, np.nan)
     balanced = np.zeros(n_f, bool)   # the grip fingers the adaptive targets were last balanced over
+    wrap_from = None                 # an enveloping grasp's servos began closing (s)
     step = 0
     while step * dt < sched["end"] - 1e-12:
         t = step * dt
@@ -1307,11 +1313,11 @@ def simulate(model, data, index: SceneIndex, grasp: Grasp, approach: Approach, t
             next_pd += sched["pd_period"]
         state = contact_state(model, data, index, bound_fn, min_force)
         if phase >= 2 and grasp.wrap_target is not None:
-            if sched.get("wrap_from") is None:  # the grip begins: every finger's servo closes
-                sched["wrap_from"] = t
+            if wrap_from is None:  # the grip begins: every finger's servo closes
+                wrap_from = t
                 stiffness[:] = wrap_servo_gains(model, index, targets, cfg)
                 target_now[:] = np.where(grasp.grip, targets.target_n, 0.0)
-            s = min(1.0, (t - sched["wrap_from"]) / float(cfg.wrap.close_s))
+            s = min(1.0, (t - wrap_from) / float(cfg.wrap.close_s))
             data.ctrl[index.approach_act] = sh.actuator_targets(
                 model, approach.theta_pre + s * (grasp.wrap_target - approach.theta_pre))[index.approach_act]
             if sched["ramp"] is None and s >= 1.0:
@@ -1380,15 +1386,11 @@ def wrap_gain_factor(targets: Targets, n_fingers: int, cfg) -> np.ndarray:
     nominal, ``under_factor`` / ``over_factor`` times it for under / over, and for adaptive
     lambda F*_min / (force_limit_fraction x the grip fingers' limit) of it (the planned contacts'
     weakest F*), at most 1: saturated, the servos push what their force ranges give."""
-    t = cfg.targets
-    blind = {"nominal": 1.0, "under": float(t.under_factor), "over": float(t.over_factor)}
-    if targets.condition == "adaptive":
-        usable = float(t.force_limit_fraction) * targets.limit_n
-        share = np.where(np.isfinite(targets.planned_bound_n), targets.lam * targets.planned_bound_n / usable, np.nan)
-        factor = np.full(n_fingers, min(1.0, float(np.nanmin(share))))
-    else:
-        factor = np.full(n_fingers, blind[targets.condition])
-    return factor
+    if targets.condition != "adaptive":
+        return np.full(n_fingers, blind_factor(targets.condition, cfg))
+    usable = float(cfg.targets.force_limit_fraction) * targets.limit_n
+    share = np.where(np.isfinite(targets.planned_bound_n), targets.lam * targets.planned_bound_n / usable, np.nan)
+    return np.full(n_fingers, min(1.0, float(np.nanmin(share))))
 
 
 def squeeze_paths(model, index: SceneIndex, grasp: Grasp, approach: Approach) -> dict:

@@ -304,13 +304,9 @@ def _joint_actuators(model) -> tuple[np.ndarray, np.ndarray]:
 def servo_gains(model) -> np.ndarray:
     """(24,) N m/rad: the position gain kp of the actuator driving each of :data:`JOINT_NAMES`
     (0 for a joint without one: the J0s, which follow J1 by their tendon)."""
-    import mujoco
-
-    index = {model.joint(name).id: i for i, name in enumerate(JOINT_NAMES)}
+    actuators, joints = _joint_actuators(model)
     gains = np.zeros(len(JOINT_NAMES))
-    for a in range(model.nu):
-        if model.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_JOINT:
-            gains[index[model.actuator_trnid[a, 0]]] = model.actuator_gainprm[a, 0]
+    gains[joints] = model.actuator_gainprm[actuators, 0]
     return gains
 
 
