@@ -13,7 +13,8 @@ Steps:
                         and from the side at uniform heights, jittered (tilt, roll, joints), seeded;
                         shares of them as thumb-opposed pinch templates: across the rim, and across
                         a horizontal section that a pre-shape's opening spans (stems, cup walls);
-                        on heavy objects, enveloping starts with the palm on the hull
+                        on heavy objects, enveloping starts with the palm on the hull (a share of
+                        the side ones with the finger stack centred on a thin band: a stem)
 3. ``synthesise``       the fingertip starts by ``optimise``: one torch batch of annealed RMSProp
                         steps, contact switching and Metropolis acceptance on E = E_fc + E_dis +
                         E_pen + E_self + E_joint (+ table), E_fc with solved contact force shares
@@ -57,7 +58,7 @@ from .errors import UserError
 from .workflow import Stage
 
 STAGE = Stage(name="candidates", reads=("perceive", "asset"),
-              config=("hand", "candidates", "material.friction_static"), code_version=12,
+              config=("hand", "candidates", "material.friction_static"), code_version=13,
               writes=("candidates.npz", "candidates.csv", "protocol.json", "best.png"))
 
 log = logging.getLogger("graspsense.candidates")
@@ -65,7 +66,7 @@ log = logging.getLogger("graspsense.candidates")
 TERMS = ("fc", "dis", "pen", "self", "joint", "table")
 
 #: Start families closed by the auto-grasp (seat_wraps) rather than optimised.
-WRAP_KINDS = ("wrap", "top_wrap")
+WRAP_KINDS = ("wrap", "top_wrap", "section_wrap")
 
 
 def run(ctx) -> dict:
@@ -294,10 +295,13 @@ def initial_grasps(problem: Problem, mesh, cfg) -> dict:
     of all hands become enveloping-grasp starts (kinds ``wrap`` from the side, ``top_wrap`` from
     above; :func:`seat_wraps` closes them): the approach untilted (side: unrolled too), the hull
     point ``init.wrap_palm_along_m`` from ``palm_point_m`` toward the knuckles and
-    ``init.wrap_gap_m`` off the palm, the hand open.
+    ``init.wrap_gap_m`` off the palm, the hand open; a share ``init.wrap_section_fraction`` of the
+    side ones (``section_wrap``, :func:`_section_wrap_poses`) centre the finger stack on the
+    object's thin band (:func:`thin_heights`: a stem) instead of a uniform height.
 
     Returns {"pose": (K,33) float32 tensor, "index": (K,S) long contact choices, "kind": (K,) str
-    the start's family: top, side, rim_pinch, top_section, section_pinch, wrap or top_wrap}.
+    the start's family: top, side, rim_pinch, top_section, section_pinch, wrap, top_wrap or
+    section_wrap}.
     """
     import torch
 
@@ -392,6 +396,16 @@ def initial_grasps(problem: Problem, mesh, cfg) -> dict:
         joint_noise[:, :2] = 0.0                                      # the wrist straight
         theta[wrap] = np.clip(np.asarray(init.theta_mu_rad, dtype=np.float64) + joint_noise[wrap], lower, upper)
         kind[wrap] = np.where(top[wrap], "top_wrap", "wrap")
+        # section wraps: a share of the side wraps, drawn from their own stream so that every
+        # other start keeps its seeded draws, centre the finger stack on the object's thin band
+        # (a stem, a handle: the sections a pinch spans) -- a fist round it, not the body above
+        section_rng = np.random.default_rng([int(cfg.seed), 2])
+        band = thin_heights(mesh, _pinch_geometry(problem, init.pinch_theta_rad)[2], init)
+        fist = wrap & ~top & (section_rng.uniform(size=k) < float(init.wrap_section_fraction))
+        if band.size and fist.any():
+            rot[fist], t[fist] = _section_wrap_poses(problem, hull, band, thumb_side[fist], init,
+                                                     section_rng)
+            kind[fist] = "section_wrap"
         # no physics keeps a closed hand off the table the object stands on (E_table does for the
         # optimised ones): a wrap whose open hand reaches below it starts that much higher
         t[wrap, 2] += np.maximum(0.0, -_lowest_keypoint_z(problem, t[wrap], rot[wrap], theta[wrap]))
@@ -416,6 +430,31 @@ def _wrap_poses(hull_point, normal, top, thumb_side, palm, init, rng):
     top_roll = rng.uniform(0.0, 2 * np.pi, size=k)
     rot = _palm_facing(-normal, np.where(top, top_roll, thumb_side))
     t = hull_point + normal * float(init.wrap_gap_m) - np.einsum("kij,kj->ki", rot, palm_w)
+    return rot, t
+
+
+def _section_wrap_poses(problem: Problem, hull, band_m, thumb_side, init, rng):
+    """n side hand poses (rot (n,3,3) object <- root, t (n,3) m) whose open finger stack is centred
+    on the thin band band_m (H,) m (:func:`thin_heights`): the middle of the first to the little
+    finger tip (the open pre-shape ``init.theta_mu_rad`` by forward kinematics) at the band's mid
+    height, jittered by ``init.wrap_section_jitter_m``, at a uniform azimuth, the hull point
+    ``init.wrap_palm_along_m`` toward the knuckles and ``init.wrap_gap_m`` off the palm as in
+    :func:`_wrap_poses`, the thumb side up or down (thumb_side (n,) rad), untilted."""
+    from . import shadow_hand as sh
+
+    n = len(thumb_side)
+    tips = _preshape_tips(problem, init.theta_mu_rad)
+    stack = (tips[sh.FINGERS.index("ff")] + tips[sh.FINGERS.index("lf")]) / 2
+    palm = np.tile(np.asarray(init.palm_point_m, dtype=np.float64), (n, 1))
+    palm[:, 0] = stack[0]                                          # across the palm: the stack's middle
+    palm[:, 2] += rng.uniform(*[float(a) for a in init.wrap_palm_along_m], size=n)
+    height = (band_m.min() + band_m.max()) / 2 + float(init.wrap_section_jitter_m) * rng.uniform(-1.0, 1.0, size=n)
+    azimuth = rng.uniform(0.0, 2 * np.pi, size=n)
+    radial = np.stack([np.cos(azimuth), np.sin(azimuth), np.zeros(n)], axis=1)
+    origins = np.stack([np.zeros(n), np.zeros(n), height], axis=1)
+    point = origins + radial * _hull_exit(hull, origins, radial)[:, None]
+    rot = _palm_facing(-radial, thumb_side)
+    t = point + radial * float(init.wrap_gap_m) - np.einsum("kij,kj->ki", rot, palm)
     return rot, t
 
 
@@ -464,6 +503,24 @@ def _pinch_geometry(problem: Problem, shape_rad, pads: bool = False):
     ``pads``, the centres of their contact candidates: where the pads, not the tips, meet the
     object), the frame ``local`` (3,3) whose columns are the opening (thumb -> fingers), the palm
     normal made orthogonal to it and their cross product, and the opening's length (m)."""
+    from . import shadow_hand as sh
+
+    tips = _preshape_tips(problem, shape_rad, pads)
+    th, ff, mf = (tips[sh.FINGERS.index(f)] for f in ("th", "ff", "mf"))
+    pinch_point = (th + (ff + mf) / 2) / 2
+    opening = (ff + mf) / 2 - th
+    width_m = float(np.linalg.norm(opening))
+    opening /= width_m
+    palm = np.array([0.0, -1.0, 0.0]) - opening * -opening[1]                 # -y orthogonal to it
+    palm /= np.linalg.norm(palm)
+    local = np.stack([opening, palm, np.cross(opening, palm)], axis=1)           # (3,3) columns
+    return pinch_point, local, width_m
+
+
+def _preshape_tips(problem: Problem, shape_rad, pads: bool = False) -> np.ndarray:
+    """(5,3) m: the fingertip sites of the pre-shape shape_rad (24,) rad in the hand root frame,
+    :data:`shadow_hand.FINGERS` order; with ``pads``, the centres of each finger's contact
+    candidates instead (where the pads, not the tips, meet the object)."""
     import torch
 
     from . import shadow_hand as sh
@@ -475,21 +532,13 @@ def _pinch_geometry(problem: Problem, shape_rad, pads: bool = False):
         frames = problem.kin.forward(torch.zeros(1, 3, dtype=dt, device=problem.device),
                                      torch.eye(3, dtype=dt, device=problem.device)[None],
                                      coupled(problem, theta))
-        tips = problem.kin.tip_positions(frames)[0].cpu().numpy().astype(np.float64)  # (5,3) root
+        tips = problem.kin.tip_positions(frames)[0].cpu().numpy().astype(np.float64)
         if pads:
             c = problem.kin.contacts
             points = problem.kin.points_in_world(frames, c["body"], c["local"])[0].cpu().numpy()
             finger = c["finger"].cpu().numpy()
             tips = np.stack([points[finger == f].mean(axis=0) for f in range(len(sh.FINGERS))])
-    th, ff, mf = (tips[sh.FINGERS.index(f)] for f in ("th", "ff", "mf"))
-    pinch_point = (th + (ff + mf) / 2) / 2
-    opening = (ff + mf) / 2 - th
-    width_m = float(np.linalg.norm(opening))
-    opening /= width_m
-    palm = np.array([0.0, -1.0, 0.0]) - opening * -opening[1]                 # -y orthogonal to it
-    palm /= np.linalg.norm(palm)
-    local = np.stack([opening, palm, np.cross(opening, palm)], axis=1)           # (3,3) columns
-    return pinch_point, local, width_m
+    return tips
 
 
 def thin_heights(mesh, opening_m: float, init) -> np.ndarray:
@@ -1380,7 +1429,7 @@ def protocol(cfg, physics: dict, problem: Problem) -> dict:
             "hand": "gymnasium-robotics Shadow Hand MJCF, mocap root, position actuators and force ranges as in the MJCF",
             "reference_pose": "the object's pose at release; displacement (of its centre of mass) "
                               "and rotation are the worst from release to the end of the last disturbance",
-            "enveloping_grasps": "wrap / top_wrap candidates (init.wrap_min_weight_n and heavier): "
+            "enveloping_grasps": "wrap / top_wrap / section_wrap candidates (init.wrap_min_weight_n and heavier): "
                                  "closed by the finger servos and seated in the hand (wrap settings), "
                                  "then validated from the seated grasp, their squeeze = the servos "
                                  "closing toward wrap_target_rad (no force loop)",

@@ -67,7 +67,7 @@ from .errors import UserError
 from .workflow import Context, Stage
 
 STAGE = Stage(name="grip", reads=("select", "candidates", "forcemap", "asset"),
-              config=("grip", "hand", "task.lambda"), code_version=11, writes=("grip.mcap", "grip.json", "grip.png"))
+              config=("grip", "hand", "task.lambda"), code_version=12, writes=("grip.mcap", "grip.json", "grip.png"))
 
 CONDITIONS = ("adaptive", "nominal", "under", "over")
 GRASPS = ("ours", "baseline")
@@ -1546,7 +1546,10 @@ def result_record(record: dict) -> dict:
 
 
 def write_unavailable(out: Path, cfg, lam: float, reason: str) -> dict:
-    """No pick to execute: grip.json says why, an MCAP with its channels and no messages, a picture."""
+    """No pick to execute: grip.json says why, an MCAP with no messages (the foxglove writer
+    records a channel with its first message), a picture.
+    With no grasp there is none that can be held within its bounds: ``feasible`` is false, with
+    the selection's reason (at a small lambda: every candidate has a contact under lambda F_max)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -1554,8 +1557,8 @@ def write_unavailable(out: Path, cfg, lam: float, reason: str) -> dict:
 
     record = {"ok": False, "error": reason, "grasp": str(cfg.grasp), "condition": str(cfg.condition),
               "lambda": lam, "finger_peak_force_n": None, "finger_bound_n": None, "f_hold_n": None,
-              "margin": None, "violations": None, "held": False, "success": False, "feasible": None,
-              "saturated": None}
+              "margin": None, "violations": None, "held": False, "success": False, "feasible": False,
+              "feasible_reason": reason, "saturated": None}
     (out / "grip.json").write_text(json.dumps(record, indent=2, sort_keys=True) + "\n")
     write_mcap(out / "grip.mcap", None)
     fig = plt.figure(figsize=(6, 2))

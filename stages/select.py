@@ -47,7 +47,7 @@ from .task import check_lambda
 from .workflow import Context, Stage
 
 STAGE = Stage(name="select", reads=("candidates", "forcemap"),
-              config=("select", "task.action", "task.lambda"), code_version=2,
+              config=("select", "task.action", "task.lambda"), code_version=3,
               writes=("rankings.csv", "selection.json"))
 
 FLOAT_FORMAT = "{:.6g}"  # rankings.csv: fixed formatting keeps the bytes deterministic
@@ -72,7 +72,7 @@ class Contacts:
     distance_m: np.ndarray    # (K, 5) fingertip site to surface
     triangle: np.ndarray      # (K, 5) int, index of the closest triangle
     barycentric: np.ndarray   # (K, 5, 3) of point_m in that triangle
-    normal_out: np.ndarray    # (K, 5, 3) unit surface normal at point_m, pointing to the fingertip
+    normal_out: np.ndarray    # (K, 5, 3) unit surface normal at point_m, toward the finger's side
     in_contact: np.ndarray    # (K, 5) bool
 
 
@@ -124,7 +124,8 @@ def run(ctx: Context) -> dict:
     f_max_n = float(surface.force_n.max())
 
     query = contact_query_points(cand["tip_pos_m"], cand.get("planned_surface_m"), cand.get("planned_finger"))
-    contacts = locate_contacts(surface.mesh, query, float(cfg.contacts.tolerance_m))
+    contacts = locate_contacts(surface.mesh, query, float(cfg.contacts.tolerance_m),
+                               facing_m=cand["tip_pos_m"])
     force_n = contact_forces(surface.faces, surface.force_n, contacts.triangle,
                              contacts.barycentric)
     f_min_n, f_var_n2, s_f = force_score(force_n, contacts.in_contact, float(cfg.alpha_per_n))
@@ -241,10 +242,15 @@ def object_info(mesh, opening_cfg) -> ObjectInfo:
 
 
 # -- 1. contacts and the admissible force there ----------------------------------------------
-def locate_contacts(mesh, tip_pos_m: np.ndarray, tolerance_m: float) -> Contacts:
+def locate_contacts(mesh, tip_pos_m: np.ndarray, tolerance_m: float,
+                    facing_m: np.ndarray | None = None) -> Contacts:
     """Project every fingertip (K, 5, 3) onto the surface; those within tolerance_m are contacts.
 
-    The normal is the closest triangle's, turned toward the fingertip (robust to winding).
+    The normal is the closest triangle's, turned toward facing_m (K, 5, 3), the side of the
+    surface the finger is on (default: the query points themselves; robust to winding). A query
+    point that is a planned contact lies on the surface, so its own side is undefined -- on a
+    0.35 mm wall the closest triangle is as often the inner face as the outer one -- and the
+    fingertip sites behind the pads (``tip_pos_m`` of candidates.npz) say which side it is.
     """
     import trimesh
 
@@ -258,7 +264,8 @@ def locate_contacts(mesh, tip_pos_m: np.ndarray, tolerance_m: float) -> Contacts
     bary = np.clip(trimesh.triangles.points_to_barycentric(corners, closest), 0.0, None)
     bary /= bary.sum(axis=1, keepdims=True)
     normal = np.asarray(mesh.face_normals[tri], float)
-    flip = np.einsum("ij,ij->i", normal, tips - closest) < 0.0
+    side = tips if facing_m is None else np.asarray(facing_m, float).reshape(-1, 3)
+    flip = np.einsum("ij,ij->i", normal, side - closest) < 0.0
     normal[flip] *= -1.0
     shape = (k, n)
     return Contacts(point_m=closest.reshape(k, n, 3), distance_m=distance.reshape(shape),

@@ -433,6 +433,38 @@ def test_stem_pinch_template_puts_thumb_and_fingers_on_opposite_sides_of_the_ste
     assert np.allclose(mid[:, :2], 0.0, atol=1e-4) and (np.abs(mid[:, 2] - 0.036) < 0.031).all()
 
 
+def test_section_wraps_centre_the_open_finger_stack_on_the_stem(problem):
+    """Section wraps put the middle of the first-to-little fingertip stack at the stem band's mid
+    height (within the jitter), the palm facing the axis horizontally, its hull point on the stem;
+    a cup has no thin band, so its heavy version gets only plain wraps (the enveloping test)."""
+    import torch
+
+    from stages import candidates as C
+    from stages import shadow_hand as sh
+
+    problem, _, cfg = problem
+    init = cfg.candidates.init
+    goblet = _goblet_like_mesh()
+    band = C.thin_heights(goblet, C._pinch_geometry(problem, init.pinch_theta_rad)[2], init)
+    thumb_side = np.array([0.0, np.pi, 0.0, np.pi])
+    rot, t = C._section_wrap_poses(problem, goblet.convex_hull, band, thumb_side, init,
+                                   np.random.default_rng(0))
+    theta = torch.as_tensor(np.tile(np.asarray(init.theta_mu_rad), (4, 1)), dtype=torch.float32)
+    with torch.no_grad():
+        frames = problem.kin.forward(torch.as_tensor(t, dtype=torch.float32),
+                                     torch.as_tensor(rot, dtype=torch.float32), C.coupled(problem, theta))
+        tips = problem.kin.tip_positions(frames).cpu().numpy().astype(np.float64)    # (4,5,3)
+    stack_z = (tips[:, sh.FINGERS.index("ff"), 2] + tips[:, sh.FINGERS.index("lf"), 2]) / 2
+    middle = (band.min() + band.max()) / 2
+    assert (np.abs(stack_z - middle) <= init.wrap_section_jitter_m + 1e-6).all()
+    palm_normal = -rot[:, :, 1]
+    np.testing.assert_allclose(palm_normal[:, 2], 0.0, atol=1e-9)
+    assert (np.einsum("ki,ki->k", palm_normal[:, :2], -t[:, :2]) > 0).all()       # toward the axis
+    # thumb up and thumb down: the stack's order flips, its middle stays on the band
+    ff_above_lf = tips[:, sh.FINGERS.index("ff"), 2] > tips[:, sh.FINGERS.index("lf"), 2]
+    assert ff_above_lf.tolist() == [True, False, True, False]
+
+
 def test_settle_contacts_pulls_contacts_in_without_penetrating(problem):
     import torch
 

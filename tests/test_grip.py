@@ -287,3 +287,21 @@ def test_geom_distance_and_approach_axes():
     assert np.allclose(axes[2], [0, 0, -1])
     with pytest.raises(grip.UserError):
         grip.approach_axes(np.zeros(3), grasp, ["sideways"])
+
+
+def test_no_pick_says_not_feasible_with_the_selection_reason(tmp_path):
+    """At a small lambda select may keep no grasp (every one has a contact under lambda F_max):
+    grip.json then says feasible false with that reason, run nothing, and the MCAP still opens,
+    with no messages."""
+    from mcap.reader import make_reader
+
+    cfg = OmegaConf.merge(CFG, {"grasp": "ours", "condition": "adaptive"})
+    reason = "no candidate survives the interaction-mode filter: lambda=0.3 <= 0.5"
+    result = grip.write_unavailable(tmp_path, cfg, 0.3, reason)
+    record = json.loads((tmp_path / "grip.json").read_text())
+    assert record["feasible"] is False and record["feasible_reason"] == reason
+    assert record["ok"] is False and record["held"] is False and record["margin"] is None
+    assert result["feasible"] is False and result["error"] == reason
+    with open(tmp_path / "grip.mcap", "rb") as handle:
+        summary = make_reader(handle).get_summary()
+        assert summary.statistics.message_count == 0

@@ -165,6 +165,24 @@ def test_barycentric_lookup_matches_hand_computation():
     assert not far.in_contact[0, 0]
 
 
+def test_contact_normal_faces_the_finger_side_of_a_planned_contact():
+    """A planned contact lies on the surface, so it cannot say which side of a thin wall the finger
+    is on: the normal is turned toward the fingertip site behind the pad. Here the wall's triangle
+    is wound inward; left to the query point itself it keeps that winding, and epsilon would
+    count the finger pulling on the wall."""
+    import trimesh
+
+    mesh = trimesh.Trimesh(np.array([[0.0, -0.01, 0.0], [0.0, 0.01, 0.0], [0.0, 0.0, 0.02]]),
+                           np.array([[0, 2, 1]]), process=False)
+    assert mesh.face_normals[0] @ [1.0, 0.0, 0.0] < 0           # wound toward -x
+    on_wall = np.array([[[0.0, 0.0, 0.005]]])
+    site = on_wall + [0.006, 0.0, 0.0]                          # the finger is on the +x side
+    faced = select.locate_contacts(mesh, on_wall, tolerance_m=0.012, facing_m=site)
+    np.testing.assert_allclose(faced.normal_out[0, 0], [1.0, 0.0, 0.0], atol=1e-12)
+    unfaced = select.locate_contacts(mesh, on_wall, tolerance_m=0.012)
+    np.testing.assert_allclose(unfaced.normal_out[0, 0], [-1.0, 0.0, 0.0], atol=1e-12)
+
+
 def test_planned_contacts_locate_the_fingers_that_hold_them(tmp_path):
     """A finger holding a planned contact is located at that contact's surface point, not at its
     tip site (which here sits 9 mm out, its nearest surface point on the wall under the rim band);

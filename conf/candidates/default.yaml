@@ -118,6 +118,12 @@ init:
   wrap_fraction: 1.0
   wrap_palm_along_m: [0.03, 0.05]
   wrap_gap_m: 0.0
+  # section wraps: this share of the side wraps (own seeded stream) centres the open finger stack
+  # (first to little fingertip) on the middle of the object's thin band -- the sections the rim
+  # pinch spans (thin_heights: a goblet's stem) -- within +-wrap_section_jitter_m: a fist round
+  # the stem instead of a hand on the body above it
+  wrap_section_fraction: 0.5
+  wrap_section_jitter_m: 0.005
   theta_sigma_rad: 0.15      # Gaussian joint jitter, truncated to the limits
   wrist_sigma_rad: 0.05      # smaller jitter for WRJ1, WRJ0
 
