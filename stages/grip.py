@@ -716,8 +716,6 @@ def contact_state(model, data, index: SceneIndex, bound_fn, min_force_n: float) 
     of its contacts (``bound_fn`` maps (N, 3) world points to (N,) newtons). Per finger the patch
     with the highest f / F* is the critical one.
     """
-    import mujoco
-
     n_f = len(index.fingers)
     state = ContactState(np.zeros(n_f), np.full(n_f, np.nan), np.zeros(n_f), np.full((n_f, 3), np.nan),
                          np.full((n_f, 3), np.nan), np.zeros(n_f, bool))
@@ -729,11 +727,7 @@ def contact_state(model, data, index: SceneIndex, bound_fn, min_force_n: float) 
     rows = np.flatnonzero(((f1 >= 0) & o2) | ((f2 >= 0) & o1))
     if len(rows) == 0:
         return state
-    wrench = np.zeros(6)
-    force = np.empty(len(rows))
-    for j, i in enumerate(rows):
-        mujoco.mj_contactForce(model, data, int(i), wrench)
-        force[j] = wrench[0]
+    force = contact_normal_forces(model, data, rows)
     finger_is_1 = f1[rows] >= 0
     finger = np.where(finger_is_1, f1[rows], f2[rows])
     finger_geom = np.where(finger_is_1, geoms[rows, 0], geoms[rows, 1])
@@ -755,6 +749,23 @@ def contact_state(model, data, index: SceneIndex, bound_fn, min_force_n: float) 
             state.point_w[k] = (w[:, None] * point[sel]).sum(axis=0)
             state.in_contact[k] = True
     return state
+
+
+def contact_normal_forces(model, data, rows: np.ndarray) -> np.ndarray:
+    """(N,) N: the normal forces of the contacts ``rows`` (indices into data.contact), as
+    mj_contactForce gives them. With elliptic cones a contact's first constraint row is its
+    normal force, read for all rows at once (a contact without rows, excluded or beyond its
+    margin, carries none); pyramidal cones mix the normal into every edge: one call a contact."""
+    import mujoco
+
+    if model.opt.cone == mujoco.mjtCone.mjCONE_ELLIPTIC:
+        address = data.contact.efc_address[rows]
+        return np.where(address >= 0, data.efc_force[np.maximum(address, 0)], 0.0)
+    wrench, force = np.zeros(6), np.empty(len(rows))
+    for j, i in enumerate(rows):
+        mujoco.mj_contactForce(model, data, int(i), wrench)
+        force[j] = wrench[0]
+    return force
 
 
 def object_bound_fn(data, index: SceneIndex, forcemap: ForceMap):
@@ -797,9 +808,8 @@ def finger_force_limits(model, index: SceneIndex, grasp: Grasp, approach: Approa
     place(model, data, index, grasp.pose, grasp.theta)
     mujoco.mj_comPos(model, data)
     limits = np.full(len(index.fingers), np.nan)
-    jac = np.zeros((3, model.nv))
     for k in np.flatnonzero(grasp.grip):
-        mujoco.mj_jacSite(model, data, jac, None, int(index.tip_site[k]))
+        jac = site_jacobian(model, data, index.tip_site[k])
         dofs = index.finger_dof[k]
         lever = np.abs(jac[:, dofs].T @ grasp.normal_in[k])
         tau = np.array([model.jnt_actfrcrange[model.dof_jntid[d], 1] if model.jnt_actfrclimited[model.dof_jntid[d]]
@@ -945,12 +955,22 @@ def impedance_gains(target_n: float, mass_kg: float, cfg) -> tuple[float, float]
     return k, 2.0 * float(imp.zeta) * math.sqrt(mass_kg * k)
 
 
-def apparent_mass(model, data, site: int, dofs: np.ndarray, direction_w: np.ndarray) -> float:
-    """The finger's own inertia seen at its tip along a direction: 1 / (u^T J M^-1 J^T u), kg."""
+def site_jacobian(model, data, site: int) -> np.ndarray:
+    """(3, nv) m per dof unit: the translational Jacobian of a site at the current state."""
     import mujoco
 
     jac = np.zeros((3, model.nv))
     mujoco.mj_jacSite(model, data, jac, None, int(site))
+    return jac
+
+
+def apparent_mass(model, data, site: int, dofs: np.ndarray, direction_w: np.ndarray, jac=None) -> float:
+    """The finger's own inertia seen at its tip along a direction: 1 / (u^T J M^-1 J^T u), kg
+    (jac: the site's (3, nv) Jacobian, :func:`site_jacobian`, if already computed)."""
+    import mujoco
+
+    if jac is None:
+        jac = site_jacobian(model, data, site)
     h = np.zeros(model.nv)
     h[dofs] = jac[:, dofs].T @ direction_w
     x = np.zeros(model.nv)
@@ -958,15 +978,15 @@ def apparent_mass(model, data, site: int, dofs: np.ndarray, direction_w: np.ndar
     return 1.0 / max(float(h @ x), 1e-12)
 
 
-def ik_step(model, data, index: SceneIndex, k: int, goal_w: np.ndarray, damping_m: float) -> np.ndarray:
+def ik_step(model, data, index: SceneIndex, k: int, goal_w: np.ndarray, damping_m: float,
+            jac=None) -> np.ndarray:
     """Damped least squares dq (finger k's dofs) moving its tip towards goal_w (world, m).
 
-    Coupled J0-J1 pairs move together (J0 = ratio J1), as the tendon holds them.
+    Coupled J0-J1 pairs move together (J0 = ratio J1), as the tendon holds them. jac: the tip
+    site's (3, nv) Jacobian (:func:`site_jacobian`), if already computed.
     """
-    import mujoco
-
-    jac = np.zeros((3, model.nv))
-    mujoco.mj_jacSite(model, data, jac, None, int(index.tip_site[k]))
+    if jac is None:
+        jac = site_jacobian(model, data, index.tip_site[k])
     j = jac[:, index.finger_dof[k]].copy()
     for j0, j1 in index.coupled[k].items():
         j[:, j1] += index.ratio * j[:, j0]
@@ -1024,6 +1044,9 @@ class FingerImpedance:
         self.target_n = 0.0
         self.k_n_per_m = 0.0
         self.joint_path = None   # (start (A,), goal (A,) servo targets, control-point travel m)
+        # the posture servos' joints as positions in the finger's qpos list
+        where = {int(q): i for i, q in enumerate(index.finger_qpos[k])}
+        self.posture_order = np.array([where[int(q)] for q in index.posture_qpos[k]], int)
         self.disable(model, index)
 
     @staticmethod
@@ -1072,7 +1095,8 @@ class FingerImpedance:
         if touching and not self.normal_fixed:  # the measured normal of the first contact
             self.normal_palm = _unit(np.asarray(normal_w) @ palm_rot)
             self.normal_fixed, self.ref_quat = True, None
-        m = apparent_mass(model, data, index.tip_site[k], index.finger_dof[k], palm_rot @ self.normal_palm)
+        jac = site_jacobian(model, data, index.tip_site[k])
+        m = apparent_mass(model, data, index.tip_site[k], index.finger_dof[k], palm_rot @ self.normal_palm, jac)
         kn, dn = impedance_gains(max(target_n, 1e-9), m, self.cfg)
         kt = float(imp.tangential_stiffness_n_per_m)
         dt_ = 2.0 * float(imp.tangential_zeta) * math.sqrt(m * kt)
@@ -1095,16 +1119,16 @@ class FingerImpedance:
         model.actuator_biasprm[acts, 2] = (-dt_, -dt_, -dn)
         data.ctrl[acts] = (0.0, 0.0, self.depth_m)
         goal_w = palm_pos + palm_rot @ (self.ref_palm + self.depth_m * self.normal_palm)
-        self._servo_to(model, data, index, goal_w)
+        self._servo_to(model, data, index, goal_w, jac)
 
-    def _servo_to(self, model, data, index: SceneIndex, goal_w: np.ndarray) -> None:
-        """Joint commands: one damped least-squares IK step of the tip towards goal_w (world, m)."""
+    def _servo_to(self, model, data, index: SceneIndex, goal_w: np.ndarray, jac=None) -> None:
+        """Joint commands: one damped least-squares IK step of the tip towards goal_w (world, m)
+        (jac: the tip site's (3, nv) Jacobian at this state, if already computed)."""
         k = self.k
-        dq = ik_step(model, data, index, k, goal_w, float(self.cfg.impedance.ik_damping_m))
+        dq = ik_step(model, data, index, k, goal_w, float(self.cfg.impedance.ik_damping_m), jac)
         q_goal = data.qpos[index.finger_qpos[k]] + dq
-        where = {int(q): i for i, q in enumerate(index.finger_qpos[k])}
         acts = index.posture_act[k]
-        cmd = np.array([q_goal[where[int(q)]] for q in index.posture_qpos[k]])
+        cmd = q_goal[self.posture_order]
         limited = model.actuator_ctrllimited[acts].astype(bool)
         cmd = np.where(limited, np.clip(cmd, model.actuator_ctrlrange[acts, 0],
                                         model.actuator_ctrlrange[acts, 1]), cmd)

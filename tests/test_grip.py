@@ -305,3 +305,24 @@ def test_no_pick_says_not_feasible_with_the_selection_reason(tmp_path):
     with open(tmp_path / "grip.mcap", "rb") as handle:
         summary = make_reader(handle).get_summary()
         assert summary.statistics.message_count == 0
+
+
+@pytest.mark.parametrize("cone", ["elliptic", "pyramidal"])
+def test_contact_normal_forces_equal_mj_contact_force(cone):
+    """The vectorised read of the contacts' normal forces gives what mj_contactForce gives, for
+    every contact of a finger pressing a wall (elliptic: the first constraint row; pyramidal:
+    one call a contact)."""
+    model = mujoco.MjModel.from_xml_string(RIG.replace('cone="elliptic"', f'cone="{cone}"'))
+    data = mujoco.MjData(model)
+    data.ctrl[:] = [0.6, 0.6]
+    for _ in range(400):
+        mujoco.mj_step(model, data)
+    assert data.ncon >= 1
+    rows = np.arange(data.ncon)
+    expected = np.empty(data.ncon)
+    wrench = np.zeros(6)
+    for i in rows:
+        mujoco.mj_contactForce(model, data, int(i), wrench)
+        expected[i] = wrench[0]
+    assert expected.max() > 0.05
+    np.testing.assert_array_equal(grip.contact_normal_forces(model, data, rows), expected)
