@@ -67,6 +67,8 @@ TERMS = ("fc", "dis", "pen", "self", "joint", "table")
 
 #: Start families closed by the auto-grasp (seat_wraps) rather than optimised.
 WRAP_KINDS = ("wrap", "top_wrap", "section_wrap")
+#: Second seed word of the section wraps' own random stream ([seed, this]).
+SECTION_WRAP_STREAM = 2
 
 
 def run(ctx) -> dict:
@@ -297,7 +299,8 @@ def initial_grasps(problem: Problem, mesh, cfg) -> dict:
     point ``init.wrap_palm_along_m`` from ``palm_point_m`` toward the knuckles and
     ``init.wrap_gap_m`` off the palm, the hand open; a share ``init.wrap_section_fraction`` of the
     side ones (``section_wrap``, :func:`_section_wrap_poses`) centre the finger stack on the
-    object's thin band (:func:`thin_heights`: a stem) instead of a uniform height.
+    object's thin band (:func:`thin_heights`: a stem) instead of a uniform height; every wrap is
+    then raised until its open hand clears the table plane.
 
     Returns {"pose": (K,33) float32 tensor, "index": (K,S) long contact choices, "kind": (K,) str
     the start's family: top, side, rim_pinch, top_section, section_pinch, wrap, top_wrap or
@@ -398,8 +401,11 @@ def initial_grasps(problem: Problem, mesh, cfg) -> dict:
         kind[wrap] = np.where(top[wrap], "top_wrap", "wrap")
         # section wraps: a share of the side wraps, drawn from their own stream so that every
         # other start keeps its seeded draws, centre the finger stack on the object's thin band
-        # (a stem, a handle: the sections a pinch spans) -- a fist round it, not the body above
-        section_rng = np.random.default_rng([int(cfg.seed), 2])
+        # (a stem, a handle: the sections a pinch spans) -- a fist round it, not the body above.
+        # The raise off the table below applies to them too: on the goblet a thumb-up hand stays
+        # on the stem, a thumb-down one (its thumb ~9 cm below the stack) rises until the thumb
+        # clears the table, ending with the thumb on the foot and the fingers up stem and bowl
+        section_rng = np.random.default_rng([int(cfg.seed), SECTION_WRAP_STREAM])
         band = thin_heights(mesh, _pinch_geometry(problem, init.pinch_theta_rad)[2], init)
         fist = wrap & ~top & (section_rng.uniform(size=k) < float(init.wrap_section_fraction))
         if band.size and fist.any():
@@ -433,6 +439,15 @@ def _wrap_poses(hull_point, normal, top, thumb_side, palm, init, rng):
     return rot, t
 
 
+def longest_run(heights_m: np.ndarray, step_m: float) -> np.ndarray:
+    """The longest run of consecutive bin centres (H,) m, ``step_m`` apart, in heights_m (sorted):
+    one thin band where :func:`thin_heights` finds two (a stem and a handle)."""
+    heights_m = np.sort(np.asarray(heights_m, dtype=np.float64))
+    breaks = np.flatnonzero(np.diff(heights_m) > 1.5 * step_m) + 1
+    runs = np.split(heights_m, breaks)
+    return max(runs, key=len)
+
+
 def _section_wrap_poses(problem: Problem, hull, band_m, thumb_side, init, rng):
     """n side hand poses (rot (n,3,3) object <- root, t (n,3) m) whose open finger stack is centred
     on the thin band band_m (H,) m (:func:`thin_heights`): the middle of the first to the little
@@ -448,6 +463,7 @@ def _section_wrap_poses(problem: Problem, hull, band_m, thumb_side, init, rng):
     palm = np.tile(np.asarray(init.palm_point_m, dtype=np.float64), (n, 1))
     palm[:, 0] = stack[0]                                          # across the palm: the stack's middle
     palm[:, 2] += rng.uniform(*[float(a) for a in init.wrap_palm_along_m], size=n)
+    band_m = longest_run(band_m, float(init.profile_bin_m))
     height = (band_m.min() + band_m.max()) / 2 + float(init.wrap_section_jitter_m) * rng.uniform(-1.0, 1.0, size=n)
     azimuth = rng.uniform(0.0, 2 * np.pi, size=n)
     radial = np.stack([np.cos(azimuth), np.sin(azimuth), np.zeros(n)], axis=1)

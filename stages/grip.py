@@ -31,9 +31,10 @@ Steps (all in MuJoCo, world = object frame at the start, table z = 0):
    object and table, trying axes, finger openings and retreat distances until one is free;
    joint-space PD targets at ``approach.pd_rate_hz``. theta_pre = the validated grasp posture.
 3. contact state every control step: per finger, its contact patches with the object (one per
-   finger geom: the MuJoCo contacts between that geom and the object, normal forces by
-   mj_contactForce), F* by nearest-vertex lookup at each contact (the patch takes the smallest),
-   the critical patch = the highest load ratio f / F*.
+   finger geom: the MuJoCo contacts between that geom and the object, normal forces from the
+   constraint rows as mj_contactForce reads them: contact_normal_forces), F* by nearest-vertex
+   lookup at each contact (the patch takes the smallest), the critical patch = the highest load
+   ratio f / F*.
 4. guarded closing, then adaptive impedance per finger: each grip finger closes at
    ``closing.speed_m_s`` -- along the validation's own squeeze (joint targets theta_pre -> its
    squeeze target) or, without a plan, along its planned normal (servos on the IK); its contact
@@ -67,7 +68,7 @@ from .errors import UserError
 from .workflow import Context, Stage
 
 STAGE = Stage(name="grip", reads=("select", "candidates", "forcemap", "asset"),
-              config=("grip", "hand", "task.lambda"), code_version=12, writes=("grip.mcap", "grip.json", "grip.png"))
+              config=("grip", "hand", "task.lambda"), code_version=13, writes=("grip.mcap", "grip.json", "grip.png"))
 
 CONDITIONS = ("adaptive", "nominal", "under", "over")
 GRASPS = ("ours", "baseline")
@@ -711,8 +712,8 @@ def contact_state(model, data, index: SceneIndex, bound_fn, min_force_n: float) 
     """The most critical contact patch of every finger (paper §III-E.2).
 
     A patch is the set of MuJoCo contacts between one finger geom and the object; its normal force
-    is the sum of theirs (mj_contactForce), its point their force-weighted mean, its normal the
-    force-weighted mean contact normal (finger -> object), its F* the smallest nearest-vertex F*
+    is the sum of theirs (:func:`contact_normal_forces`), its point their force-weighted mean, its
+    normal the force-weighted mean contact normal (finger -> object), its F* the smallest nearest-vertex F*
     of its contacts (``bound_fn`` maps (N, 3) world points to (N,) newtons). Per finger the patch
     with the highest f / F* is the critical one.
     """
@@ -754,13 +755,16 @@ def contact_state(model, data, index: SceneIndex, bound_fn, min_force_n: float) 
 def contact_normal_forces(model, data, rows: np.ndarray) -> np.ndarray:
     """(N,) N: the normal forces of the contacts ``rows`` (indices into data.contact), as
     mj_contactForce gives them. With elliptic cones a contact's first constraint row is its
-    normal force, read for all rows at once (a contact without rows, excluded or beyond its
-    margin, carries none); pyramidal cones mix the normal into every edge: one call a contact."""
+    normal force, read for all rows at once (an excluded contact, efc_address -1, carries none);
+    pyramidal cones mix the normal into every edge: one call a contact."""
     import mujoco
 
     if model.opt.cone == mujoco.mjtCone.mjCONE_ELLIPTIC:
         address = data.contact.efc_address[rows]
-        return np.where(address >= 0, data.efc_force[np.maximum(address, 0)], 0.0)
+        force = np.zeros(len(rows))
+        active = address >= 0
+        force[active] = data.efc_force[address[active]]
+        return force
     wrench, force = np.zeros(6), np.empty(len(rows))
     for j, i in enumerate(rows):
         mujoco.mj_contactForce(model, data, int(i), wrench)
@@ -956,7 +960,8 @@ def impedance_gains(target_n: float, mass_kg: float, cfg) -> tuple[float, float]
 
 
 def site_jacobian(model, data, site: int) -> np.ndarray:
-    """(3, nv) m per dof unit: the translational Jacobian of a site at the current state."""
+    """(3, nv): the translational Jacobian of a site at the current state, m/rad for hinge dofs
+    (m/m for slides)."""
     import mujoco
 
     jac = np.zeros((3, model.nv))
@@ -1565,7 +1570,8 @@ def grip_record(summary: dict, approach: Approach, targets: Targets, f_hold: dic
 def result_record(record: dict) -> dict:
     """result.grip for run.json (DESIGN §3)."""
     keys = ("ok", "error", "grasp", "condition", "lambda", "finger_peak_force_n", "finger_bound_n",
-            "f_hold_n", "margin", "violations", "held", "success", "feasible", "saturated")
+            "f_hold_n", "margin", "violations", "held", "success", "feasible", "feasible_reason",
+            "saturated")
     return {k: record.get(k) for k in keys}
 
 

@@ -551,7 +551,8 @@ def _notes_table_iv(r: dict, paper: dict, run=None) -> list[str]:
             abs(r["margin"] * r["lambda"] - 1.0) > 0.15:
         notes.append(f"{name}: margin {r['margin']:.3g} vs 1/λ = {r['one_over_lambda']:.3g} — the "
                      f"controller's target λ·F*_k was not tracked within 15% (contact dynamics).")
-    if r["feasible"] is False:
+    error = _value(run, "grip.error") if run is not None else None
+    if r["feasible"] is not None and not bool(r["feasible"]) and not error:
         notes.append(f"{name}: not feasible — λ·F* is below the force that holds the object.")
     if "paper_f_max_n" not in r:
         return notes
@@ -562,7 +563,6 @@ def _notes_table_iv(r: dict, paper: dict, run=None) -> list[str]:
     if r["margin"] is not None and not _close(r["margin"], paper["margin"]):
         notes.append(f"{name}: margin {r['margin']:.3g} vs {paper['margin']:g}.")
     if r["success"] is not None and bool(r["success"]) != paper["success"]:
-        error = _value(run, "grip.error") if run is not None else None
         why = (f"no grasp to execute: {error}" if error else
                "see grip.json (held, violations, feasible) of this run")
         notes.append(f"{name}: success {fmt(bool(r['success']))} vs the paper's yes — {why}.")

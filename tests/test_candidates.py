@@ -434,9 +434,10 @@ def test_stem_pinch_template_puts_thumb_and_fingers_on_opposite_sides_of_the_ste
 
 
 def test_section_wraps_centre_the_open_finger_stack_on_the_stem(problem):
-    """Section wraps put the middle of the first-to-little fingertip stack at the stem band's mid
-    height (within the jitter), the palm facing the axis horizontally, its hull point on the stem;
-    a cup has no thin band, so its heavy version gets only plain wraps (the enveloping test)."""
+    """Section wraps (the pose alone, open pre-shape without joint jitter, before the table raise)
+    put the middle of the first-to-little fingertip stack at the stem band's mid height (within
+    the jitter), the palm facing the axis horizontally; a cup has no thin band, so its heavy
+    version gets only plain wraps (the enveloping test)."""
     import torch
 
     from stages import candidates as C
@@ -645,3 +646,11 @@ def test_synthesise_keeps_the_start_order_and_builds_each_family_its_way(heavy_c
                                  "index": init["index"][torch.as_tensor(np.flatnonzero(wrap))],
                                  "kind": init["kind"][wrap]}, cfg.candidates)
     np.testing.assert_allclose(out["theta_rad"][wrap], seated["theta_rad"])
+
+
+def test_longest_run_keeps_the_longest_band_of_consecutive_bins():
+    from stages import candidates as C
+
+    bands = np.array([0.010, 0.015, 0.020, 0.060, 0.065, 0.070, 0.075, 0.120])
+    np.testing.assert_allclose(C.longest_run(bands, 0.005), [0.060, 0.065, 0.070, 0.075])
+    np.testing.assert_allclose(C.longest_run(np.array([0.03]), 0.005), [0.03])

@@ -307,22 +307,36 @@ def test_no_pick_says_not_feasible_with_the_selection_reason(tmp_path):
         assert summary.statistics.message_count == 0
 
 
+CONTACTS_SCENE = """<mujoco><option timestep="0.002" cone="{cone}"/>
+<worldbody>
+ <geom type="plane" size="1 1 0.1"/>
+ <body pos="0 0 0.021"><freejoint/><geom type="box" size="0.03 0.02 0.02" mass="0.2"/>
+  <geom type="sphere" size="0.005" pos="0.02 0.01 0" mass="0.1" contype="0" conaffinity="0"/></body>
+ <body pos="0.3 0 0.2"><joint type="hinge" axis="0 1 0" range="-0.1 0.1"/>
+  <geom type="capsule" fromto="0 0 0 0.1 0 0" size="0.01" contype="0" conaffinity="0"/></body>
+</worldbody></mujoco>"""
+
+
 @pytest.mark.parametrize("cone", ["elliptic", "pyramidal"])
-def test_contact_normal_forces_equal_mj_contact_force(cone):
-    """The vectorised read of the contacts' normal forces gives what mj_contactForce gives, for
-    every contact of a finger pressing a wall (elliptic: the first constraint row; pyramidal:
-    one call a contact)."""
-    model = mujoco.MjModel.from_xml_string(RIG.replace('cone="elliptic"', f'cone="{cone}"'))
+def test_contact_normal_forces_equal_mj_contact_force(cone, monkeypatch):
+    """The normal forces of a box's corner contacts, read for a subset of them out of order with a
+    joint-limit row ahead of theirs in the constraint list, equal mj_contactForce's; with elliptic
+    cones they come from the constraint rows without calling it."""
+    model = mujoco.MjModel.from_xml_string(CONTACTS_SCENE.format(cone=cone))
     data = mujoco.MjData(model)
-    data.ctrl[:] = [0.6, 0.6]
-    for _ in range(400):
+    for _ in range(300):
         mujoco.mj_step(model, data)
-    assert data.ncon >= 1
-    rows = np.arange(data.ncon)
-    expected = np.empty(data.ncon)
+    assert data.ncon >= 4 and data.nefc > data.ncon                 # limit rows before the contacts
+    assert (data.contact.efc_address[: data.ncon] > 0).all()
+    rows = np.array([data.ncon - 1, 1, 0])
+    expected = np.empty(len(rows))
     wrench = np.zeros(6)
-    for i in rows:
+    for j, i in enumerate(rows):
         mujoco.mj_contactForce(model, data, int(i), wrench)
-        expected[i] = wrench[0]
-    assert expected.max() > 0.05
+        expected[j] = wrench[0]
+    assert (expected > 0.05).all() and len(set(np.round(expected, 6))) == len(rows)   # told apart
+    if cone == "elliptic":
+        def refuse(*_):
+            raise AssertionError("elliptic cones read the constraint rows")
+        monkeypatch.setattr(mujoco, "mj_contactForce", refuse)
     np.testing.assert_array_equal(grip.contact_normal_forces(model, data, rows), expected)

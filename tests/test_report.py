@@ -132,3 +132,19 @@ def test_flattened_summary_columns_are_gathered_by_prefix():
                      "candidates.validated_by_zone.base": float("nan"), "candidates.validated": 24.0})
     assert report._prefixed(row, "candidates.validated_by_zone") == {"rim": 3, "wall": 21}
     assert report._prefixed(row, "select.ours") == {}
+
+
+def test_table_iv_notes_tell_no_pick_from_a_grasp_that_cannot_be_held():
+    """feasible false means two things in grip.json: no grasp to run (grip.error says why) or a
+    grasp whose lambda F* is under the holding force; the notes say which."""
+    from stages import report
+
+    row = {"object": "plastic_cup", "mode": "gently", "lambda": 0.3, "one_over_lambda": 1 / 0.3,
+           "margin": None, "f_max_n": None, "success": False, "feasible": False, "saturated": None,
+           "f_star_min_n": None, "paper_f_max_n": 0.09}
+    paper = {"f_max_n": 0.09, "margin": 3.33, "success": True}
+    no_pick = report._notes_table_iv(row, paper, {"grip.error": "no candidate survives the filter"})
+    assert not any("not feasible" in n for n in no_pick)
+    assert any("no grasp to execute: no candidate survives the filter" in n for n in no_pick)
+    weak = report._notes_table_iv(dict(row, f_star_min_n=0.1), paper, {"grip.error": None})
+    assert any("not feasible" in n for n in weak)

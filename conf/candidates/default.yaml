@@ -121,7 +121,8 @@ init:
   # section wraps: this share of the side wraps (own seeded stream) centres the open finger stack
   # (first to little fingertip) on the middle of the object's thin band -- the sections the rim
   # pinch spans (thin_heights: a goblet's stem) -- within +-wrap_section_jitter_m: a fist round
-  # the stem instead of a hand on the body above it
+  # the stem instead of a hand on the body above it. Raised off the table like every wrap: on the
+  # goblet the thumb-down ones (thumb ~9 cm below the stack) end with the thumb on the foot
   wrap_section_fraction: 0.5
   wrap_section_jitter_m: 0.005
   theta_sigma_rad: 0.15      # Gaussian joint jitter, truncated to the limits
