@@ -323,9 +323,7 @@ def initial_grasps(problem: Problem, mesh, cfg) -> dict:
     z_lo, z_hi = hull.bounds[0, 2], hull.bounds[1, 2]
     height = rng.uniform(z_lo + float(init.side_margin_m), z_hi - float(init.side_margin_m), size=k)
     azimuth = rng.uniform(0.0, 2 * np.pi, size=k)
-    radial = np.stack([np.cos(azimuth), np.sin(azimuth), np.zeros(k)], axis=1)
-    origins = np.stack([np.zeros(k), np.zeros(k), height], axis=1)
-    point = origins + radial * _hull_exit(hull, origins, radial)[:, None]
+    point, radial = _side_hull_points(hull, height, azimuth)
     normal = radial.copy()
     # top: above the hull's highest point, jittered sideways
     jitter = rng.uniform(-1.0, 1.0, size=(k, 2)) * float(init.top_jitter_m)
@@ -435,8 +433,13 @@ def _wrap_poses(hull_point, normal, top, thumb_side, palm, init, rng):
     palm_w = palm[None] + along[:, None] * np.array([0.0, 0.0, 1.0])
     top_roll = rng.uniform(0.0, 2 * np.pi, size=k)
     rot = _palm_facing(-normal, np.where(top, top_roll, thumb_side))
-    t = hull_point + normal * float(init.wrap_gap_m) - np.einsum("kij,kj->ki", rot, palm_w)
-    return rot, t
+    return rot, _palm_on_hull(hull_point, normal, rot, palm_w, init)
+
+
+def _palm_on_hull(hull_point, normal, rot, palm_m, init) -> np.ndarray:
+    """(K,3) m: the hand root positions that put the palm points palm_m (K,3) (root frame) of
+    hands rot (K,3,3) ``init.wrap_gap_m`` off the hull points (K,3) along its normals (K,3)."""
+    return hull_point + normal * float(init.wrap_gap_m) - np.einsum("kij,kj->ki", rot, palm_m)
 
 
 def longest_run(heights_m: np.ndarray, step_m: float) -> np.ndarray:
@@ -466,12 +469,9 @@ def _section_wrap_poses(problem: Problem, hull, band_m, thumb_side, init, rng):
     band_m = longest_run(band_m, float(init.profile_bin_m))
     height = (band_m.min() + band_m.max()) / 2 + float(init.wrap_section_jitter_m) * rng.uniform(-1.0, 1.0, size=n)
     azimuth = rng.uniform(0.0, 2 * np.pi, size=n)
-    radial = np.stack([np.cos(azimuth), np.sin(azimuth), np.zeros(n)], axis=1)
-    origins = np.stack([np.zeros(n), np.zeros(n), height], axis=1)
-    point = origins + radial * _hull_exit(hull, origins, radial)[:, None]
+    point, radial = _side_hull_points(hull, height, azimuth)
     rot = _palm_facing(-radial, thumb_side)
-    t = point + radial * float(init.wrap_gap_m) - np.einsum("kij,kj->ki", rot, palm)
-    return rot, t
+    return rot, _palm_on_hull(point, radial, rot, palm, init)
 
 
 def _lowest_keypoint_z(problem: Problem, t, rot, theta) -> np.ndarray:
@@ -501,9 +501,7 @@ def _rim_pinch_poses(problem: Problem, hull, n: int, init, rng):
     pinch_point, local, _ = _pinch_geometry(problem, init.pinch_theta_rad)
     z_top = hull.bounds[1, 2] - rng.uniform(*[float(d) for d in init.rim_depth_m], size=n)
     azimuth = rng.uniform(0.0, 2 * np.pi, size=n)
-    radial = np.stack([np.cos(azimuth), np.sin(azimuth), np.zeros(n)], axis=1)
-    origins = np.stack([np.zeros(n), np.zeros(n), z_top], axis=1)
-    rim = origins + radial * _hull_exit(hull, origins, radial)[:, None]
+    rim, radial = _side_hull_points(hull, z_top, azimuth)
     rim -= radial * float(init.rim_inset_m)
     down = np.array([0.0, 0.0, -1.0])                                              # ⟂ radial
     world = np.stack([radial, np.broadcast_to(down, (n, 3)), np.cross(radial, down)], axis=2)
@@ -600,6 +598,15 @@ def _section_pinch_poses(problem: Problem, shape_rad, heights, n: int, rng, palm
     centre = np.stack([np.zeros(n), np.zeros(n), rng.choice(heights, size=n)], axis=1)
     t = centre - np.einsum("kij,j->ki", rot, pinch_point)
     return rot, t
+
+
+def _side_hull_points(hull, heights_m, azimuth_rad):
+    """Where horizontal rays from the symmetry axis (z) at heights (K,) m and azimuths (K,) rad
+    leave the convex hull: (points (K,3) m, the rays' unit directions (K,3))."""
+    k = len(azimuth_rad)
+    radial = np.stack([np.cos(azimuth_rad), np.sin(azimuth_rad), np.zeros(k)], axis=1)
+    origins = np.stack([np.zeros(k), np.zeros(k), np.asarray(heights_m, dtype=np.float64)], axis=1)
+    return origins + radial * _hull_exit(hull, origins, radial)[:, None], radial
 
 
 def _hull_exit(hull, origins, directions) -> np.ndarray:

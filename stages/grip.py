@@ -858,8 +858,9 @@ def grip_targets(condition: str, lam: float, grasp: Grasp, f_max_n: float, limit
     else:
         weights = None  # the blind conditions ignore the contacts' balance
         k_base = gamma * float(t.nominal_force_n) / delta
-        factor = np.where(grasp.grip, blind_factor(condition, cfg), 0.0)
-        wanted = np.where(grasp.grip, blind_factor(condition, cfg) * float(t.nominal_force_n), np.nan)
+        blind = blind_factor(condition, cfg)
+        factor = np.where(grasp.grip, blind, 0.0)
+        wanted = np.where(grasp.grip, blind * float(t.nominal_force_n), np.nan)
     usable = float(t.force_limit_fraction) * limit_n
     saturated = grasp.grip & np.isfinite(usable) & (wanted > usable)
     target = np.where(saturated, usable, wanted)
