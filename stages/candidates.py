@@ -35,7 +35,9 @@ Steps:
                         pose; settle, release (weld off, targets frozen), then a force
                         = the object's weight m g along ±x ±y ±z for disturbance_s each; pass =
                         within max_displacement_m and max_rotation_deg of the released pose
-                        throughout and initial penetration < max_penetration_m
+                        throughout and initial penetration < max_penetration_m; the contacts
+                        carrying force at the end of the held squeeze are kept for select's
+                        force-closure score (``squeeze_contacts``)
 5. ``zone_of``          reporting only: the zone (object.json) holding most of a grasp's contacts,
                         ties to the lowest contact's zone. The force map and zone labels never enter
                         generation or validation.
@@ -58,7 +60,7 @@ from .errors import UserError
 from .workflow import Stage
 
 STAGE = Stage(name="candidates", reads=("perceive", "asset"),
-              config=("hand", "candidates", "material.friction_static"), code_version=13,
+              config=("hand", "candidates", "material.friction_static"), code_version=14,
               writes=("candidates.npz", "candidates.csv", "protocol.json", "best.png"))
 
 log = logging.getLogger("graspsense.candidates")
@@ -1174,7 +1176,10 @@ def validate(problem: Problem, grasps: dict, vcfg) -> dict:
     the object's weight m g is applied along each disturbance direction in turn. The object's pose
     is compared with its pose at release (:func:`released_change`). A grasp is simulated only as
     long as its verdict is open: not at all when its start penetration fails it, and no further
-    once its object is lost (its reported displacement is then the one it was lost at).
+    once its object is lost (its reported displacement is then the one it was lost at). At the
+    end of the control period that ends the held squeeze (exactly its end when squeeze_ramp_s +
+    settle_s is a whole number of control periods, as configured) each simulated grasp's
+    force-carrying hand-object contacts are recorded (:func:`squeeze_contacts`).
     """
     import mujoco
     from mujoco import rollout
@@ -1207,6 +1212,8 @@ def validate(problem: Problem, grasps: dict, vcfg) -> dict:
             | mujoco.mjtState.mjSTATE_MOCAP_QUAT | mujoco.mjtState.mjSTATE_XFRC_APPLIED)
     press = np.zeros((k, len(sh.FINGERS)))
     squeeze_theta = None
+    probe = mujoco.MjData(model)      # reads the squeeze's contacts; the rollout keeps its own
+    squeeze = [empty_squeeze_contacts(int(vcfg.squeeze_contacts_max))] * k
     # the object's pose per step; a grasp that has already failed (too deep at the start, or the
     # object lost after the release) is simulated no further: its object stays where it was lost
     poses = np.tile(np.array([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]), (k, n, 1))
@@ -1230,6 +1237,10 @@ def validate(problem: Problem, grasps: dict, vcfg) -> dict:
                                                 persistent_pool=True)
         states[live] = state_out[:, -1]
         poses[live, a:a + len(steps)] = object_pose(model, state_out)
+        if steps[0] < n_held <= steps[-1] + 1:   # the end of the held squeeze: what holds it
+            for r, i in enumerate(live):
+                squeeze[i] = squeeze_contacts(model, probe, states[i], control[r, -1], int(spec),
+                                              int(vcfg.squeeze_contacts_max))
         if squeeze_theta is None and schedule["phase"][steps[-1]] != -2:
             squeeze_theta = joint_targets(plan, 1.0, press)
         if schedule["phase"][steps[-1]] == -2:  # regulate while held; frozen from the release on
@@ -1241,7 +1252,62 @@ def validate(problem: Problem, grasps: dict, vcfg) -> dict:
             alive[live[lost]] = False
 
     disp, rot = released_change(poses, schedule["phase"])
-    return judge(penetration, disp, rot, schedule["phase"], vcfg) | {"squeeze_theta_rad": squeeze_theta}
+    contacts = {key: np.stack([c[key] for c in squeeze]) for key in squeeze[0]}
+    return judge(penetration, disp, rot, schedule["phase"], vcfg) | {"squeeze_theta_rad": squeeze_theta} | contacts
+
+
+#: candidates.npz's squeeze contacts (:func:`squeeze_contacts`), padded with zero force.
+SQUEEZE_CONTACT_KEYS = ("squeeze_contact_pos_m", "squeeze_contact_normal", "squeeze_contact_force_n")
+
+
+def empty_squeeze_contacts(count: int) -> dict:
+    """No squeeze contacts: (count,3) NaN points and normals, (count,) zero forces."""
+    return {"squeeze_contact_pos_m": np.full((count, 3), np.nan),
+            "squeeze_contact_normal": np.full((count, 3), np.nan),
+            "squeeze_contact_force_n": np.zeros(count)}
+
+
+def squeeze_contacts(model, data, state, control, control_spec: int, count: int) -> dict:
+    """The hand-object contacts that carry force in a validation state (object frame).
+
+    ``state`` is a FULLPHYSICS state of the rollout and ``control`` its control vector
+    (``control_spec`` bits: ctrl, applied forces, the weld, the mocap pose), set into ``data`` and
+    forwarded. Returns :func:`empty_squeeze_contacts`'s arrays filled with the contacts of
+    positive normal force, strongest first, at most ``count``: points (count,3) m and normals
+    (count,3) unit along the force the hand applies (into the object), forces (count,) N. Select
+    scores the grasp's force closure on these: the simulator's contact set, palm and phalanges
+    included, with its own normals (a planned contact's normal on a 3 mm rim bead is off by
+    tens of degrees when the pad is a millimetre off).
+    """
+    import mujoco
+
+    from . import shadow_hand as sh
+
+    full = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    mujoco.mj_setState(model, data, state, full)
+    mujoco.mj_setState(model, data, control, control_spec)
+    mujoco.mj_forward(model, data)
+    obj, root = model.body(sh.OBJECT_BODY).id, model.body(sh.ROOT_BODY).id
+    rows, inward = [], []
+    for j, c in enumerate(data.contact[:data.ncon]):
+        b1, b2 = model.geom_bodyid[c.geom1], model.geom_bodyid[c.geom2]
+        if obj in (b1, b2) and root in (model.body_rootid[b1], model.body_rootid[b2]):
+            rows.append(j)
+            inward.append(1.0 if b2 == obj else -1.0)   # frame normal: geom1 -> geom2
+    out = empty_squeeze_contacts(count)
+    if not rows:
+        return out
+    rows = np.array(rows)
+    force = sh.contact_normal_forces(model, data, rows)
+    keep = np.argsort(-force, kind="stable")[:count]
+    keep = keep[force[keep] > 0]
+    rot, origin = data.xmat[obj].reshape(3, 3), data.xpos[obj]
+    points = (data.contact.pos[rows[keep]] - origin) @ rot                      # world -> object
+    normals = (data.contact.frame[rows[keep], :3] * np.array(inward)[keep, None]) @ rot
+    out["squeeze_contact_pos_m"][:len(keep)] = points
+    out["squeeze_contact_normal"][:len(keep)] = normals
+    out["squeeze_contact_force_n"][:len(keep)] = force[keep]
+    return out
 
 
 def protocol_schedule(model, mass_kg: float, vcfg) -> dict:
@@ -1418,7 +1484,8 @@ def write_candidates(out: Path, grasps: dict, outcome: dict, zones: list) -> Non
 
     arrays = {k: v for k, v in grasps.items()}
     arrays.update({k: outcome[k] for k in ("passed", "penetration_m", "max_displacement_m",
-                                           "max_rotation_deg", "squeeze_theta_rad")})
+                                           "max_rotation_deg", "squeeze_theta_rad")
+                   + SQUEEZE_CONTACT_KEYS})
     arrays["fail_reason"] = outcome["fail_reason"].astype(str)
     arrays["zone"] = np.array(zones, dtype=str)
     arrays["fingers"] = np.array(sh.FINGERS)

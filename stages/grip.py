@@ -32,7 +32,7 @@ Steps (all in MuJoCo, world = object frame at the start, table z = 0):
    joint-space PD targets at ``approach.pd_rate_hz``. theta_pre = the validated grasp posture.
 3. contact state every control step: per finger, its contact patches with the object (one per
    finger geom: the MuJoCo contacts between that geom and the object, normal forces from the
-   constraint rows as mj_contactForce reads them: contact_normal_forces), F* by nearest-vertex
+   constraint rows as mj_contactForce reads them: shadow_hand.contact_normal_forces), F* by nearest-vertex
    lookup at each contact (the patch takes the smallest), the critical patch = the highest load
    ratio f / F*.
 4. guarded closing, then adaptive impedance per finger: each grip finger closes at
@@ -712,7 +712,7 @@ def contact_state(model, data, index: SceneIndex, bound_fn, min_force_n: float) 
     """The most critical contact patch of every finger (paper §III-E.2).
 
     A patch is the set of MuJoCo contacts between one finger geom and the object; its normal force
-    is the sum of theirs (:func:`contact_normal_forces`), its point their force-weighted mean, its
+    is the sum of theirs (:func:`shadow_hand.contact_normal_forces`), its point their force-weighted mean, its
     normal the force-weighted mean contact normal (finger -> object), its F* the smallest nearest-vertex F*
     of its contacts (``bound_fn`` maps (N, 3) world points to (N,) newtons). Per finger the patch
     with the highest f / F* is the critical one.
@@ -728,7 +728,7 @@ def contact_state(model, data, index: SceneIndex, bound_fn, min_force_n: float) 
     rows = np.flatnonzero(((f1 >= 0) & o2) | ((f2 >= 0) & o1))
     if len(rows) == 0:
         return state
-    force = contact_normal_forces(model, data, rows)
+    force = sh.contact_normal_forces(model, data, rows)
     finger_is_1 = f1[rows] >= 0
     finger = np.where(finger_is_1, f1[rows], f2[rows])
     finger_geom = np.where(finger_is_1, geoms[rows, 0], geoms[rows, 1])
@@ -750,26 +750,6 @@ def contact_state(model, data, index: SceneIndex, bound_fn, min_force_n: float) 
             state.point_w[k] = (w[:, None] * point[sel]).sum(axis=0)
             state.in_contact[k] = True
     return state
-
-
-def contact_normal_forces(model, data, rows: np.ndarray) -> np.ndarray:
-    """(N,) N: the normal forces of the contacts ``rows`` (indices into data.contact), as
-    mj_contactForce gives them. With elliptic cones a contact's first constraint row is its
-    normal force, read for all rows at once (an excluded contact, efc_address -1, carries none);
-    pyramidal cones mix the normal into every edge: one call a contact."""
-    import mujoco
-
-    if model.opt.cone == mujoco.mjtCone.mjCONE_ELLIPTIC:
-        address = data.contact.efc_address[rows]
-        force = np.zeros(len(rows))
-        active = address >= 0
-        force[active] = data.efc_force[address[active]]
-        return force
-    wrench, force = np.zeros(6), np.empty(len(rows))
-    for j, i in enumerate(rows):
-        mujoco.mj_contactForce(model, data, int(i), wrench)
-        force[j] = wrench[0]
-    return force
 
 
 def object_bound_fn(data, index: SceneIndex, forcemap: ForceMap):

@@ -2,7 +2,7 @@
 
 Reads   candidates: candidates.npz (t_m, r6d, theta_rad, tip_pos_m, penetration_m, passed; the
                     planned contacts contact_pos_m, contact_distance_m, contact_normal,
-                    contact_finger where present)
+                    contact_finger and the squeeze contacts squeeze_contact_* where present)
         forcemap:   forcemap.usda (through ``forcemap.read_vertex_forces``: the one source of
                     admissible force), zones.json (zone z extents, only to name zones)
 Writes  rankings.csv   every candidate, every score, the reason it was discarded
@@ -20,7 +20,9 @@ Steps, for the K candidates (only validated ones can be picked):
 3. functional filter: P(c_F | o, a) >= tau_F (eq. 3) from a geometric task-affordance evaluator
    (``TaskAffordanceEvaluator``; a learned one can replace it);
 4. baseline utility U = 1 + sum_i 2^(N-i) prod_{c in level i} sigma(c) (GRaCE): level 1 stability
-   (Ferrari-Canny epsilon), reachability, collision margin; level 2 the functional criterion;
+   (Ferrari-Canny epsilon of the contacts that held the object in the validation's squeeze,
+   MuJoCo's own points and normals), reachability, collision margin; level 2 the functional
+   criterion;
 5. interaction-mode filter: for lambda <= select.delicate_lambda, discard grasps with any
    F_k < lambda F_max (F_max = the largest force of the map);
 6. baseline = argmax U over the functionally filtered set (no force-map information);
@@ -40,14 +42,14 @@ from typing import Protocol
 
 import numpy as np
 
-from .candidates import planned_surface_points
+from .candidates import SQUEEZE_CONTACT_KEYS, planned_surface_points
 from .errors import UserError
 from .shadow_hand import FINGERS, rotation_from_r6d
 from .task import check_lambda
 from .workflow import Context, Stage
 
 STAGE = Stage(name="select", reads=("candidates", "forcemap"),
-              config=("select", "task.action", "task.lambda"), code_version=3,
+              config=("select", "task.action", "task.lambda"), code_version=4,
               writes=("rankings.csv", "selection.json"))
 
 FLOAT_FORMAT = "{:.6g}"  # rankings.csv: fixed formatting keeps the bytes deterministic
@@ -171,7 +173,9 @@ def load_candidates(path) -> dict[str, np.ndarray]:
     """The arrays of candidates.npz this stage uses: t_m (K,3), r6d (K,6), theta_rad (K,24),
     tip_pos_m (K,5,3) metres in FINGERS order, penetration_m (K,), passed (K,) bool; with the
     planned contacts also planned_surface_m (K,S,3) m, their surface points (hand point - distance
-    along the outward normal), and planned_finger (K,S) int, the finger holding each."""
+    along the outward normal), and planned_finger (K,S) int, the finger holding each; with the
+    validation's squeeze contacts also squeeze_contact_pos_m (K,C,3) m, squeeze_contact_normal
+    (K,C,3) unit into the object, squeeze_contact_force_n (K,C) N (0: no contact)."""
     with np.load(path) as data:
         missing = [k for k in CANDIDATE_KEYS if k not in data]
         if missing:
@@ -180,6 +184,8 @@ def load_candidates(path) -> dict[str, np.ndarray]:
         if all(k in data for k in PLAN_KEYS) and np.asarray(data["contact_finger"]).ndim == 2:
             cand["planned_surface_m"] = planned_surface_points(data)
             cand["planned_finger"] = np.asarray(data["contact_finger"], np.int64)
+        if all(k in data for k in SQUEEZE_CONTACT_KEYS):
+            cand.update({k: np.asarray(data[k], float) for k in SQUEEZE_CONTACT_KEYS})
     cand["passed"] = cand["passed"].astype(bool)
     cand["tip_pos_m"] = cand["tip_pos_m"].astype(float).reshape(-1, len(FINGERS), 3)
     return cand
@@ -426,23 +432,31 @@ def utility_criteria(cand: dict, contacts: Contacts, approach: np.ndarray, obj: 
     """The criteria of U: {"values": {name: (K,)}, "sigma": {criterion: (K,)},
     "levels": [[level-1 criteria], [level-2 criteria]]}.
 
-    stability     sigma(Ferrari-Canny epsilon of the contacts, friction cone of the ranking)
+    stability     sigma(Ferrari-Canny epsilon, friction cone of the ranking) of the contacts that
+                  held the object at the end of the validation's squeeze (MuJoCo's points and
+                  normals, palm and phalanges included: squeeze_contact_*), or where a grasp has
+                  none recorded (never simulated, or a candidates.npz without them) of its fingertip
+                  contacts; both are in the rankings (epsilon, epsilon_fingertips)
     reachability  sigma(approach from the table side or above) * sigma(wrist above the table)
     collision     sigma(clearance): the least of the fingertips' and wrist's height above the
                   table (less the finger radius) and minus the hand-object penetration
     functional    P(c_F | o, a) itself (already a probability)
     """
     st, re, co = cfg.stability, cfg.reachability, cfg.collision
-    eps = np.array([ferrari_canny_epsilon(points[touch], -normals[touch], obj.center_m,
-                                          obj.torque_scale_m, float(st.friction),
-                                          int(st.cone_edges))
-                    for points, normals, touch in zip(contacts.point_m, contacts.normal_out,
-                                                      contacts.in_contact)])
+    closure = lambda points, normals_in: ferrari_canny_epsilon(
+        points, normals_in, obj.center_m, obj.torque_scale_m, float(st.friction), int(st.cone_edges))
+    eps_tips = np.array([closure(points[touch], -normals[touch]) for points, normals, touch
+                         in zip(contacts.point_m, contacts.normal_out, contacts.in_contact)])
+    held = cand.get("squeeze_contact_force_n", np.zeros((len(eps_tips), 0))) > 0      # (K,C)
+    eps = np.array([closure(cand["squeeze_contact_pos_m"][i][held[i]],
+                            cand["squeeze_contact_normal"][i][held[i]]) if held[i].any() else eps_tips[i]
+                    for i in range(len(eps_tips))])
     root_z = cand["t_m"][:, 2]
     table_clearance = np.minimum(cand["tip_pos_m"][:, :, 2].min(axis=1)
                                  - float(co.fingertip_radius_m), root_z)
     clearance = np.minimum(table_clearance, -np.asarray(cand["penetration_m"], float))
-    values = {"epsilon": eps, "approach_z": approach[:, 2], "root_z_m": root_z,
+    values = {"epsilon": eps, "epsilon_fingertips": eps_tips, "squeeze_contacts": held.sum(axis=1),
+              "approach_z": approach[:, 2], "root_z_m": root_z,
               "clearance_m": clearance, "p_functional": p_functional}
     reach = (logistic((float(re.max_approach_up) - approach[:, 2]) / float(re.approach_scale))
              * logistic((root_z - float(re.min_root_height_m)) / float(re.root_height_scale_m)))

@@ -368,6 +368,26 @@ def set_grasp(model, data, t_m, r6d, theta_rad, forward: bool = True) -> None:
     (mujoco.mj_forward if forward else mujoco.mj_kinematics)(model, data)
 
 
+def contact_normal_forces(model, data, rows: np.ndarray) -> np.ndarray:
+    """(N,) N: the normal forces of the contacts ``rows`` (indices into data.contact), as
+    mj_contactForce gives them. With elliptic cones a contact's first constraint row is its
+    normal force, read for all rows at once (an excluded contact, efc_address -1, carries none);
+    pyramidal cones mix the normal into every edge: one call a contact."""
+    import mujoco
+
+    if model.opt.cone == mujoco.mjtCone.mjCONE_ELLIPTIC:
+        address = data.contact.efc_address[rows]
+        force = np.zeros(len(rows))
+        active = address >= 0
+        force[active] = data.efc_force[address[active]]
+        return force
+    wrench, force = np.zeros(6), np.empty(len(rows))
+    for j, i in enumerate(rows):
+        mujoco.mj_contactForce(model, data, int(i), wrench)
+        force[j] = wrench[0]
+    return force
+
+
 def joint_limits(model) -> np.ndarray:
     """(24, 2) radians: [lower, upper] of :data:`JOINT_NAMES`."""
     return np.array([model.jnt_range[model.joint(n).id] for n in JOINT_NAMES], dtype=np.float64)

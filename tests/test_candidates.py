@@ -598,6 +598,45 @@ def test_seated_wraps_hold_a_heavy_cup_and_unseated_ones_do_not(heavy_cup):
     assert result["passed"]
 
 
+def test_squeeze_contacts_are_what_holds_the_object(heavy_cup):
+    """The validation records the contacts carrying force at the end of the held squeeze: for a
+    grasp that held the 200 g cup, at least three, strongest first, on the cup's surface, their
+    normals unit and pointing into it, in force closure (Ferrari-Canny epsilon > 0); none for a
+    grasp never simulated (start penetration) and zero-force padding after the last one."""
+    import trimesh
+
+    from stages import candidates as C
+    from stages import select as S
+
+    prob, mesh, cfg = _problem_for(heavy_cup, num_candidates=16)
+    vcfg = cfg.candidates.validation
+    seated = C.seat_wraps(prob, C.initial_grasps(prob, mesh, cfg.candidates), cfg.candidates)
+    outcome = C.validate(prob, seated, vcfg)
+    force = outcome["squeeze_contact_force_n"]
+    assert force.shape == (16, vcfg.squeeze_contacts_max)
+    assert (force[outcome["penetration_m"] >= vcfg.max_penetration_m] == 0).all()
+    i = int(np.flatnonzero(outcome["passed"])[0])
+    held = force[i] > 0
+    n = int(held.sum())
+    assert n >= 3 and held[:n].all() and not held[n:].any()
+    assert (np.diff(force[i, :n]) <= 0).all()
+    points = outcome["squeeze_contact_pos_m"][i, :n]
+    normals_in = outcome["squeeze_contact_normal"][i, :n]
+    np.testing.assert_allclose(np.linalg.norm(normals_in, axis=1), 1.0, atol=1e-9)
+    distance = trimesh.proximity.closest_point(mesh, points)[1]
+    assert distance.max() < 3e-3   # the collision wall is 2 mm, grown inward from the mesh
+    # on the wall: a contact on its outer face pushes toward the axis, one inside away from it
+    cup = dict(CUP, mass_kg=0.2)
+    radius, z = np.linalg.norm(points[:, :2], axis=1), points[:, 2]
+    on_wall = (z > 3e-3) & (z < cup["height_m"] - 3e-3)
+    radial_in = (normals_in[:, :2] * points[:, :2]).sum(axis=1) / radius
+    outside = radius > cup_profile(cup)(z) - 1e-3
+    assert on_wall.any()
+    assert (np.where(outside, radial_in < -0.5, radial_in > 0.5) | ~on_wall).all()
+    centre = np.array([0.0, 0.0, cup["height_m"] / 2])
+    assert S.ferrari_canny_epsilon(points, normals_in, centre, 0.05, 0.5, 8) > 0
+
+
 def test_wrap_squeeze_closes_toward_the_wrap_targets_without_the_force_loop():
     """Rows with wrap targets squeeze from their own joints toward them, inactive for grip_update;
     rows without (NaN) keep the fingertip plan."""

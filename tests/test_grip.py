@@ -18,6 +18,7 @@ from conftest import REPO
 mujoco = pytest.importorskip("mujoco")
 
 from stages import grip  # noqa: E402
+from stages import shadow_hand as sh  # noqa: E402
 
 CFG = OmegaConf.load(REPO / "conf" / "grip" / "default.yaml")
 
@@ -339,4 +340,4 @@ def test_contact_normal_forces_equal_mj_contact_force(cone, monkeypatch):
         def refuse(*_):
             raise AssertionError("elliptic cones read the constraint rows")
         monkeypatch.setattr(mujoco, "mj_contactForce", refuse)
-    np.testing.assert_array_equal(grip.contact_normal_forces(model, data, rows), expected)
+    np.testing.assert_array_equal(sh.contact_normal_forces(model, data, rows), expected)

@@ -369,3 +369,42 @@ def test_unknown_action_is_a_user_error(tmp_path):
     ctx = make_ctx(tmp_path, known_grasps(), [True] * 4, action="juggle")
     with pytest.raises(UserError, match="task.action=juggle"):
         select.run(ctx)
+
+
+def test_stability_is_scored_on_the_squeeze_contacts_where_the_validation_recorded_them(tmp_path):
+    """Three copies of one wall grasp (its fingertip contacts in force closure): the first's
+    recorded squeeze contacts all push from one side (no closure: epsilon 0), the second's are a
+    closing set (its epsilon, not the fingertips'), the third has none recorded (the fingertips'
+    epsilon); zero-force padding is not a contact. U follows the epsilon used."""
+    wall = side_grasp(0.045, (0.04, 0.045, 0.045, 0.05))
+    ctx = make_ctx(tmp_path, [wall] * 3, passed=[True] * 3)
+    path = tmp_path / "candidates" / "candidates.npz"
+    arrays = dict(np.load(path))
+    count = 6
+    pos, normal = np.full((3, count, 3), np.nan), np.full((3, count, 3), np.nan)
+    force = np.zeros((3, count))
+    z = 0.045
+    one_side = [(outer_radius(z), 0.0, z + dz) for dz in (-0.01, 0.0, 0.01)]
+    pos[0, :3], normal[0, :3], force[0, :3] = one_side, [-1.0, 0.0, 0.0], [2.0, 1.5, 1.0]
+    phis = np.array([0.0, 2.1, 4.2, 1.0, 3.1, 5.2])
+    zs = np.array([0.03, 0.03, 0.03, 0.06, 0.06, 0.06])
+    ring = np.stack([outer_radius(zs) * np.cos(phis), outer_radius(zs) * np.sin(phis), zs], axis=1)
+    pos[1], force[1] = ring, 1.0
+    normal[1] = -np.stack([np.cos(phis), np.sin(phis), np.zeros(6)], axis=1)
+    np.savez(path, **arrays, squeeze_contact_pos_m=pos, squeeze_contact_normal=normal,
+             squeeze_contact_force_n=force)
+    select.run(ctx)
+    rows, _ = read_outputs(ctx)
+    eps = [float(r["epsilon"]) for r in rows]
+    tips = [float(r["epsilon_fingertips"]) for r in rows]
+    assert [int(r["squeeze_contacts"]) for r in rows] == [3, 6, 0]
+    assert tips[0] == tips[1] == tips[2] > 0
+    assert eps[0] == 0.0 and eps[2] == tips[2]
+    obj = select.object_info(select.load_surface(tmp_path / "forcemap" / "forcemap.usda").mesh,
+                             OmegaConf.load(CONF).functional.opening)
+    st = OmegaConf.load(CONF).utility.stability
+    expected = select.ferrari_canny_epsilon(ring, normal[1], obj.center_m, obj.torque_scale_m,
+                                            st.friction, st.cone_edges)
+    assert expected > 0 and eps[1] == pytest.approx(expected, rel=1e-5)
+    u = [float(r["U"]) for r in rows]
+    assert u[0] < min(u[1], u[2])

@@ -225,6 +225,10 @@ validation:
   hold_solref: [0.004, 1.0]  # the weld's time constant (s) and damping ratio: stiff (2x timestep)
   release_s: 0.1             # released, no disturbance yet: judged too (the object must stay)
   squeeze_iterations: 10     # damped least-squares steps solving the squeeze targets
+  # the hand-object contacts carrying force at the end of the held squeeze, strongest first, are
+  # kept (candidates.npz squeeze_contact_*): select scores force closure on them. Measured (seed
+  # 0): cups 5-14 a grasp, goblet wraps 9-21 (palm and phalanges)
+  squeeze_contacts_max: 32
   squeeze_damping: 0.001     # Levenberg-Marquardt damping, m^2
   # then a force = the object's weight (m g, gravity itself off: DexGraspNet's simulator test)
   # along each direction in turn; displacement (of the centre of mass: a cup's frame origin is its

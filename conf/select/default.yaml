@@ -3,7 +3,12 @@
 
 top_m: 5                    # M: candidates by U handed to the force-map re-ranking (paper Exp. 1)
 delicate_lambda: 0.5        # "small lambda" (DESIGN §6): lambda <= this turns the interaction-mode filter on
-alpha_per_n: 0.001          # alpha in S_F = min_k F_k - alpha * Var_k(F_k), 1/N (1 N of penalty at a 31.6 N spread)
+# alpha in S_F = min_k F_k - alpha * Var_k(F_k), 1/N, the paper's safety vs. uniformity trade-off:
+# here safety first, the spread breaking ties between grasps whose weakest contacts are alike. The maps span 0.3 N (plastic wall) to 1000 N (goblet stem), and one
+# finger on a strong zone gives Var ~ 1e5 N^2: at 1e-3 that penalty (~100 N) outweighed the weakest
+# contact itself and S_F chose grasps with every contact on the weak zone (seed 0, goblet: 67.48 N
+# over 70.2 N; paper cup: 3.34 N over 3.65 N). At 1e-6 it is at most alpha F_max^2 / 4 = 0.25 N.
+alpha_per_n: 1.0e-6
 
 contacts:
   # A fingertip touches the object when its tip site lies within this distance of the surface. The
@@ -32,6 +37,9 @@ utility:
   # U = 1 + sum_i 2^(N-i) prod_{c in level i} sigma(c); sigma(x) = logistic((x - offset) / scale).
   # Level 1 = stability, reachability, collision margin; level 2 = the functional criterion P(c_F).
   stability:
+    # Ferrari-Canny epsilon of the contacts that held the object at the end of the validation's
+    # squeeze (candidates.npz squeeze_contact_*: MuJoCo's points and normals, palm and phalanges
+    # included); of the fingertip contacts where a grasp has none recorded
     friction: 0.5           # nominal friction coefficient of the ranking's cone (a planner prior)
     cone_edges: 8           # friction-cone edges per contact in the grasp wrench space
     offset: 0.02            # Ferrari-Canny epsilon (torque / max object radius) at sigma = 0.5
