@@ -399,6 +399,12 @@ def _default_mode_row(table, obj: str):
     return rows.iloc[0] if len(rows) else None
 
 
+def _ordinal(n) -> str:
+    n = int(n)
+    suffix = "th" if 10 <= n % 100 <= 20 else {1: "st", 2: "nd", 3: "rd"}.get(n % 10, "th")
+    return f"{n}{suffix}"
+
+
 def _notes_table_ii(r: dict, pick, run) -> list[str]:
     name, notes = f"{r['object']} {r['method']}", []
     if pick is None:
@@ -410,8 +416,14 @@ def _notes_table_ii(r: dict, pick, run) -> list[str]:
         why = ("U carries no force-map information, so the baseline lands wherever the "
                "highest-utility validated grasp is" if r["method"] == "baseline" else
                "S_F picks the strongest weakest contact among the top M by U")
+        ranks = _prefixed(pick, "select.best_rank_by_zone")
+        rank = ranks.get(r["paper_zone"])
+        pool = _value(pick, "select.counts.pool")
+        where = (f"the best-ranked grasp whose weakest contact is on the {r['paper_zone']} ranks "
+                 f"{_ordinal(rank)} by U" + (f", and S_F chooses among the first {int(pool)}" if pool else "")
+                 if rank else f"no eligible grasp has its weakest contact on the {r['paper_zone']}")
         notes.append(f"{name}: zone {r['zone']} vs the paper's {r['paper_zone']} — {why}; "
-                     f"our validated candidates by zone: {by_zone or 'unknown'}.")
+                     f"our validated candidates by zone: {by_zone or 'unknown'}; {where}.")
     if r["f_min_n"] is not None and not _close(r["f_min_n"], r["paper_f_min_n"]):
         median = _value(pick, f"forcemap.zones.{r['zone']}.force_n")
         where = ("equals our zone median, so the difference is Table I's" if _close(r["f_min_n"], median)

@@ -7,7 +7,7 @@ Reads   candidates: candidates.npz (t_m, r6d, theta_rad, tip_pos_m, penetration_
                     admissible force), zones.json (zone z extents, only to name zones)
 Writes  rankings.csv   every candidate, every score, the reason it was discarded
         selection.json {"ok", "error", "baseline": pick, "ours": pick, "f_max_n", "lambda",
-                       "action", "top_m", "counts"}; a pick carries the full grasp (t_m, r6d,
+                       "action", "top_m", "counts", "best_rank_by_zone"}; a pick carries the full grasp (t_m, r6d,
                        theta_rad, tip_pos_m) so the grip stage needs nothing else
 Config  select.* · task.action · task.lambda
 
@@ -49,7 +49,7 @@ from .task import check_lambda
 from .workflow import Context, Stage
 
 STAGE = Stage(name="select", reads=("candidates", "forcemap"),
-              config=("select", "task.action", "task.lambda"), code_version=4,
+              config=("select", "task.action", "task.lambda"), code_version=5,
               writes=("rankings.csv", "selection.json"))
 
 FLOAT_FORMAT = "{:.6g}"  # rankings.csv: fixed formatting keeps the bytes deterministic
@@ -156,8 +156,10 @@ def run(ctx: Context) -> dict:
              pick_record(table[name], cand, contacts, force_n, f_min_n, s_f, utility,
                          finger_zones, weakest)
              for name in ("baseline", "ours")}
+    grasp_zones = [finger_zones[i][weakest[i]] if weakest[i] >= 0 else None for i in range(len(weakest))]
     selection = selection_record(picks, table, f_max_n, lam, action, int(cfg.top_m),
-                                 cfg.delicate_lambda)
+                                 cfg.delicate_lambda) | {
+        "best_rank_by_zone": best_rank_by_zone(table["rank_u"], grasp_zones)}
     (ctx.out / "selection.json").write_text(json.dumps(selection, indent=2, sort_keys=True) + "\n")
     if not selection["ok"]:
         ctx.log.warning("select: %s", selection["error"])
@@ -609,6 +611,16 @@ def pick_record(i: int, cand, contacts, force_n, f_min_n, s_f, utility, finger_z
             "tip_pos_m": cand["tip_pos_m"][i].astype(float).tolist()}
 
 
+def best_rank_by_zone(rank_u: np.ndarray, grasp_zones: list) -> dict[str, int]:
+    """{zone: the best (lowest) rank by U of an eligible grasp whose weakest contact is there}:
+    how far from the top M the strong zones' grasps are. rank_u (K,) int, -1 = not ranked."""
+    best: dict[str, int] = {}
+    for rank, zone in zip(rank_u, grasp_zones):
+        if rank > 0 and zone is not None:
+            best[zone] = min(int(rank), best.get(zone, int(rank)))
+    return dict(sorted(best.items()))
+
+
 def selection_record(picks: dict, table: dict, f_max_n: float, lam: float, action: str,
                      top_m: int, delicate_lambda) -> dict:
     """selection.json: both picks, the task, the counts; ok=false and an error if a pick is missing."""
@@ -639,4 +651,4 @@ def result_record(selection: dict) -> dict:
     return {"ok": selection["ok"], "error": selection["error"], "baseline": brief(base),
             "ours": brief(ours), "ratio": ratio, "f_max_n": selection["f_max_n"],
             "lambda": selection["lambda"], "action": selection["action"],
-            "counts": selection["counts"]}
+            "counts": selection["counts"], "best_rank_by_zone": selection.get("best_rank_by_zone", {})}

@@ -148,3 +148,19 @@ def test_table_iv_notes_tell_no_pick_from_a_grasp_that_cannot_be_held():
     assert any("no grasp to execute: no candidate survives the filter" in n for n in no_pick)
     weak = report._notes_table_iv(dict(row, f_star_min_n=0.1), paper, {"grip.error": None})
     assert any("not feasible" in n for n in weak)
+
+
+def test_table_ii_zone_note_says_how_far_the_paper_zone_ranks():
+    """Where ours lands off the paper's zone, the note gives the best rank by U of a grasp whose
+    weakest contact is in the paper's zone (select's best_rank_by_zone), or says there is none."""
+    row = {"object": "paper_cup", "method": "ours", "zone": "wall", "paper_zone": "rim",
+           "f_min_n": None, "paper_f_min_n": 41.2, "margin": None, "violations": None,
+           "success": None, "paper_margin": 7.8, "paper_violations": 0}
+    pick = pd.Series({"select.best_rank_by_zone.wall": 1.0, "select.best_rank_by_zone.rim": 13.0,
+                      "select.counts.pool": 5.0, "candidates.validated_by_zone.rim": 5.0})
+    notes = report._notes_table_ii(row, pick, run={"grip.f_max_n": None})
+    assert any("on the rim ranks 13th by U, and S_F chooses among the first 5" in n for n in notes)
+    none = report._notes_table_ii(row, pick.drop("select.best_rank_by_zone.rim"), run={"grip.f_max_n": None})
+    assert any("no eligible grasp has its weakest contact on the rim" in n for n in none)
+    assert [report._ordinal(n) for n in (1, 2, 3, 4, 11, 12, 13, 21, 22, 102)] == [
+        "1st", "2nd", "3rd", "4th", "11th", "12th", "13th", "21st", "22nd", "102nd"]

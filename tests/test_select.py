@@ -277,6 +277,8 @@ def test_known_answer_baseline_on_the_wall_ours_on_the_rim(tmp_path):
     # the baseline really is the utility's argmax among the eligible, and knows no forces
     u = {int(r["index"]): float(r["U"]) for r in rows}
     assert u[WALL_GRASP] > u[RIM_GRASP]
+    # how far each zone's best grasp ranks (the failed base grasp is not ranked)
+    assert sel["best_rank_by_zone"] == result["best_rank_by_zone"] == {"rim": 2, "wall": 1}
     assert sel["f_max_n"] == pytest.approx(F_BASE)
     assert sel["counts"] == {"candidates": 4, "validated": 3, "with_contacts": 2, "functional": 2,
                              "interaction_mode": 2, "pool": 2}
