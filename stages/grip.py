@@ -32,9 +32,9 @@ Steps (all in MuJoCo, world = object frame at the start, table z = 0):
    joint-space PD targets at ``approach.pd_rate_hz``. theta_pre = the validated grasp posture.
 3. contact state every control step: per finger, its contact patches with the object (one per
    finger geom: the MuJoCo contacts between that geom and the object, normal forces from the
-   constraint rows as mj_contactForce reads them: shadow_hand.contact_normal_forces), F* by nearest-vertex
-   lookup at each contact (the patch takes the smallest), the critical patch = the highest load
-   ratio f / F*.
+   constraint rows as mj_contactForce reads them: shadow_hand.contact_normal_forces), F* by
+   nearest-vertex lookup at each contact (the patch takes the smallest), the critical patch = the
+   highest load ratio f / F*.
 4. guarded closing, then adaptive impedance per finger: each grip finger closes at
    ``closing.speed_m_s`` -- along the validation's own squeeze (joint targets theta_pre -> its
    squeeze target) or, without a plan, along its planned normal (servos on the IK); its contact
@@ -712,10 +712,10 @@ def contact_state(model, data, index: SceneIndex, bound_fn, min_force_n: float) 
     """The most critical contact patch of every finger (paper §III-E.2).
 
     A patch is the set of MuJoCo contacts between one finger geom and the object; its normal force
-    is the sum of theirs (:func:`shadow_hand.contact_normal_forces`), its point their force-weighted mean, its
-    normal the force-weighted mean contact normal (finger -> object), its F* the smallest nearest-vertex F*
-    of its contacts (``bound_fn`` maps (N, 3) world points to (N,) newtons). Per finger the patch
-    with the highest f / F* is the critical one.
+    is the sum of theirs (:func:`shadow_hand.contact_normal_forces`), its point their
+    force-weighted mean, its normal the force-weighted mean contact normal (finger -> object), its
+    F* the smallest nearest-vertex F* of its contacts (``bound_fn`` maps (N, 3) world points to
+    (N,) newtons). Per finger the patch with the highest f / F* is the critical one.
     """
     n_f = len(index.fingers)
     state = ContactState(np.zeros(n_f), np.full(n_f, np.nan), np.zeros(n_f), np.full((n_f, 3), np.nan),
