@@ -418,9 +418,11 @@ def _notes_table_ii(r: dict, pick, run) -> list[str]:
                "S_F picks the strongest weakest contact among the top M by U")
         ranks = _prefixed(pick, "select.best_rank_by_zone")
         rank = ranks.get(r["paper_zone"])
-        pool = _value(pick, "select.counts.pool")
+        last = _value(pick, "select.counts.pool_last_rank")   # the pool's lowest rank by U
+        among = (f", and S_F chooses among the top M down to the {_ordinal(last)}"
+                 if r["method"] == "ours" and last else "")
         where = (f"the best-ranked grasp whose weakest contact is on the {r['paper_zone']} ranks "
-                 f"{_ordinal(rank)} by U" + (f", and S_F chooses among the first {int(pool)}" if pool else "")
+                 f"{_ordinal(rank)} by U{among}"
                  if rank else f"no eligible grasp has its weakest contact on the {r['paper_zone']}")
         notes.append(f"{name}: zone {r['zone']} vs the paper's {r['paper_zone']} — {why}; "
                      f"our validated candidates by zone: {by_zone or 'unknown'}; {where}.")

@@ -49,7 +49,7 @@ from .task import check_lambda
 from .workflow import Context, Stage
 
 STAGE = Stage(name="select", reads=("candidates", "forcemap"),
-              config=("select", "task.action", "task.lambda"), code_version=5,
+              config=("select", "task.action", "task.lambda"), code_version=6,
               writes=("rankings.csv", "selection.json"))
 
 FLOAT_FORMAT = "{:.6g}"  # rankings.csv: fixed formatting keeps the bytes deterministic
@@ -436,8 +436,8 @@ def utility_criteria(cand: dict, contacts: Contacts, approach: np.ndarray, obj: 
 
     stability     sigma(Ferrari-Canny epsilon, friction cone of the ranking) of the contacts that
                   held the object at the end of the validation's squeeze (MuJoCo's points and
-                  normals, palm and phalanges included: squeeze_contact_*), or where a grasp has
-                  none recorded (never simulated, or a candidates.npz without them) of its fingertip
+                  normals, palm and phalanges included: squeeze_contact_*; none, e.g. never
+                  simulated: 0), or, for a candidates.npz without them, of the fingertip
                   contacts; both are in the rankings (epsilon, epsilon_fingertips)
     reachability  sigma(approach from the table side or above) * sigma(wrist above the table)
     collision     sigma(clearance): the least of the fingertips' and wrist's height above the
@@ -449,10 +449,12 @@ def utility_criteria(cand: dict, contacts: Contacts, approach: np.ndarray, obj: 
         points, normals_in, obj.center_m, obj.torque_scale_m, float(st.friction), int(st.cone_edges))
     eps_tips = np.array([closure(points[touch], -normals[touch]) for points, normals, touch
                          in zip(contacts.point_m, contacts.normal_out, contacts.in_contact)])
-    held = cand.get("squeeze_contact_force_n", np.zeros((len(eps_tips), 0))) > 0      # (K,C)
-    eps = np.array([closure(cand["squeeze_contact_pos_m"][i][held[i]],
-                            cand["squeeze_contact_normal"][i][held[i]]) if held[i].any() else eps_tips[i]
-                    for i in range(len(eps_tips))])
+    if "squeeze_contact_force_n" in cand:
+        held = cand["squeeze_contact_force_n"] > 0                                    # (K,C)
+        eps = np.array([closure(cand["squeeze_contact_pos_m"][i][held[i]],
+                                cand["squeeze_contact_normal"][i][held[i]]) for i in range(len(held))])
+    else:
+        held, eps = np.zeros((len(eps_tips), 0), bool), eps_tips
     root_z = cand["t_m"][:, 2]
     table_clearance = np.minimum(cand["tip_pos_m"][:, :, 2].min(axis=1)
                                  - float(co.fingertip_radius_m), root_z)
@@ -513,7 +515,8 @@ def decide(passed, has_contacts, p_functional, tau, delicate_ok, utility, s_f, t
                        "with_contacts": int((passed & has_contacts).sum()),
                        "functional": len(g_star),
                        "interaction_mode": int(delicate_ok[g_star].sum()),
-                       "pool": len(pool)}}
+                       "pool": len(pool),
+                       "pool_last_rank": int(rank_u[pool].max()) if pool else 0}}
 
 
 def discard_reason(i: int, table: dict, n_contacts, p_func, cues, weakest, force_n, lam, f_max_n,

@@ -602,7 +602,8 @@ def test_squeeze_contacts_are_what_holds_the_object(heavy_cup):
     """The validation records the contacts carrying force at the end of the held squeeze: for a
     grasp that held the 200 g cup, at least three, strongest first, on the cup's surface, their
     normals unit and pointing into it, in force closure (Ferrari-Canny epsilon > 0); none for a
-    grasp never simulated (start penetration) and zero-force padding after the last one."""
+    grasp never simulated (its wrist in the cup: start penetration) and zero-force padding
+    after the last one."""
     import trimesh
 
     from stages import candidates as C
@@ -611,10 +612,13 @@ def test_squeeze_contacts_are_what_holds_the_object(heavy_cup):
     prob, mesh, cfg = _problem_for(heavy_cup, num_candidates=16)
     vcfg = cfg.candidates.validation
     seated = C.seat_wraps(prob, C.initial_grasps(prob, mesh, cfg.candidates), cfg.candidates)
+    sunk = 15                                   # this one's wrist put in the middle of the cup
+    seated["t_m"][sunk] = [0.0, 0.0, CUP["height_m"] / 2]
     outcome = C.validate(prob, seated, vcfg)
     force = outcome["squeeze_contact_force_n"]
     assert force.shape == (16, vcfg.squeeze_contacts_max)
-    assert (force[outcome["penetration_m"] >= vcfg.max_penetration_m] == 0).all()
+    assert outcome["penetration_m"][sunk] >= vcfg.max_penetration_m        # never simulated ...
+    assert (force[sunk] == 0).all() and np.isnan(outcome["squeeze_contact_pos_m"][sunk]).all()
     i = int(np.flatnonzero(outcome["passed"])[0])
     held = force[i] > 0
     n = int(held.sum())
@@ -635,6 +639,40 @@ def test_squeeze_contacts_are_what_holds_the_object(heavy_cup):
     assert (np.where(outside, radial_in < -0.5, radial_in > 0.5) | ~on_wall).all()
     centre = np.array([0.0, 0.0, cup["height_m"] / 2])
     assert S.ferrari_canny_epsilon(points, normals_in, centre, 0.05, 0.5, 8) > 0
+
+
+
+SQUEEZE_RIG = """<mujoco><option gravity="0 0 0" cone="elliptic"/><worldbody>
+ <body name="hand_root" pos="0.05 0 0.1"><geom name="hand" type="{hand}" size="{hand_size}"/></body>
+ <body name="object" pos="0.03 0 0.1" quat="0.70710678 0 0 0.70710678"><freejoint name="object_free"/>
+  <geom name="object" type="{obj}" size="{obj_size}"/></body>
+</worldbody></mujoco>"""
+
+
+@pytest.mark.parametrize("hand, hand_size, obj, obj_size", [
+    ("box", "0.01 0.02 0.02", "sphere", "0.0105"),       # MuJoCo orders the pair: object = geom1
+    ("sphere", "0.01", "box", "0.02 0.0105 0.02")])      # hand = geom1 (the box turned: y is world x)
+def test_squeeze_contacts_in_the_object_frame_pointing_into_it(hand, hand_size, obj, obj_size):
+    """A hand geom pressing 0.5 mm into an object that stands 2 cm to its -x, turned 90 deg about
+    z: by hand, the contact lies 10.25 mm along the object's -y and the hand pushes along its +y
+    (world -x), whichever geom MuJoCo lists first; one contact, positive force, the rest padding."""
+    import mujoco
+
+    from stages import candidates as C
+
+    model = mujoco.MjModel.from_xml_string(SQUEEZE_RIG.format(hand=hand, hand_size=hand_size, obj=obj,
+                                                              obj_size=obj_size))
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    full, spec = mujoco.mjtState.mjSTATE_FULLPHYSICS, mujoco.mjtState.mjSTATE_XFRC_APPLIED
+    state = np.empty(mujoco.mj_stateSize(model, full))
+    mujoco.mj_getState(model, data, state, full)
+    control = np.zeros(mujoco.mj_stateSize(model, spec))
+    out = C.squeeze_contacts(model, mujoco.MjData(model), state, control, int(spec), 4)
+    assert out["squeeze_contact_force_n"][0] > 0 and (out["squeeze_contact_force_n"][1:] == 0).all()
+    np.testing.assert_allclose(out["squeeze_contact_pos_m"][0], [0.0, -0.01025, 0.0], atol=3e-4)
+    np.testing.assert_allclose(out["squeeze_contact_normal"][0], [0.0, 1.0, 0.0], atol=1e-6)
+    assert np.isnan(out["squeeze_contact_pos_m"][1:]).all()
 
 
 def test_wrap_squeeze_closes_toward_the_wrap_targets_without_the_force_loop():

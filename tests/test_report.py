@@ -157,9 +157,12 @@ def test_table_ii_zone_note_says_how_far_the_paper_zone_ranks():
            "f_min_n": None, "paper_f_min_n": 41.2, "margin": None, "violations": None,
            "success": None, "paper_margin": 7.8, "paper_violations": 0}
     pick = pd.Series({"select.best_rank_by_zone.wall": 1.0, "select.best_rank_by_zone.rim": 13.0,
-                      "select.counts.pool": 5.0, "candidates.validated_by_zone.rim": 5.0})
+                      "select.counts.pool_last_rank": 5.0, "candidates.validated_by_zone.rim": 5.0})
     notes = report._notes_table_ii(row, pick, run={"grip.f_max_n": None})
-    assert any("on the rim ranks 13th by U, and S_F chooses among the first 5" in n for n in notes)
+    assert any("on the rim ranks 13th by U, and S_F chooses among the top M down to the 5th" in n
+               for n in notes)
+    baseline = report._notes_table_ii(dict(row, method="baseline"), pick, run={"grip.f_max_n": None})
+    assert any(n.endswith("on the rim ranks 13th by U.") for n in baseline)   # S_F is ours' only
     none = report._notes_table_ii(row, pick.drop("select.best_rank_by_zone.rim"), run={"grip.f_max_n": None})
     assert any("no eligible grasp has its weakest contact on the rim" in n for n in none)
     assert [report._ordinal(n) for n in (1, 2, 3, 4, 11, 12, 13, 21, 22, 102)] == [

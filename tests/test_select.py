@@ -281,7 +281,7 @@ def test_known_answer_baseline_on_the_wall_ours_on_the_rim(tmp_path):
     assert sel["best_rank_by_zone"] == result["best_rank_by_zone"] == {"rim": 2, "wall": 1}
     assert sel["f_max_n"] == pytest.approx(F_BASE)
     assert sel["counts"] == {"candidates": 4, "validated": 3, "with_contacts": 2, "functional": 2,
-                             "interaction_mode": 2, "pool": 2}
+                             "interaction_mode": 2, "pool": 2, "pool_last_rank": 2}
     # every candidate in the table, with its discard reason
     assert [int(r["index"]) for r in rows] == [0, 1, 2, 3]
     assert rows[BASE_GRASP]["discard_reason"].startswith("not validated")
@@ -319,6 +319,7 @@ def test_lambda_filter_only_for_delicate_modes(tmp_path):
     assert rows[WALL_GRASP]["discard_reason"].startswith("interaction mode")
     assert "< lambda*F_max=24 N" in rows[WALL_GRASP]["discard_reason"]
     assert sel["counts"]["interaction_mode"] == 1
+    assert sel["counts"]["pool"] == 1 and sel["counts"]["pool_last_rank"] == 2   # the rim, 2nd by U
     # above delicate_lambda nothing is discarded for its forces
     ctx = make_ctx(tmp_path / "default", grasps, passed, lam=0.7)
     select.run(ctx)
@@ -374,12 +375,19 @@ def test_unknown_action_is_a_user_error(tmp_path):
 
 
 def test_stability_is_scored_on_the_squeeze_contacts_where_the_validation_recorded_them(tmp_path):
-    """Three copies of one wall grasp (its fingertip contacts in force closure): the first's
-    recorded squeeze contacts all push from one side (no closure: epsilon 0), the second's are a
-    closing set (its epsilon, not the fingertips'), the third has none recorded (the fingertips'
-    epsilon); zero-force padding is not a contact. U follows the epsilon used."""
+    """Three copies of one wall grasp (its fingertip contacts in force closure). Without squeeze
+    arrays in candidates.npz, epsilon is the fingertips'. With them: the first's contacts all push
+    from one side (no closure: 0), the second's are a closing set (its epsilon, not the
+    fingertips'), the third had none pressing (0); zero-force padding is not a contact. U follows
+    the epsilon used. (Flipping every normal leaves epsilon unchanged with a symmetric cone, so
+    the sign into the object is tested in test_candidates, on what MuJoCo reports.)"""
     wall = side_grasp(0.045, (0.04, 0.045, 0.045, 0.05))
     ctx = make_ctx(tmp_path, [wall] * 3, passed=[True] * 3)
+    select.run(ctx)
+    plain, _ = read_outputs(ctx)
+    assert all(r["epsilon"] == r["epsilon_fingertips"] and float(r["epsilon"]) > 0 for r in plain)
+    assert all(int(r["squeeze_contacts"]) == 0 for r in plain)
+
     path = tmp_path / "candidates" / "candidates.npz"
     arrays = dict(np.load(path))
     count = 6
@@ -400,8 +408,8 @@ def test_stability_is_scored_on_the_squeeze_contacts_where_the_validation_record
     eps = [float(r["epsilon"]) for r in rows]
     tips = [float(r["epsilon_fingertips"]) for r in rows]
     assert [int(r["squeeze_contacts"]) for r in rows] == [3, 6, 0]
-    assert tips[0] == tips[1] == tips[2] > 0
-    assert eps[0] == 0.0 and eps[2] == tips[2]
+    assert tips == [float(r["epsilon"]) for r in plain]
+    assert eps[0] == 0.0 and eps[2] == 0.0
     obj = select.object_info(select.load_surface(tmp_path / "forcemap" / "forcemap.usda").mesh,
                              OmegaConf.load(CONF).functional.opening)
     st = OmegaConf.load(CONF).utility.stability
@@ -409,4 +417,4 @@ def test_stability_is_scored_on_the_squeeze_contacts_where_the_validation_record
                                             st.friction, st.cone_edges)
     assert expected > 0 and eps[1] == pytest.approx(expected, rel=1e-5)
     u = [float(r["U"]) for r in rows]
-    assert u[0] < min(u[1], u[2])
+    assert u[1] > max(u[0], u[2])

@@ -39,7 +39,7 @@ utility:
   stability:
     # Ferrari-Canny epsilon of the contacts that held the object at the end of the validation's
     # squeeze (candidates.npz squeeze_contact_*: MuJoCo's points and normals, palm and phalanges
-    # included); of the fingertip contacts where a grasp has none recorded
+    # included; 0 where none pressed); of the fingertip contacts for a candidates.npz without them
     friction: 0.5           # nominal friction coefficient of the ranking's cone (a planner prior)
     cone_edges: 8           # friction-cone edges per contact in the grasp wrench space
     offset: 0.02            # Ferrari-Canny epsilon (torque / max object radius) at sigma = 0.5
