@@ -28,8 +28,10 @@ Steps (all in MuJoCo, world = object frame at the start, table z = 0):
 2. pre-grasp + approach: s_0 = (t* - d a, r*, theta_open) -> s_T = (t*, r*, theta_pre), a = an
    approach axis (``approach.directions``); planner "straight-line-with-retreat": the straight line
    in (pose, joints) is checked with mj_collision at ``approach.samples`` configurations against
-   object and table, trying axes, finger openings and retreat distances until one is free;
-   joint-space PD targets at ``approach.pd_rate_hz``. theta_pre = the validated grasp posture.
+   object and table, trying axes, finger openings and retreat distances until one is free (none
+   free: the shallowest; one that still passes deeper than ``approach.max_penetration_m`` is not
+   run, grip.json says feasible: false and why); joint-space PD targets at
+   ``approach.pd_rate_hz``. theta_pre = the validated grasp posture.
 3. contact state every control step: per finger, its contact patches with the object (one per
    finger geom: the MuJoCo contacts between that geom and the object, normal forces from the
    constraint rows as mj_contactForce reads them: shadow_hand.contact_normal_forces), F* by
@@ -68,7 +70,7 @@ from .errors import UserError
 from .workflow import Context, Stage
 
 STAGE = Stage(name="grip", reads=("select", "candidates", "forcemap", "asset"),
-              config=("grip", "hand", "task.lambda"), code_version=13, writes=("grip.mcap", "grip.json", "grip.png"))
+              config=("grip", "hand", "task.lambda"), code_version=14, writes=("grip.mcap", "grip.json", "grip.png"))
 
 CONDITIONS = ("adaptive", "nominal", "under", "over")
 GRASPS = ("ours", "baseline")
@@ -131,6 +133,9 @@ def prepare_episode(ctx: Context, selection: dict, physics: dict, lam: float) ->
     model, data, index = build_scene(collision_xml, physics, hand_cfg, cfg, points)
     grasp = Grasp.from_plan(pick, slots, points, forcemap, cfg)
     approach = plan_approach(model, index, grasp, hand_cfg, cfg)
+    blocked = approach_blocked(approach, float(cfg.approach.max_penetration_m))
+    if blocked:
+        return blocked
     f_hold = holding_force(physics, grasp, model, cfg)
     targets = grip_targets(str(cfg.condition), lam, grasp, forcemap.f_max(zones),
                            finger_force_limits(model, index, grasp, approach), f_hold, cfg)
@@ -607,6 +612,17 @@ def plan_approach(model, index: SceneIndex, grasp: Grasp, hand_cfg, cfg) -> Appr
                 best = candidate
     best.tried = tried
     return best
+
+
+def approach_blocked(approach: Approach, max_penetration_m: float) -> str | None:
+    """Why the pick cannot be approached (str), or None: when even the planner's best straight
+    line passes deeper than max_penetration_m (m) into the object or the table, the episode
+    would drive the hand through it, and MuJoCo's contact impulse would read as grip force."""
+    if approach.collision_free or approach.min_distance_m >= -max_penetration_m:
+        return None
+    return (f"no approach: the best of {approach.tried} straight lines passes "
+            f"{-1e3 * approach.min_distance_m:.1f} mm inside the object or table "
+            f"(grip.approach.max_penetration_m = {1e3 * max_penetration_m:g} mm)")
 
 
 def approach_axes(palm_m: np.ndarray, grasp: Grasp, directions) -> list[np.ndarray]:
@@ -1557,10 +1573,11 @@ def result_record(record: dict) -> dict:
 
 
 def write_unavailable(out: Path, cfg, lam: float, reason: str) -> dict:
-    """No pick to execute: grip.json says why, an MCAP with no messages (the foxglove writer
-    records a channel with its first message), a picture.
-    With no grasp there is none that can be held within its bounds: ``feasible`` is false, with
-    the selection's reason (at a small lambda: every candidate has a contact under lambda F_max)."""
+    """No pick to execute, or one that cannot be approached (:func:`approach_blocked`): grip.json
+    says why, an MCAP with no messages (the foxglove writer records a channel with its first
+    message), a picture. With no grasp there is none that can be held within its bounds:
+    ``feasible`` is false, with the reason (the selection's -- at a small lambda every candidate
+    has a contact under lambda F_max -- or the approach's)."""
     import matplotlib
 
     matplotlib.use("Agg")

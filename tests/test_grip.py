@@ -341,3 +341,18 @@ def test_contact_normal_forces_equal_mj_contact_force(cone, monkeypatch):
             raise AssertionError("elliptic cones read the constraint rows")
         monkeypatch.setattr(mujoco, "mj_contactForce", refuse)
     np.testing.assert_array_equal(sh.contact_normal_forces(model, data, rows), expected)
+
+
+def test_a_pick_whose_best_approach_passes_through_the_object_is_not_run():
+    """A free path, or one that only grazes (within max_penetration_m), is run; one whose best
+    straight line still passes deeper is refused with its depth and the planner's count."""
+    def approach(free, distance_m):
+        eye = np.eye(4)
+        return grip.Approach(eye, eye, np.zeros(24), np.zeros(24), np.array([0.0, 0.0, -1.0]), 0.06,
+                             1.0, free, distance_m, 63, "straight-line-with-retreat")
+
+    assert grip.approach_blocked(approach(True, 0.001), 0.002) is None
+    assert grip.approach_blocked(approach(False, -0.0009), 0.002) is None
+    reason = grip.approach_blocked(approach(False, -0.0053), 0.002)
+    assert reason.startswith("no approach: the best of 63 straight lines passes 5.3 mm inside")
+    assert "max_penetration_m = 2 mm" in reason

@@ -52,6 +52,11 @@ approach:                  # pre-grasp s_0 -> s_T (paper §III-E.1)
   samples: 25              # configurations checked along each straight line
   clearance_m: 0.0015      # grip fingertips stop this far before their planned contact (along -n)
   collision_tolerance_m: 0.0005   # a hand-object/table contact deeper than this is a collision
+  # a pick whose best path passes deeper than this into the object or table is not run (grip.json
+  # feasible: false, with the depth): the hand would be driven through it, and MuJoCo's contact
+  # impulse would read as grip force (seen: 44.7 kN, goblet at candidates.seed=1, 5.3 mm deep).
+  # The validation's own bar on a grasp's start penetration
+  max_penetration_m: 0.002
   ik_iterations: 30        # damped least-squares iterations for the pre-contact finger posture
   duration_s: 2.0          # s_0 -> s_T, minimum-jerk time scaling; at 0.6 s the fingers' servos
                            # (kp = 1) lag the checked path and a thumb knocked the 2 g plastic cup away
