@@ -1287,23 +1287,18 @@ def squeeze_contacts(model, data, state, control, control_spec: int, count: int)
     mujoco.mj_setState(model, data, state, full)
     mujoco.mj_setState(model, data, control, control_spec)
     mujoco.mj_forward(model, data)
-    obj, root = model.body(sh.OBJECT_BODY).id, model.body(sh.ROOT_BODY).id
-    rows, inward = [], []
-    for j, c in enumerate(data.contact[:data.ncon]):
-        b1, b2 = model.geom_bodyid[c.geom1], model.geom_bodyid[c.geom2]
-        if obj in (b1, b2) and root in (model.body_rootid[b1], model.body_rootid[b2]):
-            rows.append(j)
-            inward.append(1.0 if b2 == obj else -1.0)   # frame normal: geom1 -> geom2
+    rows, object_second = hand_object_contacts(model, data)
     out = empty_squeeze_contacts(count)
-    if not rows:
+    if not len(rows):
         return out
-    rows = np.array(rows)
+    inward = np.where(object_second, 1.0, -1.0)           # the frame normal points geom1 -> geom2
     force = sh.contact_normal_forces(model, data, rows)
     keep = np.argsort(-force, kind="stable")[:count]
     keep = keep[force[keep] > 0]
+    obj = model.body(sh.OBJECT_BODY).id
     rot, origin = data.xmat[obj].reshape(3, 3), data.xpos[obj]
     points = (data.contact.pos[rows[keep]] - origin) @ rot                      # world -> object
-    normals = (data.contact.frame[rows[keep], :3] * np.array(inward)[keep, None]) @ rot
+    normals = (data.contact.frame[rows[keep], :3] * inward[keep, None]) @ rot
     out["squeeze_contact_pos_m"][:len(keep)] = points
     out["squeeze_contact_normal"][:len(keep)] = normals
     out["squeeze_contact_force_n"][:len(keep)] = force[keep]
@@ -1350,16 +1345,24 @@ def released_change(poses, phase):
 
 def hand_object_penetration(model, data) -> float:
     """Deepest hand-object contact penetration (m, >= 0) in data's current contacts."""
+    rows, _ = hand_object_contacts(model, data)
+    return max(0.0, -float(data.contact.dist[rows].min())) if len(rows) else 0.0
+
+
+def hand_object_contacts(model, data) -> tuple[np.ndarray, np.ndarray]:
+    """The contacts in data between the hand (any body of the hand root's tree) and the object:
+    their indices into data.contact (N,) int and whether the object is geom2 (N,) bool (MuJoCo's
+    contact frame normal points from geom1 to geom2)."""
     from . import shadow_hand as sh
 
-    obj = model.body(sh.OBJECT_BODY).id
-    root = model.body(sh.ROOT_BODY).id
-    deepest = 0.0
-    for c in data.contact[:data.ncon]:
+    obj, root = model.body(sh.OBJECT_BODY).id, model.body(sh.ROOT_BODY).id
+    rows, object_second = [], []
+    for j, c in enumerate(data.contact[:data.ncon]):
         b1, b2 = model.geom_bodyid[c.geom1], model.geom_bodyid[c.geom2]
-        if obj in (b1, b2) and (model.body_rootid[b1] == root or model.body_rootid[b2] == root):
-            deepest = max(deepest, -float(c.dist))
-    return deepest
+        if obj in (b1, b2) and root in (model.body_rootid[b1], model.body_rootid[b2]):
+            rows.append(j)
+            object_second.append(b2 == obj)
+    return np.array(rows, int), np.array(object_second, bool)
 
 
 def object_pose(model, states) -> np.ndarray:

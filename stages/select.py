@@ -133,6 +133,7 @@ def run(ctx: Context) -> dict:
     f_min_n, f_var_n2, s_f = force_score(force_n, contacts.in_contact, float(cfg.alpha_per_n))
     finger_zones = contact_zone_labels(contacts.point_m[..., 2], contacts.in_contact, zones)
     weakest = weakest_finger(force_n, contacts.in_contact)
+    zone = grasp_zones(finger_zones, weakest)
 
     approach = approach_axes(cand["r6d"], np.asarray(cfg.utility.reachability.approach_axis, float))
     open_above = nothing_above(surface.mesh, cand["tip_pos_m"])
@@ -149,17 +150,15 @@ def run(ctx: Context) -> dict:
     table = decide(cand["passed"], contacts.in_contact.sum(axis=1) >= int(cfg.contacts.min_count),
                    p_func, float(cfg.functional.tau), delicate_ok, utility, s_f, int(cfg.top_m))
 
-    rows = ranking_rows(cand, contacts, force_n, f_min_n, f_var_n2, s_f, finger_zones, weakest,
+    rows = ranking_rows(cand, contacts, force_n, f_min_n, f_var_n2, s_f, finger_zones, zone, weakest,
                         cues, p_func, levels, utility, table, lam, f_max_n, cfg)
     write_rankings(ctx.out / "rankings.csv", rows)
     picks = {name: None if table[name] is None else
              pick_record(table[name], cand, contacts, force_n, f_min_n, s_f, utility,
-                         finger_zones, weakest)
+                         finger_zones, zone, weakest)
              for name in ("baseline", "ours")}
-    grasp_zones = [finger_zones[i][weakest[i]] if weakest[i] >= 0 else None for i in range(len(weakest))]
-    selection = selection_record(picks, table, f_max_n, lam, action, int(cfg.top_m),
-                                 cfg.delicate_lambda) | {
-        "best_rank_by_zone": best_rank_by_zone(table["rank_u"], grasp_zones)}
+    selection = selection_record(picks, table, zone, f_max_n, lam, action, int(cfg.top_m),
+                                 cfg.delicate_lambda)
     (ctx.out / "selection.json").write_text(json.dumps(selection, indent=2, sort_keys=True) + "\n")
     if not selection["ok"]:
         ctx.log.warning("select: %s", selection["error"])
@@ -308,6 +307,11 @@ def weakest_finger(force_n: np.ndarray, in_contact: np.ndarray) -> np.ndarray:
     """(K,) int: the finger index of the least admissible contact; -1 without contacts."""
     masked = np.where(in_contact, force_n, np.inf)
     return np.where(in_contact.any(axis=1), masked.argmin(axis=1), -1)
+
+
+def grasp_zones(finger_zones: list[list], weakest: np.ndarray) -> list:
+    """(K,) the zone of each grasp: its weakest contact's (None for a grasp touching nothing)."""
+    return [finger_zones[i][k] if k >= 0 else None for i, k in enumerate(weakest)]
 
 
 def zone_of(z_m: float, zones: dict) -> str | None:
@@ -549,14 +553,14 @@ def _num(x) -> float | None:
     return None if np.isnan(x) else x
 
 
-def ranking_rows(cand, contacts, force_n, f_min_n, f_var_n2, s_f, finger_zones, weakest, cues,
+def ranking_rows(cand, contacts, force_n, f_min_n, f_var_n2, s_f, finger_zones, zone, weakest, cues,
                  p_func, criteria, utility, table, lam, f_max_n, cfg) -> list[dict]:
     """One dict per candidate: every score, the filters' verdicts, the discard reason."""
     rows = []
     for i in range(len(utility)):
         touch = contacts.in_contact[i]
         row = {"index": i, "passed": bool(cand["passed"][i]), "n_contacts": int(touch.sum()),
-               "zone": finger_zones[i][weakest[i]] if weakest[i] >= 0 else None,
+               "zone": zone[i],
                "f_min_n": f_min_n[i], "f_var_n2": f_var_n2[i], "S_F": s_f[i]}
         for k, finger in enumerate(FINGERS):
             row[f"F_{finger}_n"] = force_n[i, k] if touch[k] else None
@@ -597,11 +601,11 @@ def write_rankings(path, rows: list[dict]) -> None:
             writer.writerow({k: _cell(v) for k, v in row.items()})
 
 
-def pick_record(i: int, cand, contacts, force_n, f_min_n, s_f, utility, finger_zones,
+def pick_record(i: int, cand, contacts, force_n, f_min_n, s_f, utility, finger_zones, zone,
                 weakest) -> dict:
     """A pick of selection.json: the full grasp and its per-finger contacts."""
     touch = contacts.in_contact[i]
-    return {"index": i, "zone": finger_zones[i][weakest[i]], "f_min_n": _num(f_min_n[i]),
+    return {"index": i, "zone": zone[i], "f_min_n": _num(f_min_n[i]),
             "weakest_finger": FINGERS[weakest[i]], "S_F": _num(s_f[i]), "U": _num(utility[i]),
             "fingers": list(FINGERS),
             "contact_force_n": [_num(f) if t else None for f, t in zip(force_n[i], touch)],
@@ -624,9 +628,10 @@ def best_rank_by_zone(rank_u: np.ndarray, grasp_zones: list) -> dict[str, int]:
     return dict(sorted(best.items()))
 
 
-def selection_record(picks: dict, table: dict, f_max_n: float, lam: float, action: str,
+def selection_record(picks: dict, table: dict, zone: list, f_max_n: float, lam: float, action: str,
                      top_m: int, delicate_lambda) -> dict:
-    """selection.json: both picks, the task, the counts; ok=false and an error if a pick is missing."""
+    """selection.json: both picks, the task, the counts, how far each zone's best grasp ranks
+    (zone: (K,) :func:`grasp_zones`); ok=false and an error if a pick is missing."""
     counts = table["counts"]
     error = None
     if picks["baseline"] is None:
@@ -639,7 +644,8 @@ def selection_record(picks: dict, table: dict, f_max_n: float, lam: float, actio
                  f"candidate has a contact below lambda*F_max={lam * f_max_n:.3g} N")
     return {"ok": error is None, "error": error, "baseline": picks["baseline"],
             "ours": picks["ours"], "f_max_n": f_max_n, "lambda": lam, "action": action,
-            "top_m": top_m, "pool": [int(i) for i in table["pool"]], "counts": counts}
+            "top_m": top_m, "pool": [int(i) for i in table["pool"]], "counts": counts,
+            "best_rank_by_zone": best_rank_by_zone(table["rank_u"], zone)}
 
 
 def result_record(selection: dict) -> dict:
@@ -654,4 +660,4 @@ def result_record(selection: dict) -> dict:
     return {"ok": selection["ok"], "error": selection["error"], "baseline": brief(base),
             "ours": brief(ours), "ratio": ratio, "f_max_n": selection["f_max_n"],
             "lambda": selection["lambda"], "action": selection["action"],
-            "counts": selection["counts"], "best_rank_by_zone": selection.get("best_rank_by_zone", {})}
+            "counts": selection["counts"], "best_rank_by_zone": selection["best_rank_by_zone"]}
