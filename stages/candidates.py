@@ -20,7 +20,8 @@ Steps:
                         E_pen + E_self + E_joint (+ table), E_fc with solved contact force shares
                         (grasp_energy.contact_force_shares) on a smoothed normal field; then
                         ``refine`` (descent only, contacts fixed, E_dis sharpened) and
-                        ``settle_contacts`` (contacts onto the surface). The enveloping starts of a
+                        ``settle_contacts`` (contacts onto the surface), and ``clear_penetration``
+                        (fingers backed out of what MuJoCo collides). The enveloping starts of a
                         heavy object (palm on the hull) by ``seat_wraps``: closed by the finger
                         servos in MuJoCo and seated in the hand, the grasp recorded relative to
                         the seated object
@@ -60,7 +61,7 @@ from .errors import UserError
 from .workflow import Stage
 
 STAGE = Stage(name="candidates", reads=("perceive", "asset"),
-              config=("hand", "candidates", "material.friction_static"), code_version=14,
+              config=("hand", "candidates", "material.friction_static"), code_version=15,
               writes=("candidates.npz", "candidates.csv", "protocol.json", "best.png"))
 
 log = logging.getLogger("graspsense.candidates")
@@ -721,6 +722,7 @@ def optimise(problem: Problem, init: dict, cfg) -> dict:
                             pen=f"{terms['pen'].median() * 1e3:.2f}mm")
     pose = refine(problem, pose, index, opt)
     pose, index = settle_contacts(problem, pose, index, opt)
+    pose = clear_penetration(problem, pose, opt)
     return finish(problem, pose, index) | {"init_kind": np.asarray(init["kind"], dtype="<U16"),
                                            "wrap_target_rad": np.full((len(pose), 24), np.nan)}
 
@@ -883,6 +885,87 @@ def settle_contacts(problem: Problem, pose, index, opt):
                 trial[take], tx[take], td[take], tp[take], tn[take])
             done |= take
     return pose, index
+
+
+def clear_penetration(problem: Problem, pose, opt):
+    """Last of all: the hand backed out of the object where MuJoCo's collision finds it inside.
+
+    The optimiser's penetration samples lie ~4 mm apart on a cup; between them (at the ridges and
+    corners of a ring of boxes) a fingertip settled onto the surface can sit 1-1.5 mm inside what
+    MuJoCo collides, which the validation then measures as the grasp's start penetration. Per
+    grasp, up to ``clear_iterations`` damped least-squares steps of the finger joints (the hand's
+    pose and wrist fixed: moving the hand would move every contact) move every hand-object contact of the
+    validation scene deeper than ``clear_max_penetration_m`` out to the surface along its normal
+    (:func:`penetration_step`), with the line search of ``settle_step_scales``: a step is kept only
+    where the deepest penetration falls. pose (B,33) -> (B,33) (torch, the hand's pose)."""
+    import mujoco
+    import torch
+
+    from . import shadow_hand as sh
+
+    model = problem.model_hold
+    data = mujoco.MjData(model)
+    lower, upper = problem.lower.cpu().numpy().astype(float), problem.upper.cpu().numpy().astype(float)
+    j0, j1 = problem.j0.cpu().numpy(), problem.j1.cpu().numpy()
+    free = _finger_joints(problem).cpu().numpy()
+    target = float(opt.clear_max_penetration_m)
+    out = pose.detach().cpu().numpy().astype(np.float64)
+
+    def deepest(q):
+        theta = np.clip(q[9:], lower, upper)
+        theta[j0] = problem.ratio * theta[j1]
+        sh.set_grasp(model, data, q[:3], q[3:9], theta)
+        return hand_object_penetration(model, data), theta
+
+    for b in range(len(out)):
+        depth, out[b, 9:] = deepest(out[b])
+        for _ in range(int(opt.clear_iterations)):
+            if depth <= target:
+                break
+            step = penetration_step(model, data, free, j0, j1, problem.ratio, target,
+                                    float(opt.settle_damping))
+            for scale in opt.settle_step_scales:
+                trial = out[b].copy()
+                trial[9:][free] += float(scale) * step
+                trial_depth, trial[9:] = deepest(trial)
+                if trial_depth < depth:
+                    out[b], depth = trial, trial_depth
+                    break
+            else:
+                break          # data stays at the kept pose: the last trial taken was it
+    return torch.as_tensor(out, dtype=pose.dtype, device=pose.device)
+
+
+def penetration_step(model, data, free, j0, j1, ratio: float, target_m: float, damping: float):
+    """(F,) rad: the motion of the free finger joints that moves each contact
+    of ``data`` between the hand and the object deeper than target_m out to the surface, by damped
+    least squares over MuJoCo's point Jacobians (its minimum-norm solution: the other contacts are
+    free to move). free (24,) bool over JOINT_NAMES; a J1 column carries its coupled J0 (j0, j1
+    (4,) int, J0 = ratio J1)."""
+    import mujoco
+
+    from . import shadow_hand as sh
+
+    rows, object_second = hand_object_contacts(model, data)
+    dist = data.contact.dist[rows] if len(rows) else np.zeros(0)
+    deep = dist < -target_m
+    dofs = sh.joint_dof_addresses(model)
+    jacp = np.zeros((3, model.nv))
+    lines = []
+    for j, second in zip(rows[deep], object_second[deep]):
+        c = data.contact[j]
+        hand_geom = c.geom1 if second else c.geom2
+        # the frame's normal points from geom1 to geom2: out of the object is toward the hand
+        out_of_object = -c.frame[:3] if second else c.frame[:3]
+        mujoco.mj_jac(model, data, jacp, None, c.pos, model.geom_bodyid[hand_geom])
+        joint = jacp[:, dofs].copy()
+        joint[:, j1] += ratio * joint[:, j0]
+        lines.append(out_of_object @ joint[:, free])
+    if not lines:
+        return np.zeros(int(free.sum()))
+    a = np.array(lines)
+    rhs = -dist[deep]
+    return a.T @ np.linalg.solve(a @ a.T + damping * np.eye(len(a)), rhs)
 
 
 def _nearest_candidates(problem: Problem, frames, index):

@@ -495,6 +495,44 @@ def test_settle_contacts_pulls_contacts_in_without_penetrating(problem):
     assert torch.equal(pose[:, 3:9], init["pose"][:, 3:9].detach())        # orientation kept
 
 
+def test_clear_penetration_backs_the_fingers_out_of_what_mujoco_collides(problem):
+    import mujoco
+    import torch
+
+    from stages import candidates as C
+    from stages import shadow_hand as sh
+
+    problem, mesh, _ = problem
+    cfg = _cfg(**{"init.top_fraction": 1.0, "init.pinch_fraction": 1.0, "num_candidates": 6})
+    opt = cfg.candidates.optimiser
+    init = C.initial_grasps(problem, mesh, cfg.candidates)
+    settled, _ = C.settle_contacts(problem, init["pose"], init["index"], opt)
+    data = mujoco.MjData(problem.model_hold)
+
+    def depth(pose):
+        out = []
+        for q in pose.numpy():
+            sh.set_grasp(problem.model_hold, data, q[:3], q[3:9], q[9:])
+            out.append(C.hand_object_penetration(problem.model_hold, data))
+        return np.array(out)
+
+    before = depth(settled)
+    cleared = C.clear_penetration(problem, settled, opt)
+    after = depth(cleared)
+    target = float(opt.clear_max_penetration_m)
+    shallow = before < 0.003                          # what the validation could pass (2 mm), and a little more
+    assert (before[shallow] > target).sum() >= 2      # the settled pinches do sit inside the cup's boxes
+    assert (after[shallow] <= target + 1e-9).all()
+    assert (after <= before + 1e-9).all()
+    assert np.array_equal(after[before <= target], before[before <= target])
+    assert torch.equal(cleared[before <= target], settled[before <= target])    # left alone
+    assert torch.equal(cleared[:, :9], settled[:, :9])                          # hand pose kept
+    assert torch.equal(cleared[:, 9:11], settled[:, 9:11])                      # wrist kept
+    theta = cleared[:, 9:]
+    assert torch.allclose(theta[:, problem.j0], problem.ratio * theta[:, problem.j1])
+    assert (theta >= problem.lower - 1e-6).all() and (theta <= problem.upper + 1e-6).all()
+
+
 def test_bias_corrected_rmsprop_steps_start_at_the_step_size():
     import torch
 
