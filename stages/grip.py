@@ -127,12 +127,8 @@ def prepare_episode(ctx: Context, selection: dict, physics: dict, lam: float) ->
         return selection.get("error") or f"selection.json has no {cfg.grasp!r} pick"
     zones = json.loads(ctx.input("forcemap", "zones.json").read_text())
     forcemap = ForceMap.from_usda(ctx.input("forcemap", "forcemap.usda"))
-    slots = planned_slots(ctx.input("candidates", "candidates.npz"), pick)
-    collision_xml = ctx.input("asset", "collision.xml")
-    points = control_points(collision_xml, physics, hand_cfg, cfg, pick, slots)
-    model, data, index = build_scene(collision_xml, physics, hand_cfg, cfg, points)
-    grasp = Grasp.from_plan(pick, slots, points, forcemap, cfg)
-    approach = plan_approach(model, index, grasp, hand_cfg, cfg)
+    model, data, index, grasp, approach = plan_pick(ctx.input("asset", "collision.xml"), physics, hand_cfg,
+                                                    cfg, forcemap, ctx.input("candidates", "candidates.npz"), pick)
     blocked = approach_blocked(approach, float(cfg.approach.max_penetration_m))
     if blocked:
         return blocked
@@ -140,6 +136,19 @@ def prepare_episode(ctx: Context, selection: dict, physics: dict, lam: float) ->
     targets = grip_targets(str(cfg.condition), lam, grasp, forcemap.f_max(zones),
                            finger_force_limits(model, index, grasp, approach), f_hold, cfg)
     return Episode(model, data, index, grasp, approach, targets, forcemap, f_hold)
+
+
+def plan_pick(collision_xml: Path, physics: dict, hand_cfg, cfg, forcemap: "ForceMap", npz_path: Path,
+              pick: dict) -> tuple:
+    """(model, data, SceneIndex, Grasp, Approach): the grip scene of one pick (a selection.json
+    record), its grasp with the validation's planned contacts and the planned approach. select
+    runs it on the grasps it would pick (``select.approach_check``), so both use the one planner;
+    of the grip config it reads sim, approach, contact.planned_tolerance_m and impedance.ik_damping_m."""
+    slots = planned_slots(npz_path, pick)
+    points = control_points(collision_xml, physics, hand_cfg, cfg, pick, slots)
+    model, data, index = build_scene(collision_xml, physics, hand_cfg, cfg, points)
+    grasp = Grasp.from_plan(pick, slots, points, forcemap, cfg)
+    return model, data, index, grasp, plan_approach(model, index, grasp, hand_cfg, cfg)
 
 
 def check_config(cfg, task) -> float:
@@ -226,7 +235,7 @@ class Grasp:
         forces = pick.get("contact_force_n") or [None] * len(sh.FINGERS)
         bound = np.array([np.nan if f is None else float(f) for f in forces])
         if not grip.any():
-            raise UserError(f"grip.grasp={cfg.grasp}: the pick has no fingertip within "
+            raise UserError(f"selection.json pick (candidate {pick.get('index')}) has no fingertip within "
                             f"grip.contact.planned_tolerance_m={cfg.contact.planned_tolerance_m} of "
                             "its contact points (expected a grasp with contacts)")
         return cls(sh.pose_matrix(pick["t_m"], pick["r6d"]), np.asarray(pick["theta_rad"], np.float64),

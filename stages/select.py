@@ -5,11 +5,13 @@ Reads   candidates: candidates.npz (t_m, r6d, theta_rad, tip_pos_m, penetration_
                     contact_finger and the squeeze contacts squeeze_contact_* where present)
         forcemap:   forcemap.usda (through ``forcemap.read_vertex_forces``: the one source of
                     admissible force), zones.json (zone z extents, only to name zones)
+        asset:      collision.xml, physics.json (the grip scene of the approach check)
 Writes  rankings.csv   every candidate, every score, the reason it was discarded
         selection.json {"ok", "error", "baseline": pick, "ours": pick, "f_max_n", "lambda",
                        "action", "top_m", "counts", "best_rank_by_zone"}; a pick carries the full grasp (t_m, r6d,
                        theta_rad, tip_pos_m) so the grip stage needs nothing else
-Config  select.* · task.action · task.lambda
+Config  select.* · task.action · task.lambda · hand · grip.approach, grip.sim, grip.contact,
+        grip.impedance.ik_damping_m (the approach check runs the grip stage's planner)
 
 Steps, for the K candidates (only validated ones can be picked):
 1. contacts: per finger, the surface point of the contact the validation squeezed with it (the
@@ -25,8 +27,14 @@ Steps, for the K candidates (only validated ones can be picked):
    criterion;
 5. interaction-mode filter: for lambda <= select.delicate_lambda, discard grasps with any
    F_k < lambda F_max (F_max = the largest force of the map);
-6. baseline = argmax U over the functionally filtered set (no force-map information);
-   ours = argmax S_F among the top M by U of the set that also passes the interaction-mode filter.
+6. approach check (``select.approach_check``): walking down U, each grasp that would be the
+   baseline or enter the pool is planned by the grip stage's own approach planner
+   (``grip.plan_pick``, table and all); one whose best straight line still passes deeper than
+   ``grip.approach.max_penetration_m`` into the object or table is discarded (the grip stage could
+   not run it) and the next one by U takes its place;
+7. baseline = argmax U over the functionally filtered, approachable set (no force-map
+   information); ours = argmax S_F among the top M by U of the approachable set that also passes
+   the interaction-mode filter.
 
 The zone of a grasp is the zone of its weakest contact. When nothing survives, selection.json says
 so (``ok: false``, ``error``, the missing pick null) instead of the stage failing: the grip stage
@@ -48,8 +56,9 @@ from .shadow_hand import FINGERS, rotation_from_r6d
 from .task import check_lambda
 from .workflow import Context, Stage
 
-STAGE = Stage(name="select", reads=("candidates", "forcemap"),
-              config=("select", "task.action", "task.lambda"), code_version=6,
+STAGE = Stage(name="select", reads=("candidates", "forcemap", "asset"),
+              config=("select", "task.action", "task.lambda", "hand", "grip.approach", "grip.sim",
+                      "grip.contact", "grip.impedance.ik_damping_m"), code_version=7,
               writes=("rankings.csv", "selection.json"))
 
 FLOAT_FORMAT = "{:.6g}"  # rankings.csv: fixed formatting keeps the bytes deterministic
@@ -147,16 +156,16 @@ def run(ctx: Context) -> dict:
 
     delicate_ok = interaction_mode_keep(force_n, contacts.in_contact, lam, f_max_n,
                                         float(cfg.delicate_lambda))
+    pick_of = lambda i: pick_record(i, cand, contacts, force_n, f_min_n, s_f, utility, finger_zones,
+                                    zone, weakest)
     table = decide(cand["passed"], contacts.in_contact.sum(axis=1) >= int(cfg.contacts.min_count),
-                   p_func, float(cfg.functional.tau), delicate_ok, utility, s_f, int(cfg.top_m))
+                   p_func, float(cfg.functional.tau), delicate_ok, utility, s_f, int(cfg.top_m),
+                   approach_check(ctx, pick_of) if bool(cfg.approach_check) else None)
 
     rows = ranking_rows(cand, contacts, force_n, f_min_n, f_var_n2, s_f, finger_zones, zone, weakest,
                         cues, p_func, levels, utility, table, lam, f_max_n, cfg)
     write_rankings(ctx.out / "rankings.csv", rows)
-    picks = {name: None if table[name] is None else
-             pick_record(table[name], cand, contacts, force_n, f_min_n, s_f, utility,
-                         finger_zones, zone, weakest)
-             for name in ("baseline", "ours")}
+    picks = {name: None if table[name] is None else pick_of(table[name]) for name in ("baseline", "ours")}
     selection = selection_record(picks, table, zone, f_max_n, lam, action, int(cfg.top_m),
                                  cfg.delicate_lambda)
     (ctx.out / "selection.json").write_text(json.dumps(selection, indent=2, sort_keys=True) + "\n")
@@ -493,10 +502,14 @@ def interaction_mode_keep(force_n: np.ndarray, in_contact: np.ndarray, lam: floa
     return ~np.any(in_contact & (force_n < lam * f_max_n), axis=1)
 
 
-def decide(passed, has_contacts, p_functional, tau, delicate_ok, utility, s_f, top_m) -> dict:
+def decide(passed, has_contacts, p_functional, tau, delicate_ok, utility, s_f, top_m,
+           blocked=None) -> dict:
     """The filters in order, the baseline's and ours' picks (indices or None), and each candidate's
-    first failed filter ("stage": validated | contacts | functional | interaction_mode | top_m | ok).
-    Ties go to the lower index (stable sorts), so the choice is deterministic."""
+    first failed filter ("stage": validated | contacts | functional | interaction_mode | approach |
+    top_m | ok). ``blocked`` (i -> reason str, or None when i can be approached; None = no check)
+    is asked, in order of U, only of the grasps that would be the baseline or enter the pool; its
+    reasons are in "approach". Ties go to the lower index (stable sorts), so the choice is
+    deterministic."""
     k = len(utility)
     functional_ok = p_functional >= tau
     stage = np.full(k, "ok", dtype=object)
@@ -506,21 +519,53 @@ def decide(passed, has_contacts, p_functional, tau, delicate_ok, utility, s_f, t
         stage[~ok] = name
     g_star = np.flatnonzero(passed & has_contacts & functional_ok)
     by_u = g_star[np.argsort(-utility[g_star], kind="stable")]
-    baseline = int(by_u[0]) if len(by_u) else None
-    pool = [i for i in by_u if delicate_ok[i]][:top_m]
+    baseline, pool, approach = None, [], {}
     for i in by_u:
-        if delicate_ok[i] and i not in pool:
+        wanted = baseline is None or (delicate_ok[i] and len(pool) < top_m)
+        if not wanted:
+            continue
+        reason = blocked(int(i)) if blocked is not None else None
+        if reason:
+            approach[int(i)] = reason
+            stage[i] = "approach"
+            continue
+        if baseline is None:
+            baseline = int(i)
+        if delicate_ok[i] and len(pool) < top_m:
+            pool.append(int(i))
+    for i in by_u:
+        if delicate_ok[i] and i not in pool and int(i) not in approach:
             stage[i] = "top_m"
     ours = int(max(pool, key=lambda i: (s_f[i], -i))) if pool else None
     rank_u = np.full(k, -1)
     rank_u[by_u] = np.arange(1, len(by_u) + 1)
     return {"stage": stage, "rank_u": rank_u, "pool": pool, "baseline": baseline, "ours": ours,
+            "approach": approach,
             "counts": {"candidates": k, "validated": int(passed.sum()),
                        "with_contacts": int((passed & has_contacts).sum()),
                        "functional": len(g_star),
                        "interaction_mode": int(delicate_ok[g_star].sum()),
+                       "approach_blocked": len(approach),
                        "pool": len(pool),
                        "pool_last_rank": int(rank_u[pool].max()) if pool else 0}}
+
+
+def approach_check(ctx: Context, pick_of):
+    """i -> why candidate i cannot be approached (``grip.approach_blocked``), None when it can:
+    the grip stage's scene and planner (``grip.plan_pick``) on the pick as selection.json would
+    record it (pick_of(i))."""
+    from . import grip
+
+    physics = json.loads(ctx.input("asset", "physics.json").read_text())
+    forcemap = grip.ForceMap.from_usda(ctx.input("forcemap", "forcemap.usda"))
+    collision_xml, npz = ctx.input("asset", "collision.xml"), ctx.input("candidates", "candidates.npz")
+    limit_m = float(ctx.cfg.grip.approach.max_penetration_m)
+
+    def blocked(i: int) -> str | None:
+        *_, approach = grip.plan_pick(collision_xml, physics, ctx.cfg.hand, ctx.cfg.grip, forcemap, npz,
+                                      pick_of(i))
+        return grip.approach_blocked(approach, limit_m)
+    return blocked
 
 
 def discard_reason(i: int, table: dict, n_contacts, p_func, cues, weakest, force_n, lam, f_max_n,
@@ -541,6 +586,8 @@ def discard_reason(i: int, table: dict, n_contacts, p_func, cues, weakest, force
         k = int(weakest[i])
         return (f"interaction mode: F_{FINGERS[k]}={force_n[i, k]:.3g} N < "
                 f"lambda*F_max={lam * f_max_n:.3g} N (lambda={lam:g})")
+    if stage == "approach":
+        return table["approach"][i]
     if stage == "top_m":
         return f"not in the top M={int(cfg.top_m)} by U"
     return ""

@@ -132,6 +132,7 @@ def make_ctx(tmp: Path, grasps, passed, action="pick_up", lam=0.7):
     cd = write_candidates(tmp / "candidates", grasps, passed)
     cfg = OmegaConf.create({"select": OmegaConf.to_container(OmegaConf.load(CONF)),
                             "task": {"action": action, "lambda": lam}})
+    cfg.select.approach_check = False   # hand-placed tips, no hand posture: nothing to plan
     OmegaConf.set_readonly(cfg, True)
     out = tmp / "out"
     out.mkdir(exist_ok=True)
@@ -281,7 +282,7 @@ def test_known_answer_baseline_on_the_wall_ours_on_the_rim(tmp_path):
     assert sel["best_rank_by_zone"] == result["best_rank_by_zone"] == {"rim": 2, "wall": 1}
     assert sel["f_max_n"] == pytest.approx(F_BASE)
     assert sel["counts"] == {"candidates": 4, "validated": 3, "with_contacts": 2, "functional": 2,
-                             "interaction_mode": 2, "pool": 2, "pool_last_rank": 2}
+                             "interaction_mode": 2, "approach_blocked": 0, "pool": 2, "pool_last_rank": 2}
     # every candidate in the table, with its discard reason
     assert [int(r["index"]) for r in rows] == [0, 1, 2, 3]
     assert rows[BASE_GRASP]["discard_reason"].startswith("not validated")
@@ -418,3 +419,77 @@ def test_stability_is_scored_on_the_squeeze_contacts_where_the_validation_record
     assert expected > 0 and eps[1] == pytest.approx(expected, rel=1e-5)
     u = [float(r["U"]) for r in rows]
     assert u[1] > max(u[0], u[2])
+
+
+def test_the_approach_check_replaces_blocked_grasps_in_order_of_u():
+    """Asked only of the grasps that would be the baseline or enter the pool, best U first; a
+    blocked one is discarded with its reason and the next by U takes its place."""
+    u = np.array([5.0, 4.0, 3.0, 2.0, 1.0, 0.5])
+    s_f = np.array([1.0, 9.0, 2.0, 3.0, 8.0, 7.0])
+    everyone = np.ones(6, bool)
+    delicate = np.array([True, True, True, True, True, True])
+    asked = []
+
+    def blocked(i):
+        asked.append(i)
+        return "no approach: test" if i in (0, 1) else None
+
+    table = select.decide(everyone, everyone, np.ones(6), 0.5, delicate, u, s_f, 2, blocked)
+    assert asked == [0, 1, 2, 3]                      # by U, and no further than the pool needs
+    assert table["baseline"] == 2 and table["pool"] == [2, 3] and table["ours"] == 3
+    assert table["approach"] == {0: "no approach: test", 1: "no approach: test"}
+    assert list(table["stage"]) == ["approach", "approach", "ok", "ok", "top_m", "top_m"]
+    assert table["counts"]["approach_blocked"] == 2
+    unchecked = select.decide(everyone, everyone, np.ones(6), 0.5, delicate, u, s_f, 2)
+    assert unchecked["baseline"] == 0 and unchecked["ours"] == 1 and unchecked["approach"] == {}
+    # a baseline outside the delicate set is still checked, and blocked it gives way too
+    asked.clear()
+    delicate[2] = False
+    table = select.decide(everyone, everyone, np.ones(6), 0.5, delicate, u, s_f, 2, blocked)
+    assert asked == [0, 1, 2, 3, 4] and table["baseline"] == 2 and table["pool"] == [3, 4]
+
+
+def test_the_approach_check_runs_the_grip_planner_on_the_real_scene(tmp_path):
+    """select.approach_check plans each pick with the grip stage's scene (table included) and
+    planner: a hand above the cup can be approached, one whose palm is sunk in the table cannot."""
+    import mujoco
+
+    from candidates_fixtures import write_cup_collision
+    from stages import candidates as C
+    from stages import shadow_hand as sh
+
+    root = Path(__file__).resolve().parents[1] / "conf"
+    asset = tmp_path / "asset"
+    asset.mkdir()
+    write_cup_collision(asset)
+    physics = json.loads((asset / "physics.json").read_text())
+    hand_cfg = OmegaConf.load(root / "hand" / "shadow.yaml")
+    grip_cfg = OmegaConf.load(root / "grip" / "default.yaml")
+    vertices, faces = cup_mesh()
+    forcemap = write_forcemap(tmp_path / "forcemap", vertices, faces, band_forces(vertices))
+    cand = write_candidates(tmp_path / "candidates", known_grasps(), [True] * 4)
+    cfg = OmegaConf.create({"select": OmegaConf.to_container(OmegaConf.load(CONF)), "hand": hand_cfg,
+                            "grip": {k: grip_cfg[k] for k in ("approach", "sim", "contact", "impedance")}})
+    ctx = Context(stage=select.STAGE, cfg=cfg, out=tmp_path, user_paths={},
+                  upstream={"candidates": cand, "forcemap": forcemap, "asset": asset})
+    model = C.validation_model(asset / "collision.xml", physics, hand_cfg,
+                               OmegaConf.load(root / "candidates" / "default.yaml").validation)
+    data = mujoco.MjData(model)
+    down = np.array([[1.0, 0, 0], [0, -1.0, 0], [0, 0, -1.0]])     # fingers pointing down
+
+    def pick(t_m):
+        theta = np.zeros(24)
+        r6d = sh.r6d_from_rotation(down)
+        sh.set_grasp(model, data, t_m, r6d, theta)
+        tips = np.array([data.site_xpos[model.site(sh.TIP_SITES[f]).id] for f in FINGERS])
+        return {"index": None, "t_m": list(t_m), "r6d": list(r6d), "theta_rad": list(theta),
+                "tip_pos_m": tips.tolist(), "contact_point_m": (tips + [0.0, 0.0, -0.004]).tolist(),
+                "contact_force_n": [1.0] * 5}
+
+    picks = {0: pick([0.0, 0.0, 0.35]),    # fingertips ~0.1 m above the cup's rim, nothing below them
+             1: pick([0.0, 0.15, 0.05])}   # beside the cup, the fingers 0.1 m deep in the table
+    blocked = select.approach_check(ctx, picks.__getitem__)
+    assert blocked(0) is None
+    reason = blocked(1)
+    assert reason is not None and reason.startswith("no approach: the best of")
+    assert float(reason.split("passes ")[1].split(" mm")[0]) > 50.0

@@ -29,7 +29,11 @@ DECLARED = {
     "asset": (("perceive",), ("material", "asset")),
     "forcemap": (("perceive", "asset"), ("forcemap", "material")),
     "candidates": (("perceive", "asset"), ("hand", "candidates", "material.friction_static")),
-    "select": (("candidates", "forcemap"), ("select", "task.action", "task.lambda")),
+    # select also plans the approach of the grasps it would pick with the grip stage's planner
+    # (select.approach_check): the collision model and the planner's settings (beyond DESIGN §1)
+    "select": (("candidates", "forcemap", "asset"), ("select", "task.action", "task.lambda", "hand",
+                                                     "grip.approach", "grip.sim", "grip.contact",
+                                                     "grip.impedance.ik_damping_m")),
     "grip": (("select", "candidates", "forcemap", "asset"), ("grip", "hand", "task.lambda")),
 }
 

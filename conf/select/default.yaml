@@ -2,6 +2,11 @@
 # force-map-aware re-ranking (paper §III-D.3-4, DESIGN §3 result.select, §6).
 
 top_m: 5                    # M: candidates by U handed to the force-map re-ranking (paper Exp. 1)
+# the grasps that would be the baseline or enter the pool are planned by the grip stage's approach
+# planner (grip.approach, its scene with the table); one it cannot approach (its best straight line
+# deeper than grip.approach.max_penetration_m into the object or table) is discarded and the next by
+# U taken: the grip stage would refuse it (seen: goblet at candidates.seed=1, 5.3 mm through the bowl)
+approach_check: true
 delicate_lambda: 0.5        # "small lambda" (DESIGN §6): lambda <= this turns the interaction-mode filter on
 # alpha in S_F = min_k F_k - alpha * Var_k(F_k), 1/N, the paper's safety vs. uniformity trade-off:
 # here safety first, the spread breaking ties between grasps whose weakest contacts are alike. The maps span 0.3 N (plastic wall) to 1000 N (goblet stem), and one
