@@ -31,7 +31,9 @@ Functions: :func:`hand_asset_dir`, :func:`hand_spec`, :func:`grasp_scene_spec`,
 from __future__ import annotations
 
 import importlib.util
+import logging
 import warnings
+from contextlib import contextmanager
 import weakref
 from dataclasses import dataclass
 from pathlib import Path
@@ -40,6 +42,8 @@ from typing import Any
 import numpy as np
 
 from .errors import UserError
+
+log = logging.getLogger("graspsense.shadow_hand")
 
 #: The 24 hinge joints in MJCF order (= qpos order of the hand).
 JOINT_NAMES: tuple[str, ...] = tuple(f"robot0:{j}" for j in (
@@ -126,6 +130,37 @@ def hand_spec(hand_cfg: Any) -> "mujoco.MjSpec":
     return spec
 
 
+#: MuJoCo's warning for an attach without a name prefix, which grasp_scene_spec does on purpose
+#: (the object keeps collision.xml's names): it would print on every compiled scene (a C-level
+#: line when attaching, a Python UserWarning when compiling), ten times per select run.
+EMPTY_PREFIX_WARNING = "Attaching a spec with an empty prefix"
+warnings.filterwarnings("ignore", message=EMPTY_PREFIX_WARNING)
+
+
+@contextmanager
+def _without_empty_prefix_warning():
+    """While attaching, MuJoCo's C-level warnings other than :data:`EMPTY_PREFIX_WARNING` go to
+    the handler set before, or to this module's logger where none was (MuJoCo's default would
+    print them and write MUJOCO_LOG.TXT)."""
+    import mujoco
+
+    previous = mujoco.get_mju_user_warning()
+
+    def handler(message: str) -> None:
+        if EMPTY_PREFIX_WARNING in message:
+            return
+        if previous is not None:
+            previous(message)
+        else:
+            log.warning("MuJoCo: %s", message)
+
+    mujoco.set_mju_user_warning(handler)
+    try:
+        yield
+    finally:
+        mujoco.set_mju_user_warning(previous)
+
+
 def grasp_scene_spec(collision_xml: Path, physics: dict, hand_cfg: Any, sim_cfg: Any) -> "mujoco.MjSpec":
     """Hand + object (free body from the asset stage) + optional table, ready to compile.
 
@@ -174,8 +209,7 @@ def grasp_scene_spec(collision_xml: Path, physics: dict, hand_cfg: Any, sim_cfg:
     obj_body = obj_spec.body(OBJECT_BODY)
     if obj_body is None:
         raise UserError(f"collision.xml={collision_xml}: no body named {OBJECT_BODY!r}")
-    with warnings.catch_warnings():  # names stay as collision.xml has them (stages/README.md)
-        warnings.filterwarnings("ignore", message="Attaching a spec with an empty prefix")
+    with _without_empty_prefix_warning():  # names stay as collision.xml has them (stages/README.md)
         spec.worldbody.add_frame().attach_body(obj_body, "", "")
     mu = float(physics["friction_static"])
     obj = spec.body(OBJECT_BODY)

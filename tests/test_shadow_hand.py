@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -212,3 +214,31 @@ def test_contact_dimension_follows_the_friction_settings():
     assert sh.contact_dimension(base) == 3
     assert sh.contact_dimension(base | {"torsional_friction": 0.005}) == 4
     assert sh.contact_dimension(base | {"torsional_friction": 0.005, "rolling_friction": 1e-4}) == 6
+
+
+def test_building_a_scene_keeps_quiet_about_its_deliberate_empty_prefix_only(tmp_path):
+    """The object is attached without a name prefix on purpose: MuJoCo's C-level line for that
+    is not printed, the warning handler is restored afterwards, and any other MuJoCo warning while
+    attaching still reaches the handler that was set before."""
+    import mujoco
+
+    xml = write_cup_collision(tmp_path)
+    # MuJoCo's default handler printf()s: a fresh interpreter's own stdout shows what a user sees
+    script = ("import json, sys; from omegaconf import OmegaConf; from stages import shadow_hand as sh; "
+              f"sh.grasp_scene_spec({str(xml)!r}, json.load(open({str(tmp_path / 'physics.json')!r})), "
+              f"OmegaConf.load({str(CONF / 'hand' / 'shadow.yaml')!r}), {SIM!r}).compile(); "
+              "import mujoco; print('handler', mujoco.get_mju_user_warning())")
+    shown = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                           cwd=CONF.parent, check=True)
+    assert "handler None" in shown.stdout                          # MuJoCo's default again
+    assert sh.EMPTY_PREFIX_WARNING not in shown.stdout + shown.stderr
+    mine = []
+    mujoco.set_mju_user_warning(mine.append)
+    try:
+        with sh._without_empty_prefix_warning():
+            handler = mujoco.get_mju_user_warning()              # what MuJoCo calls while attaching
+            handler(sh.EMPTY_PREFIX_WARNING + " may prevent the model from being saved correctly.")
+            handler("another warning")
+        assert mujoco.get_mju_user_warning() is not None and mine == ["another warning"]
+    finally:
+        mujoco.set_mju_user_warning(None)
