@@ -91,6 +91,8 @@ BASE = ["object=paper_cup", "mode=default", "++forcemap.probe_param=1"]
         (["material=pet"], {"asset", "forcemap", "candidates", "select", "grip"}),
         (["object=glass_goblet"], set(DECLARED)),
         (["++forcemap.probe_param=2"], {"forcemap", "select", "grip"}),
+        (["grip.condition=over"], {"grip"}),
+        (["grip.approach.samples=10"], {"select", "grip"}),   # select's approach check plans with it
     ],
 )
 def test_invalidation_matrix(tmp_path, compose, change, expected):
