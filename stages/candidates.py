@@ -159,7 +159,7 @@ def validation_model(collision_xml: Path, physics: dict, hand_cfg, vcfg):
     weld[6], weld[10] = 1.0, 1.0
     spec.add_equality(name=HOLD_WELD, type=mujoco.mjtEq.mjEQ_WELD, objtype=mujoco.mjtObj.mjOBJ_BODY,
                       name1=sh.OBJECT_BODY, data=weld.tolist(), solref=[float(v) for v in vcfg.hold_solref])
-    return spec.compile()
+    return sh.compile_scene(spec)
 
 
 def build_problem(mesh, info: dict, collision_xml: Path, physics: dict, hand_cfg, cfg) -> Problem:
@@ -890,8 +890,8 @@ def settle_contacts(problem: Problem, pose, index, opt):
 def clear_penetration(problem: Problem, pose, opt):
     """Last of all: the hand backed out of the object where MuJoCo's collision finds it inside.
 
-    The optimiser's penetration samples lie ~4 mm apart on a cup; between them (at the ridges and
-    corners of a ring of boxes) a fingertip settled onto the surface can sit 1-1.5 mm inside what
+    The optimiser's 3000 penetration samples cover a cup at one per ~15 mm^2; between them (at the
+    ridges and corners of a ring of boxes) a fingertip settled onto the surface can sit 1-1.5 mm inside what
     MuJoCo collides, which the validation then measures as the grasp's start penetration. Per
     grasp, up to ``clear_iterations`` damped least-squares steps of the finger joints (the hand's
     pose and wrist fixed: moving the hand would move every contact) move every hand-object contact of the
@@ -932,16 +932,26 @@ def clear_penetration(problem: Problem, pose, opt):
                     out[b], depth = trial, trial_depth
                     break
             else:
-                break          # data stays at the kept pose: the last trial taken was it
+                break          # no step helps: this grasp is done (data is reset for the next)
     return torch.as_tensor(out, dtype=pose.dtype, device=pose.device)
 
 
 def penetration_step(model, data, free, j0, j1, ratio: float, target_m: float, damping: float):
-    """(F,) rad: the motion of the free finger joints that moves each contact
-    of ``data`` between the hand and the object deeper than target_m out to the surface, by damped
-    least squares over MuJoCo's point Jacobians (its minimum-norm solution: the other contacts are
-    free to move). free (24,) bool over JOINT_NAMES; a J1 column carries its coupled J0 (j0, j1
-    (4,) int, J0 = ratio J1)."""
+    """(F,) rad: the motion of the free finger joints that moves each contact of ``data`` between
+    the hand and the object deeper than target_m out to the surface, by damped least squares
+    (its minimum-norm solution: the other contacts are free to move) over
+    :func:`penetration_rows`."""
+    rows, depth_m = penetration_rows(model, data, free, j0, j1, ratio, target_m)
+    if not len(rows):
+        return np.zeros(int(free.sum()))
+    return rows.T @ np.linalg.solve(rows @ rows.T + damping * np.eye(len(rows)), depth_m)
+
+
+def penetration_rows(model, data, free, j0, j1, ratio: float, target_m: float):
+    """For each hand-object contact of ``data`` deeper than target_m: d(its distance)/d(free
+    joints), m per rad, from MuJoCo's point Jacobian at the contact along the normal out of the
+    object, and its depth (m, > 0). free (24,) bool over JOINT_NAMES; a J1 column carries its
+    coupled J0 (j0, j1 (4,) int, J0 = ratio J1). Returns ((N, F), (N,))."""
     import mujoco
 
     from . import shadow_hand as sh
@@ -961,11 +971,7 @@ def penetration_step(model, data, free, j0, j1, ratio: float, target_m: float, d
         joint = jacp[:, dofs].copy()
         joint[:, j1] += ratio * joint[:, j0]
         lines.append(out_of_object @ joint[:, free])
-    if not lines:
-        return np.zeros(int(free.sum()))
-    a = np.array(lines)
-    rhs = -dist[deep]
-    return a.T @ np.linalg.solve(a @ a.T + damping * np.eye(len(a)), rhs)
+    return np.array(lines).reshape(-1, int(free.sum())), -dist[deep]
 
 
 def _nearest_candidates(problem: Problem, frames, index):

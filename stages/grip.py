@@ -142,8 +142,11 @@ def plan_pick(collision_xml: Path, physics: dict, hand_cfg, cfg, forcemap: "Forc
               pick: dict) -> tuple:
     """(model, data, SceneIndex, Grasp, Approach): the grip scene of one pick (a selection.json
     record), its grasp with the validation's planned contacts and the planned approach. select
-    runs it on the grasps it would pick (``select.approach_check``), so both use the one planner;
-    of the grip config it reads sim, approach, contact.planned_tolerance_m and impedance.ik_damping_m."""
+    runs it on the grasps it would pick (``select.approach_check``), so both use the one planner.
+    Of the grip config it reads sim, the approach keys of ``select.APPROACH_PLANNER_KEYS``,
+    contact.planned_tolerance_m and impedance.ik_damping_m: select's cache key holds exactly
+    those, so a new key read here goes there too, and a change of what this returns bumps
+    select's code_version as well as this stage's."""
     slots = planned_slots(npz_path, pick)
     points = control_points(collision_xml, physics, hand_cfg, cfg, pick, slots)
     model, data, index = build_scene(collision_xml, physics, hand_cfg, cfg, points)
@@ -303,7 +306,7 @@ def control_points(collision_xml: Path, physics: dict, hand_cfg, cfg, pick: dict
 
     if slots is None or len(slots["finger"]) == 0:
         return {}
-    model = sh.grasp_scene_spec(collision_xml, physics, hand_cfg, cfg.sim).compile()
+    model = sh.compile_scene(sh.grasp_scene_spec(collision_xml, physics, hand_cfg, cfg.sim))
     data = mujoco.MjData(model)
     sh.set_grasp(model, data, pick["t_m"], pick["r6d"], pick["theta_rad"])
     mujoco.mj_kinematics(model, data)
@@ -417,7 +420,7 @@ def build_scene(collision_xml: Path, physics: dict, hand_cfg, cfg, points: dict 
     compensate_gravity(spec, hand_bodies)
     clamp_joint_torques(spec)
     add_impedance_actuators(spec, "robot0:palm", control_sites, sh.FINGERS)
-    model = spec.compile()
+    model = sh.compile_scene(spec)
     data = mujoco.MjData(model)
     index = index_scene(model, sh.FINGERS, control_sites,
                         [sh.FINGER_ROOT_BODIES[f] for f in sh.FINGERS], "robot0:palm", sh.OBJECT_BODY,

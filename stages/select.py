@@ -56,9 +56,16 @@ from .shadow_hand import FINGERS, rotation_from_r6d
 from .task import check_lambda
 from .workflow import Context, Stage
 
+#: grip.approach's keys that grip.plan_pick and grip.approach_blocked read (select's approach check)
+APPROACH_PLANNER_KEYS = ("directions", "retreat_m", "backoff_fractions", "open_fractions", "samples",
+                         "clearance_m", "collision_tolerance_m", "max_penetration_m", "ik_iterations",
+                         "planner")
+
 STAGE = Stage(name="select", reads=("candidates", "forcemap", "asset"),
-              config=("select", "task.action", "task.lambda", "hand", "grip.approach", "grip.sim",
-                      "grip.contact", "grip.impedance.ik_damping_m"), code_version=7,
+              config=("select", "task.action", "task.lambda", "hand", "grip.sim",
+                      *(f"grip.approach.{k}" for k in APPROACH_PLANNER_KEYS),
+                      "grip.contact.planned_tolerance_m", "grip.impedance.ik_damping_m"),
+              code_version=7,
               writes=("rankings.csv", "selection.json"))
 
 FLOAT_FORMAT = "{:.6g}"  # rankings.csv: fixed formatting keeps the bytes deterministic
@@ -160,7 +167,7 @@ def run(ctx: Context) -> dict:
                                     zone, weakest)
     table = decide(cand["passed"], contacts.in_contact.sum(axis=1) >= int(cfg.contacts.min_count),
                    p_func, float(cfg.functional.tau), delicate_ok, utility, s_f, int(cfg.top_m),
-                   approach_check(ctx, pick_of) if bool(cfg.approach_check) else None)
+                   approach_check(ctx, surface, pick_of) if bool(cfg.approach_check) else None)
 
     rows = ranking_rows(cand, contacts, force_n, f_min_n, f_var_n2, s_f, finger_zones, zone, weakest,
                         cues, p_func, levels, utility, table, lam, f_max_n, cfg)
@@ -508,8 +515,9 @@ def decide(passed, has_contacts, p_functional, tau, delicate_ok, utility, s_f, t
     first failed filter ("stage": validated | contacts | functional | interaction_mode | approach |
     top_m | ok). ``blocked`` (i -> reason str, or None when i can be approached; None = no check)
     is asked, in order of U, only of the grasps that would be the baseline or enter the pool; its
-    reasons are in "approach". Ties go to the lower index (stable sorts), so the choice is
-    deterministic."""
+    reasons are in "approach" (a blocked grasp outside the interaction mode, asked as a baseline,
+    keeps "interaction_mode" as its stage). rank_u ranks every functional grasp by U, blocked ones
+    included. Ties go to the lower index (stable sorts), so the choice is deterministic."""
     k = len(utility)
     functional_ok = p_functional >= tau
     stage = np.full(k, "ok", dtype=object)
@@ -527,7 +535,8 @@ def decide(passed, has_contacts, p_functional, tau, delicate_ok, utility, s_f, t
         reason = blocked(int(i)) if blocked is not None else None
         if reason:
             approach[int(i)] = reason
-            stage[i] = "approach"
+            if delicate_ok[i]:        # otherwise the interaction mode stays its first failed filter
+                stage[i] = "approach"
             continue
         if baseline is None:
             baseline = int(i)
@@ -550,20 +559,23 @@ def decide(passed, has_contacts, p_functional, tau, delicate_ok, utility, s_f, t
                        "pool_last_rank": int(rank_u[pool].max()) if pool else 0}}
 
 
-def approach_check(ctx: Context, pick_of):
-    """i -> why candidate i cannot be approached (``grip.approach_blocked``), None when it can:
-    the grip stage's scene and planner (``grip.plan_pick``) on the pick as selection.json would
-    record it (pick_of(i))."""
+def approach_check(ctx: Context, surface: Surface, pick_of):
+    """i -> why candidate i cannot be approached (``grip.approach_blocked``, or the grip stage's
+    own refusal of the pick), None when it can: the grip stage's scene and planner
+    (``grip.plan_pick``) on the pick as selection.json would record it (pick_of(i))."""
     from . import grip
 
     physics = json.loads(ctx.input("asset", "physics.json").read_text())
-    forcemap = grip.ForceMap.from_usda(ctx.input("forcemap", "forcemap.usda"))
+    forcemap = grip.ForceMap.from_arrays(surface.points_m, surface.faces, surface.force_n)
     collision_xml, npz = ctx.input("asset", "collision.xml"), ctx.input("candidates", "candidates.npz")
     limit_m = float(ctx.cfg.grip.approach.max_penetration_m)
 
     def blocked(i: int) -> str | None:
-        *_, approach = grip.plan_pick(collision_xml, physics, ctx.cfg.hand, ctx.cfg.grip, forcemap, npz,
-                                      pick_of(i))
+        try:
+            *_, approach = grip.plan_pick(collision_xml, physics, ctx.cfg.hand, ctx.cfg.grip, forcemap,
+                                          npz, pick_of(i))
+        except UserError as err:      # a pick the grip stage would refuse, e.g. no grip finger
+            return f"grip cannot run it: {err}"
         return grip.approach_blocked(approach, limit_m)
     return blocked
 
@@ -665,12 +677,13 @@ def pick_record(i: int, cand, contacts, force_n, f_min_n, s_f, utility, finger_z
             "tip_pos_m": cand["tip_pos_m"][i].astype(float).tolist()}
 
 
-def best_rank_by_zone(rank_u: np.ndarray, grasp_zones: list) -> dict[str, int]:
+def best_rank_by_zone(rank_u: np.ndarray, grasp_zones: list, blocked=()) -> dict[str, int]:
     """{zone: the best (lowest) rank by U of an eligible grasp whose weakest contact is there}:
-    how far from the top M the strong zones' grasps are. rank_u (K,) int, -1 = not ranked."""
+    how far from the top M the strong zones' grasps are. rank_u (K,) int, -1 = not ranked;
+    blocked: indices the approach check discarded (not eligible)."""
     best: dict[str, int] = {}
-    for rank, zone in zip(rank_u, grasp_zones):
-        if rank > 0 and zone is not None:
+    for i, (rank, zone) in enumerate(zip(rank_u, grasp_zones)):
+        if rank > 0 and zone is not None and i not in blocked:
             best[zone] = min(int(rank), best.get(zone, int(rank)))
     return dict(sorted(best.items()))
 
@@ -680,19 +693,24 @@ def selection_record(picks: dict, table: dict, zone: list, f_max_n: float, lam: 
     """selection.json: both picks, the task, the counts, how far each zone's best grasp ranks
     (zone: (K,) :func:`grasp_zones`); ok=false and an error if a pick is missing."""
     counts = table["counts"]
+    blocked = (f"; the approach check discarded {counts['approach_blocked']} of them (rankings.csv)"
+               if counts.get("approach_blocked") else "")
     error = None
     if picks["baseline"] is None:
-        error = (f"no candidate passes validation, contacts and the functional filter "
-                 f"({counts['validated']} validated of {counts['candidates']}, "
-                 f"{counts['with_contacts']} with contacts, {counts['functional']} functional)")
-    elif picks["ours"] is None:
+        error = (f"no candidate passes validation, contacts, the functional filter and the approach "
+                 f"check ({counts['validated']} validated of {counts['candidates']}, "
+                 f"{counts['with_contacts']} with contacts, {counts['functional']} functional{blocked})")
+    elif picks["ours"] is None and counts["interaction_mode"] == 0:
         error = (f"no candidate survives the interaction-mode filter: lambda={lam:g} <= "
                  f"select.delicate_lambda={float(delicate_lambda):g} and every functional "
                  f"candidate has a contact below lambda*F_max={lam * f_max_n:.3g} N")
+    elif picks["ours"] is None:
+        error = (f"no candidate for ours: the approach check discarded every one of the "
+                 f"{counts['interaction_mode']} that pass the interaction-mode filter (rankings.csv)")
     return {"ok": error is None, "error": error, "baseline": picks["baseline"],
             "ours": picks["ours"], "f_max_n": f_max_n, "lambda": lam, "action": action,
             "top_m": top_m, "pool": [int(i) for i in table["pool"]], "counts": counts,
-            "best_rank_by_zone": best_rank_by_zone(table["rank_u"], zone)}
+            "best_rank_by_zone": best_rank_by_zone(table["rank_u"], zone, table.get("approach", {}))}
 
 
 def result_record(selection: dict) -> dict:

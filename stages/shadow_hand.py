@@ -22,7 +22,7 @@ Conventions (every stage uses these):
 * **Fingers** :data:`FINGERS` = thumb, first, middle, ring, little; arrays with a finger axis
   (tip positions, contact forces) use this order.
 
-Functions: :func:`hand_asset_dir`, :func:`hand_spec`, :func:`grasp_scene_spec`,
+Functions: :func:`hand_asset_dir`, :func:`hand_spec`, :func:`grasp_scene_spec`, :func:`compile_scene`,
 :func:`pose_matrix`, :func:`rotation_from_r6d`, :func:`set_grasp`, :func:`actuator_targets`;
 :class:`HandKinematics` is batched torch forward kinematics read from the compiled MuJoCo model
 (the same model the simulation runs), with the hand's collision geoms and contact points.
@@ -132,9 +132,17 @@ def hand_spec(hand_cfg: Any) -> "mujoco.MjSpec":
 
 #: MuJoCo's warning for an attach without a name prefix, which grasp_scene_spec does on purpose
 #: (the object keeps collision.xml's names): it would print on every compiled scene (a C-level
-#: line when attaching, a Python UserWarning when compiling), ten times per select run.
+#: line when attaching, a Python UserWarning when compiling: :func:`compile_scene`), about ten
+#: times per select run.
 EMPTY_PREFIX_WARNING = "Attaching a spec with an empty prefix"
-warnings.filterwarnings("ignore", message=EMPTY_PREFIX_WARNING)
+
+
+def compile_scene(spec):
+    """spec.compile() for a :func:`grasp_scene_spec` spec, without MuJoCo's UserWarning about
+    the deliberate empty prefix (every other warning shows as usual)."""
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=EMPTY_PREFIX_WARNING)
+        return spec.compile()
 
 
 @contextmanager

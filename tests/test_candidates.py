@@ -533,6 +533,54 @@ def test_clear_penetration_backs_the_fingers_out_of_what_mujoco_collides(problem
     assert (theta >= problem.lower - 1e-6).all() and (theta <= problem.upper + 1e-6).all()
 
 
+def test_penetration_rows_are_the_contact_distances_derivatives_coupled_joints_included(problem):
+    """Each row of penetration_rows is d(contact distance)/d(free joint): finite differences of
+    MuJoCo's own distance (same geom pair, J0 moving with its J1 through the tendon ratio) agree,
+    the coupled J1 columns included."""
+    import mujoco
+
+    from stages import candidates as C
+    from stages import shadow_hand as sh
+
+    problem, mesh, _ = problem
+    cfg = _cfg(**{"init.top_fraction": 1.0, "init.pinch_fraction": 1.0, "num_candidates": 6})
+    init = C.initial_grasps(problem, mesh, cfg.candidates)
+    settled, _ = C.settle_contacts(problem, init["pose"], init["index"], cfg.candidates.optimiser)
+    model, data = problem.model_hold, mujoco.MjData(problem.model_hold)
+    free = C._finger_joints(problem).numpy()
+    j0, j1 = problem.j0.numpy(), problem.j1.numpy()
+    columns = np.flatnonzero(free)
+
+    def contacts(q, theta):
+        sh.set_grasp(model, data, q[:3], q[3:9], theta)
+        rows, _ = C.hand_object_contacts(model, data)
+        pairs = [tuple(sorted((int(data.contact.geom1[r]), int(data.contact.geom2[r])))) for r in rows]
+        return {p: float(data.contact.dist[r]) for p, r in zip(pairs, rows) if pairs.count(p) == 1}
+
+    checked, coupled_checked, h = 0, 0, 1e-5
+    for q in settled.numpy().astype(float):
+        theta = q[9:].copy()
+        base = contacts(q, theta)                              # data now at the settled grasp
+        lines, _ = C.penetration_rows(model, data, free, j0, j1, problem.ratio, 0.0)
+        rows, _ = C.hand_object_contacts(model, data)
+        deep = [tuple(sorted((int(data.contact.geom1[r]), int(data.contact.geom2[r]))))
+                for r in rows if data.contact.dist[r] < 0]     # the rows' contacts, in order
+        for line, pair in zip(lines, deep):
+            if pair not in base:
+                continue
+            for c in np.flatnonzero(np.abs(line) > 1e-3):        # joints that move this contact
+                moved = theta.copy()
+                moved[columns[c]] += h
+                moved[j0] = problem.ratio * moved[j1]
+                after = contacts(q, moved).get(pair)
+                if after is None:
+                    continue
+                assert (after - base[pair]) / h == pytest.approx(line[c], rel=0.05, abs=2e-4)
+                checked += 1
+                coupled_checked += int(columns[c] in j1)
+    assert checked >= 10 and coupled_checked >= 2
+
+
 def test_bias_corrected_rmsprop_steps_start_at_the_step_size():
     import torch
 

@@ -423,16 +423,19 @@ def test_stability_is_scored_on_the_squeeze_contacts_where_the_validation_record
 
 def test_the_approach_check_replaces_blocked_grasps_in_order_of_u():
     """Asked only of the grasps that would be the baseline or enter the pool, best U first; a
-    blocked one is discarded with its reason and the next by U takes its place."""
+    blocked one is discarded with its reason and the next by U takes its place; a blocked
+    baseline outside the interaction mode keeps that as its first failed filter; the eligible
+    zones' best ranks leave blocked grasps out; and when the check empties a pick, the error
+    says so."""
     u = np.array([5.0, 4.0, 3.0, 2.0, 1.0, 0.5])
     s_f = np.array([1.0, 9.0, 2.0, 3.0, 8.0, 7.0])
     everyone = np.ones(6, bool)
-    delicate = np.array([True, True, True, True, True, True])
-    asked = []
+    delicate = np.ones(6, bool)
+    asked, refused = [], {0, 1}
 
     def blocked(i):
         asked.append(i)
-        return "no approach: test" if i in (0, 1) else None
+        return "no approach: test" if i in refused else None
 
     table = select.decide(everyone, everyone, np.ones(6), 0.5, delicate, u, s_f, 2, blocked)
     assert asked == [0, 1, 2, 3]                      # by U, and no further than the pool needs
@@ -440,56 +443,89 @@ def test_the_approach_check_replaces_blocked_grasps_in_order_of_u():
     assert table["approach"] == {0: "no approach: test", 1: "no approach: test"}
     assert list(table["stage"]) == ["approach", "approach", "ok", "ok", "top_m", "top_m"]
     assert table["counts"]["approach_blocked"] == 2
+    zones = ["rim", "wall", "wall", "wall", "rim", "wall"]
+    assert select.best_rank_by_zone(table["rank_u"], zones, table["approach"]) == {"rim": 5, "wall": 3}
     unchecked = select.decide(everyone, everyone, np.ones(6), 0.5, delicate, u, s_f, 2)
     assert unchecked["baseline"] == 0 and unchecked["ours"] == 1 and unchecked["approach"] == {}
-    # a baseline outside the delicate set is still checked, and blocked it gives way too
+    # grasp 2 outside the interaction mode: still asked as the baseline, and blocked it gives way
     asked.clear()
     delicate[2] = False
+    refused = {0, 1, 2}
     table = select.decide(everyone, everyone, np.ones(6), 0.5, delicate, u, s_f, 2, blocked)
-    assert asked == [0, 1, 2, 3, 4] and table["baseline"] == 2 and table["pool"] == [3, 4]
+    assert asked == [0, 1, 2, 3, 4] and table["baseline"] == 3 and table["pool"] == [3, 4]
+    assert table["stage"][2] == "interaction_mode" and 2 in table["approach"]
+    # everything blocked: no picks, and the errors name the approach check
+    refused = set(range(6))
+    table = select.decide(everyone, everyone, np.ones(6), 0.5, np.ones(6, bool), u, s_f, 2, blocked)
+    assert table["baseline"] is None and table["ours"] is None
+    record = select.selection_record({"baseline": None, "ours": None}, table, zones, 10.0, 0.7,
+                                     "pick_up", 2, 0.5)
+    assert not record["ok"] and "approach check discarded 6" in record["error"]
+    refused = {2, 3, 4, 5}                            # the baseline (0, outside the mode) is fine
+    delicate = np.array([False, False, True, True, True, True])
+    table = select.decide(everyone, everyone, np.ones(6), 0.5, delicate, u, s_f, 2, blocked)
+    assert table["baseline"] == 0 and table["ours"] is None
+    record = select.selection_record({"baseline": {}, "ours": None}, table, zones, 10.0, 0.7,
+                                     "pick_up", 2, 0.5)
+    assert record["error"].startswith("no candidate for ours: the approach check discarded every one of the 4")
 
 
 def test_the_approach_check_runs_the_grip_planner_on_the_real_scene(tmp_path):
     """select.approach_check plans each pick with the grip stage's scene (table included) and
-    planner: a hand above the cup can be approached, one whose palm is sunk in the table cannot."""
+    planner, on the config view select's cache key holds and from the validation's planned
+    contacts (candidates.npz): a hand above the cup can be approached, one whose fingers are sunk
+    in the table cannot, and a pick the grip stage refuses is a reason, not a crash."""
     import mujoco
 
     from candidates_fixtures import write_cup_collision
     from stages import candidates as C
     from stages import shadow_hand as sh
+    from stages.workflow import select_config
 
     root = Path(__file__).resolve().parents[1] / "conf"
     asset = tmp_path / "asset"
     asset.mkdir()
     write_cup_collision(asset)
     physics = json.loads((asset / "physics.json").read_text())
-    hand_cfg = OmegaConf.load(root / "hand" / "shadow.yaml")
-    grip_cfg = OmegaConf.load(root / "grip" / "default.yaml")
-    vertices, faces = cup_mesh()
-    forcemap = write_forcemap(tmp_path / "forcemap", vertices, faces, band_forces(vertices))
-    cand = write_candidates(tmp_path / "candidates", known_grasps(), [True] * 4)
-    cfg = OmegaConf.create({"select": OmegaConf.to_container(OmegaConf.load(CONF)), "hand": hand_cfg,
-                            "grip": {k: grip_cfg[k] for k in ("approach", "sim", "contact", "impedance")}})
-    ctx = Context(stage=select.STAGE, cfg=cfg, out=tmp_path, user_paths={},
-                  upstream={"candidates": cand, "forcemap": forcemap, "asset": asset})
-    model = C.validation_model(asset / "collision.xml", physics, hand_cfg,
+    full = OmegaConf.create({"select": OmegaConf.load(CONF), "hand": OmegaConf.load(root / "hand" / "shadow.yaml"),
+                             "grip": OmegaConf.load(root / "grip" / "default.yaml"),
+                             "task": {"action": "pick_up", "lambda": 0.7}})
+    cfg = OmegaConf.create(select_config(full, select.STAGE.config))    # what select.run is given
+    model = C.validation_model(asset / "collision.xml", physics, full.hand,
                                OmegaConf.load(root / "candidates" / "default.yaml").validation)
     data = mujoco.MjData(model)
-    down = np.array([[1.0, 0, 0], [0, -1.0, 0], [0, 0, -1.0]])     # fingers pointing down
+    down = sh.r6d_from_rotation(np.array([[1.0, 0, 0], [0, -1.0, 0], [0, 0, -1.0]]))   # fingers down
+    roots = [[0.0, 0.0, 0.35],      # fingertips ~0.1 m above the cup's rim, nothing below them
+             [0.0, 0.15, 0.05]]     # beside the cup, the fingers 0.1 m deep in the table
+    theta = np.zeros(24)
+    tips = []
+    for t in roots:
+        sh.set_grasp(model, data, t, down, theta)
+        tips.append([data.site_xpos[model.site(sh.TIP_SITES[f]).id].copy() for f in FINGERS])
+    tips = np.array(tips)                                               # (2, 5, 3)
+    (tmp_path / "candidates").mkdir()
+    np.savez(tmp_path / "candidates" / "candidates.npz", t_m=np.array(roots), r6d=np.array([down] * 2),
+             theta_rad=np.zeros((2, 24)), tip_pos_m=tips, passed=np.ones(2, bool),
+             contact_pos_m=tips[:, :4], contact_normal=np.tile([0.0, 0.0, 1.0], (2, 4, 1)),
+             contact_distance_m=np.full((2, 4), 0.004), contact_finger=np.tile(np.arange(4), (2, 1)),
+             squeeze_theta_rad=np.zeros((2, 24)))
+    vertices, faces = cup_mesh()
+    forcemap = write_forcemap(tmp_path / "forcemap", vertices, faces, band_forces(vertices))
+    ctx = Context(stage=select.STAGE, cfg=cfg, out=tmp_path, user_paths={},
+                  upstream={"candidates": tmp_path / "candidates", "forcemap": forcemap, "asset": asset})
 
-    def pick(t_m):
-        theta = np.zeros(24)
-        r6d = sh.r6d_from_rotation(down)
-        sh.set_grasp(model, data, t_m, r6d, theta)
-        tips = np.array([data.site_xpos[model.site(sh.TIP_SITES[f]).id] for f in FINGERS])
-        return {"index": None, "t_m": list(t_m), "r6d": list(r6d), "theta_rad": list(theta),
-                "tip_pos_m": tips.tolist(), "contact_point_m": (tips + [0.0, 0.0, -0.004]).tolist(),
-                "contact_force_n": [1.0] * 5}
+    def pick(i):
+        return {"index": i, "t_m": roots[i], "r6d": list(down), "theta_rad": list(theta),
+                "tip_pos_m": tips[i].tolist()}
 
-    picks = {0: pick([0.0, 0.0, 0.35]),    # fingertips ~0.1 m above the cup's rim, nothing below them
-             1: pick([0.0, 0.15, 0.05])}   # beside the cup, the fingers 0.1 m deep in the table
-    blocked = select.approach_check(ctx, picks.__getitem__)
+    blocked = select.approach_check(ctx, select.load_surface(forcemap / "forcemap.usda"), pick)
     assert blocked(0) is None
     reason = blocked(1)
     assert reason is not None and reason.startswith("no approach: the best of")
     assert float(reason.split("passes ")[1].split(" mm")[0]) > 50.0
+    # no planned contacts and no fingertip near a contact point: the grip stage's own refusal
+    np.savez(tmp_path / "candidates" / "candidates.npz", t_m=np.array(roots), passed=np.ones(2, bool))
+    lost = {"index": None, "t_m": roots[0], "r6d": list(down), "theta_rad": list(theta),
+            "tip_pos_m": tips[0].tolist(), "contact_point_m": [None] * 5}
+    assert select.approach_check(ctx, select.load_surface(forcemap / "forcemap.usda"),
+                                 lambda i: lost)(0).startswith("grip cannot run it: selection.json pick")

@@ -36,7 +36,7 @@ def scene(tmp_path_factory, hand_cfg):
     folder = tmp_path_factory.mktemp("asset")
     xml = write_cup_collision(folder)
     physics = json.loads((folder / "physics.json").read_text())
-    return sh.grasp_scene_spec(xml, physics, hand_cfg, SIM).compile(), physics
+    return sh.compile_scene(sh.grasp_scene_spec(xml, physics, hand_cfg, SIM)), physics
 
 
 def test_hand_has_24_hinges_in_mjcf_order_and_a_mocap_root(hand_model):
@@ -216,22 +216,34 @@ def test_contact_dimension_follows_the_friction_settings():
     assert sh.contact_dimension(base | {"torsional_friction": 0.005, "rolling_friction": 1e-4}) == 6
 
 
-def test_building_a_scene_keeps_quiet_about_its_deliberate_empty_prefix_only(tmp_path):
-    """The object is attached without a name prefix on purpose: MuJoCo's C-level line for that
-    is not printed, the warning handler is restored afterwards, and any other MuJoCo warning while
-    attaching still reaches the handler that was set before."""
+def test_building_a_scene_keeps_quiet_about_its_deliberate_empty_prefix_only(tmp_path, hand_cfg):
+    """The object is attached without a name prefix on purpose: MuJoCo's C-level line for that is
+    not printed and compile_scene raises no UserWarning for it, the warning handler is restored
+    afterwards, and any other MuJoCo warning while attaching still reaches the handler set before."""
+    import os
+    import warnings
+
     import mujoco
 
     xml = write_cup_collision(tmp_path)
-    # MuJoCo's default handler printf()s: a fresh interpreter's own stdout shows what a user sees
-    script = ("import json, sys; from omegaconf import OmegaConf; from stages import shadow_hand as sh; "
-              f"sh.grasp_scene_spec({str(xml)!r}, json.load(open({str(tmp_path / 'physics.json')!r})), "
-              f"OmegaConf.load({str(CONF / 'hand' / 'shadow.yaml')!r}), {SIM!r}).compile(); "
+    physics = json.loads((tmp_path / "physics.json").read_text())
+    # MuJoCo's default handler printf()s (and writes MUJOCO_LOG.TXT in the working directory): a
+    # fresh interpreter's own output shows what a user sees
+    script = ("import json; from omegaconf import OmegaConf; from stages import shadow_hand as sh; "
+              f"sh.compile_scene(sh.grasp_scene_spec({str(xml)!r}, json.load(open({str(tmp_path / 'physics.json')!r})), "
+              f"OmegaConf.load({str(CONF / 'hand' / 'shadow.yaml')!r}), {SIM!r})); "
               "import mujoco; print('handler', mujoco.get_mju_user_warning())")
-    shown = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
-                           cwd=CONF.parent, check=True)
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(CONF.parent), os.environ.get("PYTHONPATH", "")])}
+    shown = subprocess.run([sys.executable, "-W", "always", "-c", script], capture_output=True, text=True,
+                           cwd=tmp_path, env=env, check=True)
     assert "handler None" in shown.stdout                          # MuJoCo's default again
     assert sh.EMPTY_PREFIX_WARNING not in shown.stdout + shown.stderr
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        sh.compile_scene(sh.grasp_scene_spec(xml, physics, hand_cfg, SIM))
+        sh.grasp_scene_spec(xml, physics, hand_cfg, SIM).compile()     # what the helper spares
+    assert sum(sh.EMPTY_PREFIX_WARNING in str(w.message) for w in caught) == 1
+    before = mujoco.get_mju_user_warning()
     mine = []
     mujoco.set_mju_user_warning(mine.append)
     try:
@@ -241,4 +253,4 @@ def test_building_a_scene_keeps_quiet_about_its_deliberate_empty_prefix_only(tmp
             handler("another warning")
         assert mujoco.get_mju_user_warning() is not None and mine == ["another warning"]
     finally:
-        mujoco.set_mju_user_warning(None)
+        mujoco.set_mju_user_warning(before)

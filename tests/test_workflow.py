@@ -31,9 +31,13 @@ DECLARED = {
     "candidates": (("perceive", "asset"), ("hand", "candidates", "material.friction_static")),
     # select also plans the approach of the grasps it would pick with the grip stage's planner
     # (select.approach_check): the collision model and the planner's settings (beyond DESIGN §1)
-    "select": (("candidates", "forcemap", "asset"), ("select", "task.action", "task.lambda", "hand",
-                                                     "grip.approach", "grip.sim", "grip.contact",
-                                                     "grip.impedance.ik_damping_m")),
+    "select": (("candidates", "forcemap", "asset"),
+               ("select", "task.action", "task.lambda", "hand", "grip.sim",
+                *(f"grip.approach.{k}" for k in ("directions", "retreat_m", "backoff_fractions",
+                                                 "open_fractions", "samples", "clearance_m",
+                                                 "collision_tolerance_m", "max_penetration_m",
+                                                 "ik_iterations", "planner")),
+                "grip.contact.planned_tolerance_m", "grip.impedance.ik_damping_m")),
     "grip": (("select", "candidates", "forcemap", "asset"), ("grip", "hand", "task.lambda")),
 }
 
@@ -93,6 +97,7 @@ BASE = ["object=paper_cup", "mode=default", "++forcemap.probe_param=1"]
         (["++forcemap.probe_param=2"], {"forcemap", "select", "grip"}),
         (["grip.condition=over"], {"grip"}),
         (["grip.approach.samples=10"], {"select", "grip"}),   # select's approach check plans with it
+        (["grip.approach.duration_s=3"], {"grip"}),           # ... but does not execute it
     ],
 )
 def test_invalidation_matrix(tmp_path, compose, change, expected):

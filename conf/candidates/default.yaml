@@ -158,7 +158,7 @@ optimiser:
   settle_max_penetration_m: 0.0005  # deepest hand-object penetration allowed (or the prior one)
   settle_step_scales: [1.0, 0.5, 0.25, 0.125]  # backtracking line search, shares of the step
   # then the hand is backed out where MuJoCo's collision (the validation's) finds it deeper than
-  # this inside the object: the optimiser's samples lie ~4 mm apart on a cup, and a fingertip
+  # this inside the object: the optimiser's samples cover a cup at one per ~15 mm^2, and a fingertip
   # settled onto a ring of boxes between them sat up to 1.5 mm inside (paper cup, seed 0)
   clear_iterations: 10
   clear_max_penetration_m: 0.0002

@@ -4,6 +4,9 @@
 
 Prints the medians of the whole ``select.run`` (USD read, contacts, Ferrari-Canny, filters, files)
 and of its two heaviest steps: the closest-point projection and the K Ferrari-Canny hulls.
+The grasps are hand-placed fingertips without a hand posture, so ``select.approach_check`` is off
+here; its cost (the grip planner on the first ~5-9 grasps by U) shows in the select stage's own
+seconds in a run record: ``python run.py object=... until=select`` with the check on and off.
 """
 
 from __future__ import annotations
