@@ -10,8 +10,9 @@ Writes  rankings.csv   every candidate, every score, the reason it was discarded
         selection.json {"ok", "error", "baseline": pick, "ours": pick, "f_max_n", "lambda",
                        "action", "top_m", "counts", "best_rank_by_zone"}; a pick carries the full grasp (t_m, r6d,
                        theta_rad, tip_pos_m) so the grip stage needs nothing else
-Config  select.* · task.action · task.lambda · hand · grip.approach, grip.sim, grip.contact,
-        grip.impedance.ik_damping_m (the approach check runs the grip stage's planner)
+Config  select.* · task.action · task.lambda · hand · grip.sim, grip.approach.<the planner's keys:
+        APPROACH_PLANNER_KEYS>, grip.contact.planned_tolerance_m, grip.impedance.ik_damping_m (the
+        approach check runs the grip stage's planner)
 
 Steps, for the K candidates (only validated ones can be picked):
 1. contacts: per finger, the surface point of the contact the validation squeezed with it (the
