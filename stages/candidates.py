@@ -244,6 +244,14 @@ def coupled(problem: Problem, theta):
     return theta
 
 
+def within_limits(problem: Problem, theta):
+    """(B,24): theta clamped to the joint limits, then coupled (:func:`coupled`); a float64 theta
+    stays float64 (the float32 limits promote)."""
+    import torch
+
+    return coupled(problem, torch.maximum(torch.minimum(theta, problem.upper), problem.lower))
+
+
 def contact_points(problem: Problem, frames, index):
     """(B,S,3) m: the chosen contact candidates (index (B,S) into kin.contacts) in the object frame."""
     import torch
@@ -878,7 +886,7 @@ def settle_contacts(problem: Problem, pose, index, opt):
             trial[:, :3] += float(scale) * step[:, :3]
             theta = trial[:, 9:].clone()
             theta[:, free] += float(scale) * step[:, 3:]
-            trial[:, 9:] = coupled(problem, torch.maximum(torch.minimum(theta, problem.upper), problem.lower))
+            trial[:, 9:] = within_limits(problem, theta)
             tx, td, tp, tn, tdeep, _ = state(trial, index)
             take = ~done & (tdeep <= allowed) & (td.max(dim=1).values < distance.max(dim=1).values)
             pose[take], x[take], distance[take], point[take], normal[take] = (
@@ -905,15 +913,13 @@ def clear_penetration(problem: Problem, pose, opt):
 
     model = problem.model_hold
     data = mujoco.MjData(model)
-    lower, upper = problem.lower.cpu().numpy().astype(float), problem.upper.cpu().numpy().astype(float)
     j0, j1 = problem.j0.cpu().numpy(), problem.j1.cpu().numpy()
     free = _finger_joints(problem).cpu().numpy()
     target = float(opt.clear_max_penetration_m)
     out = pose.detach().cpu().numpy().astype(np.float64)
 
     def deepest(q):
-        theta = np.clip(q[9:], lower, upper)
-        theta[j0] = problem.ratio * theta[j1]
+        theta = within_limits(problem, torch.as_tensor(q[None, 9:], device=problem.device))[0].cpu().numpy()
         sh.set_grasp(model, data, q[:3], q[3:9], theta)
         return hand_object_penetration(model, data), theta
 
@@ -1038,7 +1044,7 @@ def finish(problem: Problem, pose, index) -> dict:
     from . import shadow_hand as sh
 
     pose = pose.detach().clone()
-    pose[:, 9:] = coupled(problem, torch.maximum(torch.minimum(pose[:, 9:], problem.upper), problem.lower))
+    pose[:, 9:] = within_limits(problem, pose[:, 9:])
     with torch.no_grad():
         total, terms, extra = energy(problem, pose, index)
         tips = problem.kin.tip_positions(extra["frames"])
@@ -1109,13 +1115,10 @@ def squeeze_plan(problem: Problem, grasps: dict, vcfg) -> dict:
     def solve(th, err):
         return _joint_step(problem, t, rot, th, index, err, free, damping)
 
-    def clamp(th):
-        return coupled(problem, torch.maximum(torch.minimum(th, problem.upper), problem.lower))
-
     for _ in range(int(vcfg.squeeze_iterations)):
         theta = theta.clone()
         theta[:, free] = theta[:, free] + solve(theta, surface - points(theta))
-        theta = clamp(theta)
+        theta = within_limits(problem, theta)
     force_n = max(float(vcfg.min_force_n), float(vcfg.grip_safety) * 2 * problem.mass_kg
                   * float(vcfg.gravity_m_s2) / (problem.friction * slots))
     push = -normal * (force_n * share)[..., None]                                    # (K,S,3) N
@@ -1124,7 +1127,7 @@ def squeeze_plan(problem: Problem, grasps: dict, vcfg) -> dict:
     kp = torch.as_tensor(sh.servo_gains(problem.model_hold), dtype=dt, device=dev)
     reach = theta.clone()
     reach[:, free] = theta[:, free] + torque / kp[free]
-    reach = clamp(reach)
+    reach = within_limits(problem, reach)
     finger = problem.kin.contacts["finger"][index]                                   # (K,S)
     step_m = float(vcfg.press_probe_m)
     press = torch.zeros(k, len(sh.FINGERS), 24, dtype=dt, device=dev)
@@ -1139,7 +1142,7 @@ def squeeze_plan(problem: Problem, grasps: dict, vcfg) -> dict:
     as_np = lambda a: a.detach().cpu().numpy().astype(np.float64)
     # the simulation starts with every finger backed off its contacts (a contact starting inside
     # the object, if only by a millimetre, throws a cup of a few grams), then closes guarded
-    start = clamp(torch.as_tensor(grasps["theta_rad"], dtype=dt, device=dev)
+    start = within_limits(problem, torch.as_tensor(grasps["theta_rad"], dtype=dt, device=dev)
                   - float(vcfg.backoff_m) * press.sum(dim=1))
     plan = {"start": as_np(start), "reach": as_np(reach), "press": as_np(press),
             "active": active.cpu().numpy(), "force_n": force_n, "finger_force_n": as_np(finger_force)}

@@ -33,8 +33,8 @@ from __future__ import annotations
 import importlib.util
 import logging
 import warnings
-from contextlib import contextmanager
 import weakref
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
