@@ -32,7 +32,7 @@ import numpy as np
 from .errors import UserError
 from .workflow import Stage
 
-STAGE = Stage(name="asset", reads=("perceive",), config=("material", "asset"), code_version=1,
+STAGE = Stage(name="asset", reads=("perceive",), config=("material", "asset"), code_version=2,
               writes=("object.usda", "scene.usda", "collision.xml", "physics.json"))
 
 OBJECT_PRIM = "/Object"
@@ -140,8 +140,8 @@ def inertia_tensor(mesh, mass_kg: float) -> tuple[np.ndarray, np.ndarray]:
 class Geom:
     """One MuJoCo collision geom in the object frame (metres)."""
 
-    type: str                          # box | cylinder | mesh
-    size: tuple[float, ...] = ()       # MuJoCo half-sizes (box: 3, cylinder: radius, half-height)
+    type: str                          # box | cylinder | capsule | mesh
+    size: tuple[float, ...] = ()       # MuJoCo half-sizes (box: 3, cylinder/capsule: radius, half-height)
     pos: tuple[float, float, float] = (0.0, 0.0, 0.0)
     quat: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)  # w x y z
     vertices: np.ndarray | None = None  # mesh only: (n, 3) float64
@@ -168,8 +168,13 @@ def collision_model(mesh, info: dict, cfg) -> CollisionModel:
         kind = "rings" if revolved else "coacd"
     if kind == "rings":
         profile = mean_profile(profiles)
+        bead = rim_bead(z, profile, cfg.bead) if cfg.bead.enabled else None
+        geoms = []
+        if bead is not None:
+            profile = without_bead(z, profile, bead, float(cfg.bead.fit_tolerance_m))
+            geoms = bead_ring(bead, int(cfg.bead.segments))
         return CollisionModel("rings", float(cfg.collision_thickness_m),
-                              ring_geoms(z, profile, cfg))
+                              ring_geoms(z, profile, cfg) + geoms)
     return CollisionModel("coacd", None, coacd_geoms(mesh, cfg.coacd))
 
 
@@ -282,6 +287,104 @@ def ring_geoms(z: np.ndarray, profile: list[np.ndarray], cfg) -> list[Geom]:
             for k, chunk in enumerate(chunks):
                 geoms.append(core_cylinder(z[levels][chunk], r_core[chunk], step,
                                            top_m if k == len(chunks) - 1 else None))
+    return geoms
+
+
+@dataclass(frozen=True)
+class Bead:
+    """A rolled rim: a torus round the axis, its cross-section a circle in the (r, z) meridian."""
+
+    centre_r_m: float
+    centre_z_m: float
+    radius_m: float
+
+
+def rim_bead(z: np.ndarray, profile: list[np.ndarray], cfg) -> Bead | None:
+    """The rolled rim at the top of a revolved profile, or None when the top is not one.
+
+    A rim bead is the tube a cup's lip is rolled into: in the meridian its outer edge is a circle
+    arc. Boxes would facet it (a 3 mm bead became two tilted boxes whose normals pointed 16 deg up
+    and 56 deg down), so the bead collides as a ring of capsules, whose surface is the torus itself.
+    The circle is fitted (least squares) to the outer radius of the top heights, taking heights
+    downward while the fit stays within ``fit_tolerance_m``; it is a bead when its radius is at
+    most ``max_radius_m`` and the fitted heights span at least ``min_arc_deg`` of it.
+
+    Parameters
+    ----------
+    z : (L,) float64 metres
+    profile : L arrays (k, 2) of (r_inner, r_outer) metres, outermost first
+    """
+    filled = [i for i, rows in enumerate(profile) if len(rows) and rows[0, 0] > 0.0]
+    if len(filled) < 3 or filled[-1] != max(i for i, rows in enumerate(profile) if len(rows)):
+        return None
+    best = None
+    for count in range(3, len(filled) + 1):
+        rows = filled[-count:]
+        if rows[0] != filled[-1] - count + 1:      # a gap in the heights: not one arc
+            break
+        points = np.array([(profile[i][0, 1], z[i]) for i in rows])
+        centre, radius, residual = fit_circle(points)
+        if residual > float(cfg.fit_tolerance_m) or radius > float(cfg.max_radius_m):
+            if count > 3 + 2:                      # a short fit may pass or fail by chance
+                break
+            continue
+        best = (centre, radius, points)
+    if best is None:
+        return None
+    centre, radius, points = best
+    angles = np.arctan2(points[:, 1] - centre[1], points[:, 0] - centre[0])
+    if np.degrees(np.ptp(angles)) < float(cfg.min_arc_deg):
+        return None
+    return Bead(float(centre[0]), float(centre[1]), float(radius))
+
+
+def fit_circle(points: np.ndarray) -> tuple[np.ndarray, float, float]:
+    """Least-squares circle (Kasa) through (n, 2) points: centre (2,), radius, RMS residual (m)."""
+    a = np.column_stack([2 * points, np.ones(len(points))])
+    b = (points ** 2).sum(axis=1)
+    (cx, cy, c), *_ = np.linalg.lstsq(a, b, rcond=None)
+    centre = np.array([cx, cy])
+    radius = math.sqrt(max(c + cx * cx + cy * cy, 0.0))
+    residual = float(np.sqrt(np.mean((np.linalg.norm(points - centre, axis=1) - radius) ** 2)))
+    return centre, radius, residual
+
+
+def without_bead(z: np.ndarray, profile: list[np.ndarray], bead: Bead, tolerance_m: float
+                 ) -> list[np.ndarray]:
+    """The profile with the bead's material taken out, so that the box rings stop at the bead.
+
+    At each height the bead crosses, the outermost interval is dropped when it lies within the
+    bead's circle, or cut back to the circle's inner edge where the wall runs on inside it.
+    """
+    out = []
+    for zi, rows in zip(z, profile):
+        dz = zi - bead.centre_z_m
+        if not len(rows) or abs(dz) >= bead.radius_m:
+            out.append(rows)
+            continue
+        inner_edge = bead.centre_r_m - math.sqrt(bead.radius_m ** 2 - dz ** 2)
+        r_in, r_out = rows[0]
+        if r_out < inner_edge or r_out > bead.centre_r_m + bead.radius_m + tolerance_m:
+            out.append(rows)                       # the outermost interval is not the bead's
+        elif r_in < inner_edge - tolerance_m:
+            out.append(np.vstack([[r_in, inner_edge], rows[1:]]))
+        else:
+            out.append(rows[1:])
+    return out
+
+
+def bead_ring(bead: Bead, segments: int) -> list[Geom]:
+    """The bead torus as ``segments`` capsules whose axes are the chords of its centre circle."""
+    geoms = []
+    step = 2 * math.pi / segments
+    half_length = bead.centre_r_m * math.sin(step / 2)
+    mid_r = bead.centre_r_m * math.cos(step / 2)
+    for theta in (np.arange(segments) + 0.5) * step:
+        c, s = math.cos(theta), math.sin(theta)
+        # columns: up, radial, tangent (the capsule's axis is its local z)
+        rotation = np.array([[0.0, c, -s], [0.0, s, c], [1.0, 0.0, 0.0]])
+        geoms.append(Geom("capsule", (bead.radius_m, half_length),
+                          (mid_r * c, mid_r * s, bead.centre_z_m), rotation_to_quat(rotation)))
     return geoms
 
 

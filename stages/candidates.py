@@ -13,7 +13,8 @@ Steps:
                         and from the side at uniform heights, jittered (tilt, roll, joints), seeded;
                         shares of them as thumb-opposed pinch templates: across the rim, and across
                         a horizontal section that a pre-shape's opening spans (stems, cup walls);
-                        on heavy objects, enveloping starts with the palm on the hull (a share of
+                        the pinches across the top bent into claws round the rim (``_rim_claw``:
+                        each pad on the rim's outline by IK, the thumb opposite); on heavy objects, enveloping starts with the palm on the hull (a share of
                         the side ones with the finger stack centred on a thin band: a stem)
 3. ``synthesise``       the fingertip starts by ``optimise``: one torch batch of annealed RMSProp
                         steps, contact switching and Metropolis acceptance on E = E_fc + E_dis +
@@ -21,7 +22,8 @@ Steps:
                         (grasp_energy.contact_force_shares) on a smoothed normal field; then
                         ``refine`` (descent only, contacts fixed, E_dis sharpened) and
                         ``settle_contacts`` (contacts onto the surface), and ``clear_penetration``
-                        (fingers backed out of what MuJoCo collides). The enveloping starts of a
+                        (fingers backed out of what MuJoCo collides); the claws get only those
+                        last three (``polish``). The enveloping starts of a
                         heavy object (palm on the hull) by ``seat_wraps``: closed by the finger
                         servos in MuJoCo and seated in the hand, the grasp recorded relative to
                         the seated object
@@ -61,7 +63,7 @@ from .errors import UserError
 from .workflow import Stage
 
 STAGE = Stage(name="candidates", reads=("perceive", "asset"),
-              config=("hand", "candidates", "material.friction_static"), code_version=15,
+              config=("hand", "candidates", "material.friction_static"), code_version=16,
               writes=("candidates.npz", "candidates.csv", "protocol.json", "best.png"))
 
 log = logging.getLogger("graspsense.candidates")
@@ -70,6 +72,10 @@ TERMS = ("fc", "dis", "pen", "self", "joint", "table")
 
 #: Start families closed by the auto-grasp (seat_wraps) rather than optimised.
 WRAP_KINDS = ("wrap", "top_wrap", "section_wrap")
+#: Start families whose contacts the start already places: refined and settled, not annealed.
+POLISH_KINDS = ("rim_claw",)
+#: Second seed word of the rim claws' own random stream ([seed, this]).
+CLAW_STREAM = 1
 #: Second seed word of the section wraps' own random stream ([seed, this]).
 SECTION_WRAP_STREAM = 2
 
@@ -304,7 +310,8 @@ def initial_grasps(problem: Problem, mesh, cfg) -> dict:
     jitter. A share ``init.pinch_fraction`` of the top hands is replaced by the thumb-opposed rim
     pinch template (:func:`_rim_pinch_poses`, joints ``pinch_theta_rad`` with the same jitter), and
     a share ``init.top_section_fraction`` by a pinch across the top (:func:`_section_pinch_poses`,
-    palm down). On an object at least ``init.wrap_min_weight_n`` heavy a share ``init.wrap_fraction``
+    palm down), of which a share ``init.claw_fraction`` is bent into a claw round the rim
+    (:func:`_rim_claw`: kind ``rim_claw``, polished by :func:`polish` rather than annealed). On an object at least ``init.wrap_min_weight_n`` heavy a share ``init.wrap_fraction``
     of all hands become enveloping-grasp starts (kinds ``wrap`` from the side, ``top_wrap`` from
     above; :func:`seat_wraps` closes them): the approach untilted (side: unrolled too), the hull
     point ``init.wrap_palm_along_m`` from ``palm_point_m`` toward the knuckles and
@@ -314,8 +321,8 @@ def initial_grasps(problem: Problem, mesh, cfg) -> dict:
     then raised until its open hand clears the table plane.
 
     Returns {"pose": (K,33) float32 tensor, "index": (K,S) long contact choices, "kind": (K,) str
-    the start's family: top, side, rim_pinch, top_section, section_pinch, wrap, top_wrap or
-    section_wrap}.
+    the start's family: top, side, rim_pinch, top_section, rim_claw, section_pinch, wrap, top_wrap
+    or section_wrap}.
     """
     import torch
 
@@ -428,8 +435,110 @@ def initial_grasps(problem: Problem, mesh, cfg) -> dict:
     gen = torch.Generator().manual_seed(int(cfg.seed))
     index = torch.stack([s[torch.randint(len(s), (k,), generator=gen).to(s.device)]
                          for s in problem.slots], dim=1)
-    return {"pose": torch.as_tensor(pose, dtype=torch.float32, device=problem.device), "index": index,
-            "kind": kind}
+    pose = torch.as_tensor(pose, dtype=torch.float32, device=problem.device)
+    # rim claws: a share of the top sections, drawn from their own stream so that every other
+    # start keeps its seeded draws, close the straight finger row round the rim circle
+    claw_rng = np.random.default_rng([int(cfg.seed), CLAW_STREAM])
+    claw = (kind == "top_section") & (claw_rng.uniform(size=k) < float(init.claw_fraction))
+    if claw.any():
+        if int(init.claw_iterations) < 1:
+            raise UserError(f"candidates.init.claw_iterations={init.claw_iterations}: expected at least 1 "
+                            "(the claw's contact points come from its IK)")
+        z_claw = hull.bounds[1, 2] - claw_rng.uniform(*[float(d) for d in init.claw_depth_m], size=k)
+        rows = np.flatnonzero(claw)
+        pose[rows], index[rows] = _rim_claw(problem, hull, pose[rows], z_claw[rows], init, cfg.optimiser)
+        kind[claw] = "rim_claw"
+    return {"pose": pose, "index": index, "kind": kind}
+
+
+def _rim_claw(problem: Problem, hull, pose, z_m, init, opt):
+    """Top-section starts (pose (n,33)) bent into a claw round the rim at height z_m (n,) m.
+
+    Every contact slot takes its finger's pad point at the tip (nearest the tip site; of those the
+    one facing the rim), and ``init.claw_iterations`` damped least-squares steps of the finger
+    joints and the hand's translation move those points onto the hull's outline, ``init.claw_gap_m``
+    outside it: the fingers in their order round the circle, ``init.claw_spacing_m`` apart about
+    their mean azimuth, the thumb opposite -- pressing in from all sides, not a straight row on a
+    chord. Then ``init.claw_descent_iterations`` descent steps on E_pen + E_self + E_joint +
+    E_table + claw_weight x the contacts' distance to those targets take the phalanges out of the
+    rim. Returns (pose (n,33), index (n,S))."""
+    import torch
+
+    from . import shadow_hand as sh
+
+    pose = pose.clone()
+    rot = sh.rotation_from_r6d(pose[:, 3:9])
+    c = problem.kin.contacts
+    free = _finger_joints(problem)
+    thumb = sh.FINGERS.index("th")
+
+    def outline(azimuth):
+        """(n,P) rad -> (n,P,3) m: the hull's outline at height z_m, claw_gap_m outside."""
+        radial = np.stack([np.cos(azimuth), np.sin(azimuth), np.zeros_like(azimuth)], axis=-1)
+        origins = np.zeros_like(radial)
+        origins[..., 2] = z_m[:, None]
+        reach = _hull_exit(hull, origins.reshape(-1, 3), radial.reshape(-1, 3)).reshape(azimuth.shape)
+        return origins + radial * (reach + float(init.claw_gap_m))[..., None]
+
+    def claw_targets(x, finger):
+        """slot points x (n,S,3), their fingers (n,S) -> targets (n,S,3) m on the outline."""
+        x, finger = x.detach().cpu().numpy().astype(np.float64), finger.cpu().numpy()
+        azimuth = np.arctan2(x[..., 1], x[..., 0])
+        radius = np.linalg.norm(outline(azimuth)[..., :2], axis=-1).mean(axis=1)
+        target = claw_target_azimuths(azimuth, finger, thumb, float(init.claw_spacing_m) / radius)
+        return torch.as_tensor(outline(target), dtype=pose.dtype, device=pose.device)
+
+    for _ in range(int(init.claw_iterations)):
+        with torch.no_grad():
+            frames = problem.kin.forward(pose[:, :3], rot, coupled(problem, pose[:, 9:]))
+            points = problem.kin.points_in_world(frames, c["body"], c["local"])      # (n,C,3)
+            tip = problem.kin.tip_positions(frames)[:, c["finger"]]                 # (n,C,3)
+            radial = np.arctan2(points[..., 1].cpu().numpy(), points[..., 0].cpu().numpy())
+            rim = torch.as_tensor(outline(radial), dtype=points.dtype, device=points.device)
+            score = (points - tip).norm(dim=-1) + float(init.claw_facing_weight) * (points - rim).norm(dim=-1)
+            index = torch.stack([ch[score[:, ch].argmin(dim=1)] for ch in problem.slots], dim=1)
+            x = contact_points(problem, frames, index)
+        target = claw_targets(x, c["finger"][index])
+        step = _joint_step(problem, pose[:, :3], rot, pose[:, 9:], index, target - x, free,
+                           float(init.claw_damping), with_translation=True)
+        pose[:, :3] += step[:, :3]
+        theta = pose[:, 9:].clone()
+        theta[:, free] += step[:, 3:]
+        pose[:, 9:] = within_limits(problem, theta)
+
+    # the IK leaves phalanges in the bead: descend on everything but E_fc and E_dis, the contacts
+    # held to their targets instead
+    w = problem.weights
+    def value_and_grad(q):
+        q = q.detach().requires_grad_(True)
+        _, terms, extra = energy(problem, q, index)
+        e = (w["pen"] * terms["pen"] + w["self"] * terms["self"] + w["joint"] * terms["joint"]
+             + w["table"] * terms["table"]
+             + float(init.claw_weight) * (extra["x"] - target).norm(dim=-1).sum(dim=1))
+        (g,) = torch.autograd.grad(e.sum(), q)
+        return e.detach(), g
+
+    pose = descend(value_and_grad, pose, int(init.claw_descent_iterations),
+                   lambda i: float(init.claw_step), opt)
+    return pose, index
+
+
+def claw_target_azimuths(azimuth, finger, thumb: int, spacing_rad):
+    """Where a claw's contacts go round the rim.
+
+    azimuth (n,S) rad of the slots' contact points, finger (n,S) their fingers (sh.FINGERS
+    indices), spacing_rad (n,) -> (n,S) rad: the fingers in their order (first to little) round
+    the circle, ``spacing_rad`` apart about their mean azimuth and in the sense they already run
+    (so that no finger crosses another), the thumb opposite that mean."""
+    digits = finger != thumb
+    centre = np.arctan2((np.sin(azimuth) * digits).sum(1), (np.cos(azimuth) * digits).sum(1))
+    ahead = np.angle(np.exp(1j * (azimuth - centre[:, None])))                # wrapped, rad
+    order = np.where(digits, finger, np.nan)
+    offset = np.nan_to_num(order - np.nanmean(order, axis=1, keepdims=True))
+    sense = np.sign(np.sum(np.where(digits, offset * ahead, 0.0), axis=1))
+    sense[sense == 0] = 1.0
+    target = centre[:, None] + (sense * spacing_rad)[:, None] * offset
+    return np.where(digits, target, centre[:, None] + np.pi)
 
 
 def _wrap_poses(hull_point, normal, top, thumb_side, palm, init, rng):
@@ -659,12 +768,14 @@ def _palm_facing(approach, roll):
 
 def synthesise(problem: Problem, init: dict, cfg) -> dict:
     """The K grasps from their starts, in init's order: the fingertip starts by the annealed
-    energy minimisation (:func:`optimise`, one batch), the enveloping ones (:data:`WRAP_KINDS`) by the
-    auto-grasp in MuJoCo (:func:`seat_wraps`). Returns numpy arrays per candidate (:func:`finish`'s
+    energy minimisation (:func:`optimise`, one batch), the rim claws (:data:`POLISH_KINDS`, their
+    contacts placed by the start) by its descent-only end (:func:`polish`), the enveloping ones
+    (:data:`WRAP_KINDS`) by the auto-grasp in MuJoCo (:func:`seat_wraps`). Returns numpy arrays per candidate (:func:`finish`'s
     keys, ``init_kind`` and ``wrap_target_rad``)."""
-    wrap = np.isin(np.asarray(init["kind"]), WRAP_KINDS)
+    kind = np.asarray(init["kind"])
+    wrap, polished = np.isin(kind, WRAP_KINDS), np.isin(kind, POLISH_KINDS)
     parts = []
-    for mask, build in ((~wrap, optimise), (wrap, seat_wraps)):
+    for mask, build in ((~wrap & ~polished, optimise), (polished, polish), (wrap, seat_wraps)):
         if mask.any():
             rows = np.flatnonzero(mask)
             parts.append((rows, build(problem, _subset(init, rows), cfg)))
@@ -728,8 +839,16 @@ def optimise(problem: Problem, init: dict, cfg) -> dict:
             bar.set_postfix(acc=f"{accept.float().mean():.2f}", E=f"{e.median():.3f}", fc=f"{terms['fc'].median():.3f}",
                             dis=f"{terms['dis'].median() * 1e3:.1f}mm",
                             pen=f"{terms['pen'].median() * 1e3:.2f}mm")
-    pose = refine(problem, pose, index, opt)
-    pose, index = settle_contacts(problem, pose, index, opt)
+    return polish(problem, {"pose": pose, "index": index, "kind": init["kind"]}, cfg)
+
+
+def polish(problem: Problem, init: dict, cfg) -> dict:
+    """The descent-only end of :func:`optimise` (``refine``, ``settle_contacts``, then
+    ``clear_penetration``) on a batch of grasps; the rim claws (:data:`POLISH_KINDS`) get only
+    this, their contacts already placed."""
+    opt = cfg.optimiser
+    pose = refine(problem, init["pose"], init["index"], opt)
+    pose, index = settle_contacts(problem, pose, init["index"], opt)
     pose = clear_penetration(problem, pose, opt)
     return finish(problem, pose, index) | {"init_kind": np.asarray(init["kind"], dtype="<U16"),
                                            "wrap_target_rad": np.full((len(pose), 24), np.nan)}
@@ -1004,15 +1123,27 @@ def refine(problem: Problem, pose, index, opt):
     weights = dict(problem.weights)
     weights["dis"] *= float(opt.refine_dis_factor)
     sharp = dataclasses.replace(problem, weights=weights)
-    e, grad, _ = _energy_and_grad(sharp, pose, index)
-    ema = torch.zeros(pose.shape[1], device=problem.device)
-    for i in range(int(opt.refine_iterations)):
-        step = float(opt.refine_step_size) * float(opt.temperature_decay) ** (i // int(opt.stepsize_period))
+    step_size = lambda i: (float(opt.refine_step_size)
+                           * float(opt.temperature_decay) ** (i // int(opt.stepsize_period)))
+    return descend(lambda q: _energy_and_grad(sharp, q, index)[:2], pose,
+                   int(opt.refine_iterations), step_size, opt)
+
+
+def descend(value_and_grad, pose, iterations: int, step_size, opt):
+    """RMSProp descent that keeps, per grasp, only the steps that lower its energy.
+
+    value_and_grad(pose (B,33)) -> (energy (B,), gradient (B,33)); step_size(i) -> float, the
+    step of iteration i; ``opt`` gives mu, eps and bias_correction. Returns pose (B,33)."""
+    import torch
+
+    e, grad = value_and_grad(pose)
+    ema = torch.zeros(pose.shape[1], device=pose.device)
+    for i in range(iterations):
         ema = float(opt.mu) * ema + (1 - float(opt.mu)) * (grad ** 2).mean(0)
-        new_pose = pose - step * grad / (_unbiased(ema, i, opt).sqrt() + float(opt.eps))
-        new_e, new_grad, _ = _energy_and_grad(sharp, new_pose, index)
+        new_pose = pose - step_size(i) * grad / (_unbiased(ema, i, opt).sqrt() + float(opt.eps))
+        new_e, new_grad = value_and_grad(new_pose)
         better = new_e < e
-        pose = torch.where(better[:, None], new_pose, pose)
+        pose = torch.where(better[:, None], new_pose, pose).detach()
         grad = torch.where(better[:, None], new_grad, grad)
         e = torch.where(better, new_e, e)
     return pose

@@ -31,7 +31,7 @@ class ObjectCloud:
 def collision_cloud(model, body_name: str, n_points: int, n_pen_points: int, seed: int,
                     seam_m: float, mesh=None, dtype=None, device="cpu") -> ObjectCloud:
     """Surface samples of what MuJoCo collides: the object body's geoms (boxes, cylinders,
-    convex meshes), object frame = the body's frame at qpos0 of ``model``.
+    capsules, convex meshes), object frame = the body's frame at qpos0 of ``model``.
 
     The asset stage grows thin walls inward (a ring of >= 2 mm boxes), so the optimiser must see
     those boxes, not the 0.4 mm mesh wall, for its distances and penetrations to be MuJoCo's.
@@ -110,19 +110,25 @@ def _geom_faces(model, data, g, frame_pos, frame_rot) -> list:
                     normal[:, axis] = sign
                     return to_obj(p, normal)
                 faces.append((sample, 4 * size[u] * size[v]))
-    elif kind == mujoco.mjtGeom.mjGEOM_CYLINDER:
+    elif kind == mujoco.mjtGeom.mjGEOM_CYLINDER or kind == mujoco.mjtGeom.mjGEOM_CAPSULE:
         r, h = size[0], size[1]
         def side(rng, n):
             phi, z = rng.uniform(0, 2 * np.pi, n), rng.uniform(-h, h, n)
             normal = np.stack([np.cos(phi), np.sin(phi), np.zeros(n)], axis=1)
             return to_obj(normal * r + np.stack([0 * z, 0 * z, z], axis=1), normal)
         faces.append((side, 2 * np.pi * r * 2 * h))
+        capsule = kind == mujoco.mjtGeom.mjGEOM_CAPSULE
         for sign in (-1.0, 1.0):
-            def cap(rng, n, sign=sign):
+            def flat_cap(rng, n, sign=sign):
                 rho, phi = r * np.sqrt(rng.uniform(0, 1, n)), rng.uniform(0, 2 * np.pi, n)
                 p = np.stack([rho * np.cos(phi), rho * np.sin(phi), np.full(n, sign * h)], axis=1)
                 return to_obj(p, np.tile([0.0, 0.0, sign], (n, 1)))
-            faces.append((cap, np.pi * r * r))
+            def round_cap(rng, n, sign=sign):
+                normal = rng.normal(size=(n, 3))
+                normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+                normal[:, 2] = sign * np.abs(normal[:, 2])
+                return to_obj(normal * r + np.array([0.0, 0.0, sign * h]), normal)
+            faces.append((round_cap, 2 * np.pi * r * r) if capsule else (flat_cap, np.pi * r * r))
     elif kind == mujoco.mjtGeom.mjGEOM_MESH:
         hull = _mesh_hull(model, g)
         def surface(rng, n):
@@ -132,7 +138,7 @@ def _geom_faces(model, data, g, frame_pos, frame_rot) -> list:
         faces.append((surface, float(hull.area)))
     else:
         raise ValueError(f"object geom {model.geom(g).name}: type {int(kind)} not supported "
-                         "(expected box, cylinder or mesh)")
+                         "(expected box, cylinder, capsule or mesh)")
     return faces
 
 
@@ -158,6 +164,9 @@ def _geom_sdf(model, data, g, frame_pos, frame_rot, points) -> np.ndarray:
     if kind == mujoco.mjtGeom.mjGEOM_CYLINDER:
         d = np.stack([np.linalg.norm(q[:, :2], axis=1) - size[0], np.abs(q[:, 2]) - size[1]], axis=1)
         return np.linalg.norm(np.maximum(d, 0), axis=1) + np.minimum(d.max(axis=1), 0)
+    if kind == mujoco.mjtGeom.mjGEOM_CAPSULE:
+        axis_point = np.stack([0 * q[:, 0], 0 * q[:, 0], np.clip(q[:, 2], -size[1], size[1])], axis=1)
+        return np.linalg.norm(q - axis_point, axis=1) - size[0]
     hull = _mesh_hull(model, g)  # convex: the largest plane distance (exact inside, a bound outside)
     planes = hull.face_normals
     offsets = (planes * hull.triangles[:, 0]).sum(axis=1)

@@ -35,8 +35,9 @@ Steps (all in MuJoCo, world = object frame at the start, table z = 0):
 3. contact state every control step: per finger, its contact patches with the object (one per
    finger geom: the MuJoCo contacts between that geom and the object, normal forces from the
    constraint rows as mj_contactForce reads them: shadow_hand.contact_normal_forces), F* by
-   nearest-vertex lookup at each contact (the patch takes the smallest), the critical patch = the
-   highest load ratio f / F*.
+   nearest-vertex lookup at each contact, the patch's load sum_i f_i / F*_i (``patch_load``: f / F*
+   on one surface; a pad on a rim bead and the wall under it loads each with its own force), the
+   critical patch = the highest load.
 4. guarded closing, then adaptive impedance per finger: each grip finger closes at
    ``closing.speed_m_s`` -- along the validation's own squeeze (joint targets theta_pre -> its
    squeeze target) or, without a plan, along its planned normal (servos on the IK); its contact
@@ -46,8 +47,9 @@ Steps (all in MuJoCo, world = object frame at the start, table z = 0):
    touches, then a ramp to F_tar; the set-point depth integrates the measured force error (closed
    loop); the Cartesian target goes to joint commands by damped least-squares IK (mj_jacSite).
    F_tar per condition (DESIGN §6; adaptive: weights that balance force and torque at the planned
-   contacts, scaled to lambda F* of the most loaded contact), clipped to the finger's own force
-   limit; the lift starts when the ramp has settled. An enveloping grasp (candidates.seat_wraps:
+   contacts, scaled to lambda F* of the most loaded contact, and all together down to the finger
+   force limits where one would exceed its own; the blind conditions clip each finger at its
+   limit); the lift starts when the ramp has settled. An enveloping grasp (candidates.seat_wraps:
    palm and phalanges carry it) is gripped as it was seated and validated instead: every finger's
    joint servos close toward its closing targets over ``wrap.close_s``, at the condition's gain
    (``wrap_gain_factor``), and the lift follows ``squeeze.settle_s`` later.
@@ -70,7 +72,7 @@ from .errors import UserError
 from .workflow import Context, Stage
 
 STAGE = Stage(name="grip", reads=("select", "candidates", "forcemap", "asset"),
-              config=("grip", "hand", "task.lambda"), code_version=14, writes=("grip.mcap", "grip.json", "grip.png"))
+              config=("grip", "hand", "task.lambda"), code_version=16, writes=("grip.mcap", "grip.json", "grip.png"))
 
 CONDITIONS = ("adaptive", "nominal", "under", "over")
 GRASPS = ("ours", "baseline")
@@ -741,9 +743,13 @@ def contact_state(model, data, index: SceneIndex, bound_fn, min_force_n: float) 
 
     A patch is the set of MuJoCo contacts between one finger geom and the object; its normal force
     is the sum of theirs (:func:`shadow_hand.contact_normal_forces`), its point their
-    force-weighted mean, its normal the force-weighted mean contact normal (finger -> object), its
-    F* the smallest nearest-vertex F* of its contacts (``bound_fn`` maps (N, 3) world points to
-    (N,) newtons). Per finger the patch with the highest f / F* is the critical one.
+    force-weighted mean, its normal the force-weighted mean contact normal (finger -> object). Its
+    load is sum_i f_i / F*_i over its contacts, with F*_i the nearest-vertex F* at each
+    (``bound_fn`` maps (N, 3) world points to (N,) newtons): f / F* where one F* holds for the
+    whole patch; where a pad rests on a rim bead and the wall under it, each surface carries the
+    force MuJoCo puts on it (the patch's total against the wall's F* would charge the wall with
+    the bead's load). Its F* is f / load. Per finger the patch with the highest load is the
+    critical one.
     """
     n_f = len(index.fingers)
     state = ContactState(np.zeros(n_f), np.full(n_f, np.nan), np.zeros(n_f), np.full((n_f, 3), np.nan),
@@ -770,14 +776,22 @@ def contact_state(model, data, index: SceneIndex, bound_fn, min_force_n: float) 
         if f_patch < min_force_n:
             continue
         w = force[sel] / f_patch
-        b = float(bound[sel].min())
-        ratio = f_patch / b if b > 0 else np.inf
+        ratio, b = patch_load(force[sel], bound[sel])
         if not state.in_contact[k] or ratio > state.ratio[k]:
             state.force_n[k], state.bound_n[k], state.ratio[k] = f_patch, b, ratio
             state.normal_w[k] = _unit((w[:, None] * normal[sel]).sum(axis=0))
             state.point_w[k] = (w[:, None] * point[sel]).sum(axis=0)
             state.in_contact[k] = True
     return state
+
+
+def patch_load(force_n: np.ndarray, bound_n: np.ndarray) -> tuple[float, float]:
+    """(load, F*) of one contact patch: load = sum_i f_i / F*_i over its contacts (n,) N, and the
+    patch's F* = sum_i f_i / load (= F* itself where every contact has the same one)."""
+    with np.errstate(divide="ignore"):
+        load = float(np.sum(np.asarray(force_n) / np.asarray(bound_n)))
+    total = float(np.sum(force_n))
+    return load, (total / load if load > 0 else float(np.min(bound_n)))
 
 
 def object_bound_fn(data, index: SceneIndex, forcemap: ForceMap):
@@ -850,7 +864,9 @@ def grip_targets(condition: str, lam: float, grasp: Grasp, f_max_n: float, limit
     scale K_base by ``under_factor`` / ``over_factor`` (the force follows k = gamma F_tar / delta_max);
     adaptive: K_k = K_base F*_k / F_max lambda with K_base = gamma F_max / delta_max, i.e.
     F_tar = adaptive_fraction lambda F*_k (updated at run time from the critical contact's F*).
-    A target above ``force_limit_fraction`` of the finger's own limit is clipped (saturated).
+    No target exceeds ``force_limit_fraction`` of the finger's own limit: a blind target above it
+    is clipped, the adaptive ones are scaled down together so that they still balance; either way
+    the finger is saturated.
     """
     t = cfg.targets
     gamma, delta = float(cfg.impedance.gamma), float(cfg.impedance.delta_max_m)
@@ -863,15 +879,20 @@ def grip_targets(condition: str, lam: float, grasp: Grasp, f_max_n: float, limit
         # scaled so that the most loaded contact relative to its F* gets fraction * lambda * F*
         weights = balance_weights(grasp.contact_m, grasp.normal_in, grasp.grip, t.balance_share)
         wanted = balanced_targets(weights, bound, float(t.adaptive_fraction) * lam)
+        # the hand's limit scales every target alike: clipping one finger alone unbalances the
+        # others (seen: a rim claw at 24/15/12/20 N pushed a finger off the 3 mm bead onto the wall)
+        usable = float(t.force_limit_fraction) * limit_n
+        target = balanced_targets(weights, bound, float(t.adaptive_fraction) * lam, cap_n=usable)
+        saturated = grasp.grip & (target < wanted * (1.0 - 1e-9))
     else:
         weights = None  # the blind conditions ignore the contacts' balance
         k_base = gamma * float(t.nominal_force_n) / delta
         blind = blind_factor(condition, cfg)
         factor = np.where(grasp.grip, blind, 0.0)
         wanted = np.where(grasp.grip, blind * float(t.nominal_force_n), np.nan)
-    usable = float(t.force_limit_fraction) * limit_n
-    saturated = grasp.grip & np.isfinite(usable) & (wanted > usable)
-    target = np.where(saturated, usable, wanted)
+        usable = float(t.force_limit_fraction) * limit_n
+        saturated = grasp.grip & np.isfinite(usable) & (wanted > usable)
+        target = np.where(saturated, usable, wanted)
     reachable = np.where(grasp.grip, np.minimum(lam * bound, np.where(np.isfinite(usable), usable, np.inf)), np.inf)
     worst = float(np.nanmin(reachable[grasp.grip]))
     feasible = worst >= f_hold["f_hold_n"]
@@ -937,13 +958,20 @@ def rebalanced(targets: Targets, state: ContactState, grasp: Grasp, balanced: np
     return dataclasses.replace(targets, weights=weights), touching
 
 
-def balanced_targets(weights: np.ndarray, bound_n: np.ndarray, share: float) -> np.ndarray:
-    """(F,) N: c w_k with c the largest scale keeping every c w_k <= share F*_k (nan off the grip)."""
+def balanced_targets(weights: np.ndarray, bound_n: np.ndarray, share: float,
+                     cap_n: np.ndarray | None = None) -> np.ndarray:
+    """(F,) N: c w_k with c the largest scale keeping every c w_k <= share F*_k and, given the
+    hand's usable forces ``cap_n`` (F,) N (inf or nan: none), every c w_k <= cap_k -- a finger
+    at its limit holds the others back, so the targets keep balancing (nan off the grip)."""
     grip = weights > 0
     ok = grip & np.isfinite(bound_n)
     if not ok.any():
         return np.where(grip, np.nan, np.nan)
     c = share * float(np.min(bound_n[ok] / weights[ok]))
+    if cap_n is not None:
+        capped = grip & np.isfinite(cap_n)
+        if capped.any():
+            c = min(c, float(np.min(np.asarray(cap_n)[capped] / weights[capped])))
     return np.where(grip, c * weights, np.nan)
 
 
@@ -956,9 +984,9 @@ def adaptive_target(targets: Targets, k: int, bound_now_n: np.ndarray, cfg) -> f
     if not targets.adaptive or not np.isfinite(seen).any():
         return float(targets.target_n[k])
     bound = np.fmin(seen, targets.planned_bound_n)
-    wanted = float(balanced_targets(targets.weights, bound, float(cfg.targets.adaptive_fraction) * targets.lam)[k])
-    usable = float(cfg.targets.force_limit_fraction) * targets.limit_n[k]
-    return min(wanted, usable) if np.isfinite(usable) else wanted
+    usable = float(cfg.targets.force_limit_fraction) * targets.limit_n
+    return float(balanced_targets(targets.weights, bound, float(cfg.targets.adaptive_fraction) * targets.lam,
+                                  cap_n=usable)[k])
 
 
 def impedance_gains(target_n: float, mass_kg: float, cfg) -> tuple[float, float]:

@@ -450,10 +450,18 @@ def _notes_table_ii(r: dict, pick, run) -> list[str]:
                      f"every object) peaked at {fmt(r['f_max_n'])} N where the paper's implies "
                      f"{paper_f:.3g} N, and F*_min differs as above.")
     if r["violations"] is not None and int(r["violations"]) != r["paper_violations"]:
+        record = _grip_record(run) or {}
+        touched = [b for b, v in zip(record.get("finger_bound_n") or [], record.get("finger_violated") or [])
+                   if v and b is not None]
+        where = (f"; the violating fingers pressed where the map gives {fmt(min(touched))} N, below the "
+                 f"planned contacts' F*_min: in the episode a pad or phalanx touched the object off "
+                 f"its planned contact" if touched and r["f_min_n"] is not None
+                 and min(touched) < r["f_min_n"] else "")
         notes.append(f"{name}: {int(r['violations'])}/5 violations vs {r['paper_violations']}/5 — a "
                      f"violation is a finger whose window-averaged force exceeded its own bound; "
                      f"with f_max {fmt(r['f_max_n'])} N against F*_min {fmt(r['f_min_n'])} N that is "
-                     + ("what the simulation gives." if r['f_max_n'] is not None else "unmeasured."))
+                     + ("what the simulation gives" if r['f_max_n'] is not None else "unmeasured")
+                     + f"{where}.")
     return notes
 
 

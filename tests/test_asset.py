@@ -417,3 +417,75 @@ def test_an_unreadable_glb_is_a_user_error(tmp_path):
 def test_an_unknown_collision_kind_is_a_user_error():
     with pytest.raises(UserError, match="asset.collision_kind"):
         asset.collision_model(shell_mesh(), {}, stage_config(collision_kind="voxels").asset)
+
+
+# --------------------------------------------------------------------------------------------
+# Rolled rims
+# --------------------------------------------------------------------------------------------
+
+def rolled_rim_cup_mesh(bead: str = "solid"):
+    """The built-in paper cup's solid (or the plastic cup's curled) rim on a 92 mm cup, revolved."""
+    import trimesh
+
+    from stages import objects
+
+    obj = OmegaConf.load(CONF / "object" / "paper_cup.yaml")
+    obj.rim_bead = bead
+    meridian = objects.cup_meridian(obj, 0.001, 24)
+    vertices, faces = objects.revolve(meridian, 128)
+    return trimesh.Trimesh(vertices, faces, process=False), obj
+
+
+@pytest.mark.parametrize("bead", ["solid", "curl"])
+def test_a_rolled_rim_becomes_a_ring_of_capsules_on_the_bead_circle(bead):
+    """The bead's circle is found in the profile (centre and radius within 0.05 mm of the model's),
+    it collides as ``bead.segments`` capsules round the axis, and no box of the wall reaches into
+    it: a finger on the bead meets the torus, not the facets of tilted boxes."""
+    mesh, obj = rolled_rim_cup_mesh(bead)
+    cfg = stage_config().asset
+    geoms = asset.collision_model(mesh, {"axisymmetric": True}, cfg).geoms
+    capsules = [g for g in geoms if g.type == "capsule"]
+    assert len(capsules) == cfg.bead.segments
+    radius = obj.rim_bead_diameter_m / 2
+    centre_r, centre_z = obj.top_diameter_m / 2 - radius, obj.height_m - radius
+    for g in capsules:
+        assert abs(g.size[0] - radius) < 5e-5
+        assert abs(g.pos[2] - centre_z) < 5e-5
+        # the capsule's axis is a chord of the centre circle: its ends lie on it
+        import trimesh
+        axis = np.asarray(trimesh.transformations.quaternion_matrix(g.quat))[:3, 2]
+        assert abs(axis[2]) < 1e-9
+        for end in (np.asarray(g.pos) + axis * g.size[1], np.asarray(g.pos) - axis * g.size[1]):
+            assert abs(np.hypot(end[0], end[1]) - centre_r) < 5e-5
+    # the bead's top and outer edge are the capsules' surface; the boxes stay out of the bead
+    boxes = [g for g in geoms if g.type == "box"]
+    assert max(g.pos[2] for g in boxes) < centre_z
+    assert max(np.hypot(g.pos[0], g.pos[1]) for g in boxes) < centre_r - radius
+
+
+def test_a_flat_topped_wall_and_a_goblet_have_no_bead():
+    cfg = stage_config().asset
+    for mesh in (shell_mesh(), goblet_mesh()):
+        z = asset.profile_heights(mesh, cfg.profile_step_m)
+        profile = asset.mean_profile([asset.material_intervals(asset.meridian_segments(mesh, a), z)
+                                      for a in asset.meridian_angles(cfg.axisymmetry_meridians)])
+        assert asset.rim_bead(z, profile, cfg.bead) is None
+        assert not [g for g in asset.collision_model(mesh, {"axisymmetric": True}, cfg).geoms
+                    if g.type == "capsule"]
+
+
+def test_the_bead_can_be_switched_off():
+    mesh, _ = rolled_rim_cup_mesh()
+    geoms = asset.collision_model(mesh, {"axisymmetric": True}, stage_config(**{"bead.enabled": False}).asset).geoms
+    assert {g.type for g in geoms} == {"box", "cylinder"}
+
+
+def test_fit_circle_recovers_a_circle_and_its_residual():
+    angles = np.linspace(-1.2, 1.4, 30)
+    points = np.stack([0.0385 + 0.0015 * np.cos(angles), 0.0905 + 0.0015 * np.sin(angles)], axis=1)
+    centre, radius, residual = asset.fit_circle(points)
+    np.testing.assert_allclose(centre, [0.0385, 0.0905], atol=1e-12)
+    assert radius == pytest.approx(0.0015, abs=1e-12) and residual < 1e-12
+    bumped = points.copy()
+    bumped[::2, 0] += 1e-4
+    assert asset.fit_circle(bumped)[2] > 2e-5

@@ -177,6 +177,35 @@ def test_collision_cloud_samples_only_the_outer_surface_of_the_geoms(problem):
     assert (on_outer | on_inner)[band].all() and on_outer[band].any() and on_inner[band].any()
 
 
+def test_collision_cloud_samples_a_capsule_bead_on_its_surface_normals_outward():
+    """Two overlapping capsules (a bead ring's joint): samples on the union's surface, caps
+    included, none inside the other capsule, each normal the direction from the axis."""
+    import mujoco
+
+    from stages import grasp_energy as ge
+
+    xml = """<mujoco><worldbody><body name="object" pos="0 0 0.05"><freejoint/>
+      <geom type="capsule" size="0.0015 0.004" pos="0 0 0" quat="0.7071068 0 0.7071068 0"/>
+      <geom type="capsule" size="0.0015 0.004" pos="0.007 0.002 0" quat="0.6532815 0.2705981 0.6532815 -0.2705981"/>
+      </body></worldbody></mujoco>"""
+    model = mujoco.MjModel.from_xml_string(xml)
+    cloud = ge.collision_cloud(model, "object", 400, 50, 0, 1e-4)
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    body = model.body("object").id
+    pts = cloud.points.numpy().astype(np.float64)
+    normals = cloud.normals.numpy().astype(np.float64)
+    sd = np.stack([ge._geom_sdf(model, data, g, data.xpos[body], data.xmat[body].reshape(3, 3), pts)
+                   for g in range(2)], axis=1)
+    assert (sd.min(axis=1) > -1e-6).all() and (np.abs(sd).min(axis=1) < 1e-6).all()
+    # the first capsule's axis is x in the body frame: its points' normals point away from it
+    first = np.abs(sd[:, 0]) < 1e-6
+    axis_point = np.stack([np.clip(pts[first, 0], -0.004, 0.004), 0 * pts[first, 0], 0 * pts[first, 0]], axis=1)
+    expected = (pts[first] - axis_point) / 0.0015
+    np.testing.assert_allclose(normals[first], expected, atol=1e-4)
+    assert (np.abs(pts[first, 0]) > 0.004).any()                        # the caps are sampled
+
+
 def test_optimisation_lowers_the_energy_and_respects_limits_and_coupling(problem):
     from stages import candidates as C
 
@@ -356,6 +385,7 @@ def test_top_section_template_pinches_across_the_rim_pads_at_its_height_palm_dow
     from stages import shadow_hand as sh
 
     rot, frames = _template_starts(problem, "top_section", **{"init.top_section_fraction": 1.0,
+                                                             "init.claw_fraction": 0.0,
                                                              "init.jitter_tilt_deg": 0.0, "num_candidates": 6})
     prob, mesh, _ = problem
     c = prob.kin.contacts
@@ -371,6 +401,55 @@ def test_top_section_template_pinches_across_the_rim_pads_at_its_height_palm_dow
     assert ((depth > lo - 1e-6) & (depth < hi + 1e-6)).all()
     palm_normal = -rot[:, :, 1].cpu().numpy()                                       # root -y, object frame
     assert (palm_normal[:, 2] < -0.8).all()                                         # facing down
+
+
+def test_claw_azimuths_keep_the_fingers_order_and_put_the_thumb_opposite():
+    from stages import candidates as C
+
+    thumb = 0
+    finger = np.array([[0, 1, 2, 3], [0, 1, 2, 3]])
+    # row 0: ff, mf, rf run clockwise (azimuth falling); row 1: counter-clockwise, round +-pi
+    azimuth = np.array([[3.0, 0.1, 0.0, -0.1], [0.2, 3.0, -3.1, -2.9]])
+    target = C.claw_target_azimuths(azimuth, finger, thumb, np.array([0.3, 0.5]))
+    wrap = lambda a: np.angle(np.exp(1j * a))
+    np.testing.assert_allclose(wrap(target[0] - [np.pi, 0.3, 0.0, -0.3]), 0.0, atol=1e-9)
+    centre = np.angle(np.exp(1j * np.array([3.0, -3.1, -2.9])).mean())
+    np.testing.assert_allclose(wrap(target[1] - centre - [np.pi, -0.5, 0.0, 0.5]), 0.0, atol=1e-9)
+
+
+def test_rim_claw_starts_put_each_finger_on_the_rim_outline_round_the_circle(problem):
+    """The claw's IK, run to convergence, puts every slot's contact point on the hull's outline at
+    the claw's height, claw_gap_m outside, the thumb across the axis from the fingers, the fingers
+    spread round it. (The descent after it, on E_pen and the rest, is left out: on this bead-less
+    test cup it lifts the pads off the sharp top edge.)"""
+    import torch
+
+    from stages import candidates as C
+    from stages import shadow_hand as sh
+
+    prob, mesh, _ = problem
+    cfg = _cfg(**{"init.top_fraction": 1.0, "init.pinch_fraction": 0.0, "init.top_section_fraction": 1.0,
+                  "init.claw_fraction": 1.0, "init.theta_sigma_rad": 0.0, "init.wrist_sigma_rad": 0.0,
+                  "init.claw_descent_iterations": 0, "init.claw_iterations": 40, "num_candidates": 4})
+    init = C.initial_grasps(prob, mesh, cfg.candidates)
+    assert (init["kind"] == "rim_claw").all()
+    pose = init["pose"]
+    with torch.no_grad():
+        frames = prob.kin.forward(pose[:, :3], sh.rotation_from_r6d(pose[:, 3:9]), C.coupled(prob, pose[:, 9:]))
+        x = C.contact_points(prob, frames, init["index"]).cpu().numpy()               # (K,S,3)
+    hull = mesh.convex_hull
+    depth_lo, depth_hi = cfg.candidates.init.claw_depth_m
+    top = hull.bounds[1, 2]
+    assert ((x[..., 2] > top - depth_hi - 5e-4) & (x[..., 2] < top - depth_lo + 5e-4)).all()
+    radius = np.hypot(x[..., 0], x[..., 1])
+    rim_r = np.hypot(*hull.vertices[:, :2].T).max()
+    assert (np.abs(radius - rim_r - cfg.candidates.init.claw_gap_m) < 5e-4).all()
+    azimuth = np.arctan2(x[..., 1], x[..., 0])
+    fingers = np.angle(np.exp(1j * azimuth[:, 1:]).mean(axis=1))
+    assert (np.abs(np.angle(np.exp(1j * (azimuth[:, 0] - fingers)))) > 2.5).all()    # thumb across
+    spread = np.abs(np.angle(np.exp(1j * (azimuth[:, 1] - azimuth[:, 3]))))        # ff to rf/lf
+    np.testing.assert_allclose(spread, 2 * cfg.candidates.init.claw_spacing_m / radius[:, 1:].mean(axis=1),
+                               rtol=0.1)
 
 
 def _goblet_like_mesh():
@@ -503,7 +582,8 @@ def test_clear_penetration_backs_the_fingers_out_of_what_mujoco_collides(problem
     from stages import shadow_hand as sh
 
     problem, mesh, _ = problem
-    cfg = _cfg(**{"init.top_fraction": 1.0, "init.pinch_fraction": 1.0, "num_candidates": 6})
+    cfg = _cfg(**{"init.top_fraction": 1.0, "init.pinch_fraction": 1.0, "init.top_section_fraction": 0.0,
+                  "num_candidates": 6})
     opt = cfg.candidates.optimiser
     init = C.initial_grasps(problem, mesh, cfg.candidates)
     settled, _ = C.settle_contacts(problem, init["pose"], init["index"], opt)
@@ -543,7 +623,8 @@ def test_penetration_rows_are_the_contact_distances_derivatives_coupled_joints_i
     from stages import shadow_hand as sh
 
     problem, mesh, _ = problem
-    cfg = _cfg(**{"init.top_fraction": 1.0, "init.pinch_fraction": 1.0, "num_candidates": 6})
+    cfg = _cfg(**{"init.top_fraction": 1.0, "init.pinch_fraction": 1.0, "init.top_section_fraction": 0.0,
+                  "num_candidates": 6})
     init = C.initial_grasps(problem, mesh, cfg.candidates)
     settled, _ = C.settle_contacts(problem, init["pose"], init["index"], cfg.candidates.optimiser)
     model, data = problem.model_hold, mujoco.MjData(problem.model_hold)
@@ -644,17 +725,22 @@ def test_enveloping_starts_only_for_heavy_objects_palm_on_the_hull_untilted(prob
     towards_axis = -(pose[side, :2] + np.einsum("kij,j->ki", rot[side], np.asarray(cfg.candidates.init.palm_point_m))[:, :2])
     assert (np.einsum("ki,ki->k", palm_normal[side, :2], towards_axis) > 0).all()
     np.testing.assert_allclose(palm_normal[top], np.tile([0.0, 0.0, -1.0], (top.sum(), 1)), atol=1e-9)
-    along = np.asarray(cfg.candidates.init.wrap_palm_along_m)
-    hull = mesh.convex_hull
-    for i in range(len(kind)):
-        ends = [np.asarray(cfg.candidates.init.palm_point_m) + [0.0, 0.0, a] for a in along]
-        distances = [float(hull.nearest.signed_distance((rot[i] @ e + pose[i, :3])[None])[0]) for e in ends]
-        assert min(abs(d) for d in distances) < 0.01 or np.sign(distances[0]) != np.sign(distances[1])
-    np.testing.assert_allclose(pose[:, 9 + 2:9 + 19].mean(axis=0),
-                               np.asarray(cfg.candidates.init.theta_mu_rad)[2:19], atol=0.15)
-    # no physics keeps a closing hand off the table the object stands on: the starts clear z = 0
+    # no physics keeps a closing hand off the table the object stands on: the starts clear z = 0,
+    # the ones that reached below it raised until they just do
     low = C._lowest_keypoint_z(prob, pose[:, :3], rot, pose[:, 9:])
     assert (low >= -1e-6).all()
+    raised = np.abs(low) < 1e-6
+    along = np.asarray(cfg.candidates.init.wrap_palm_along_m)
+    hull = mesh.convex_hull
+    assert (~raised).sum() >= 3
+    for i in np.flatnonzero(~raised):
+        # the palm's line from palm_point_m toward the knuckles, over wrap_palm_along_m, meets the hull
+        segment = [np.asarray(cfg.candidates.init.palm_point_m) + [0.0, 0.0, a]
+                   for a in np.linspace(along[0], along[1], 41)]
+        distances = hull.nearest.signed_distance(np.array([rot[i] @ e + pose[i, :3] for e in segment]))
+        assert np.abs(distances).min() < 5e-3 or np.sign(distances).min() != np.sign(distances).max()
+    np.testing.assert_allclose(pose[:, 9 + 2:9 + 19].mean(axis=0),
+                               np.asarray(cfg.candidates.init.theta_mu_rad)[2:19], atol=0.15)
 
 
 def test_seated_wraps_hold_a_heavy_cup_and_unseated_ones_do_not(heavy_cup):
@@ -785,9 +871,9 @@ def test_wrap_squeeze_closes_toward_the_wrap_targets_without_the_force_loop():
 
 
 def test_synthesise_keeps_the_start_order_and_builds_each_family_its_way(heavy_cup):
-    """A batch mixing fingertip and enveloping starts: each row keeps its start's place, the
-    fingertip rows are what optimise gives for them alone, the wrap rows what seat_wraps gives
-    (their closing targets finite, NaN elsewhere)."""
+    """A batch mixing fingertip, claw and enveloping starts: each row keeps its start's place, the
+    fingertip rows are what optimise gives for them alone, the claws what polish gives, the wrap
+    rows what seat_wraps gives (their closing targets finite, NaN elsewhere)."""
     import torch
 
     from stages import candidates as C
@@ -796,15 +882,17 @@ def test_synthesise_keeps_the_start_order_and_builds_each_family_its_way(heavy_c
         "init.wrap_fraction": 0.5, "optimiser.iterations": 4, "optimiser.refine_iterations": 2,
         "optimiser.settle_iterations": 1})
     init = C.initial_grasps(prob, mesh, cfg.candidates)
-    wrap = np.isin(init["kind"], C.WRAP_KINDS)
-    assert wrap.any() and (~wrap).any()
+    wrap, claw = np.isin(init["kind"], C.WRAP_KINDS), np.isin(init["kind"], C.POLISH_KINDS)
+    assert wrap.any() and claw.any() and (~wrap & ~claw).any()
     out = C.synthesise(prob, init, cfg.candidates)
     np.testing.assert_array_equal(out["init_kind"], init["kind"])
     assert np.isfinite(out["wrap_target_rad"][wrap]).all() and np.isnan(out["wrap_target_rad"][~wrap]).all()
-    rows = np.flatnonzero(~wrap)
-    alone = C.optimise(prob, {"pose": init["pose"][torch.as_tensor(rows)], "index": init["index"][torch.as_tensor(rows)],
-                              "kind": init["kind"][rows]}, cfg.candidates)
-    np.testing.assert_allclose(out["t_m"][rows], alone["t_m"])
+    subset = lambda rows: {"pose": init["pose"][torch.as_tensor(rows)], "index": init["index"][torch.as_tensor(rows)],
+                           "kind": init["kind"][rows]}
+    rows = np.flatnonzero(~wrap & ~claw)
+    np.testing.assert_allclose(out["t_m"][rows], C.optimise(prob, subset(rows), cfg.candidates)["t_m"])
+    rows = np.flatnonzero(claw)
+    np.testing.assert_allclose(out["theta_rad"][rows], C.polish(prob, subset(rows), cfg.candidates)["theta_rad"])
     seated = C.seat_wraps(prob, {"pose": init["pose"][torch.as_tensor(np.flatnonzero(wrap))],
                                  "index": init["index"][torch.as_tensor(np.flatnonzero(wrap))],
                                  "kind": init["kind"][wrap]}, cfg.candidates)

@@ -205,6 +205,31 @@ def test_planned_slots_carry_an_enveloping_grasps_closing_targets(tmp_path):
     np.testing.assert_array_equal(grip.planned_slots(tmp_path / "c.npz", {"index": 1})["wrap_target_rad"], target[1])
 
 
+def test_a_patch_on_two_surfaces_loads_each_with_its_own_share():
+    """A pad on a rim bead (F* 425 N) and the wall under it (3.3 N): the wall carries only the
+    force on its own contacts -- 12 N on the bead and 1 N on the wall load it to 1/3.3 + 12/425,
+    not 13/3.3; one F* for the whole patch gives f / F*."""
+    load, bound = grip.patch_load(np.array([12.0, 1.0]), np.array([425.0, 3.3]))
+    assert load == pytest.approx(12.0 / 425.0 + 1.0 / 3.3)
+    assert bound == pytest.approx(13.0 / load) and 3.3 < bound < 425.0
+    load, bound = grip.patch_load(np.array([0.2, 0.1, 0.3]), np.full(3, 0.3))
+    assert load == pytest.approx(0.6 / 0.3) and bound == pytest.approx(0.3)
+
+
+def test_saturated_adaptive_targets_scale_together_and_still_balance():
+    """A thumb opposing two fingers, every F* far above the hand: the targets stop where the
+    first finger reaches its usable force, all scaled alike, so they keep the balance weights."""
+    c, s_ = np.cos(np.pi / 6), np.sin(np.pi / 6)
+    n = np.array([[1.0, 0, 0], [-c, s_, 0], [-c, -s_, 0], [0, 0, 1.0], [0, 0, 1.0]])
+    w = grip.balance_weights(-0.03 * n, n, np.array([True, True, True, False, False]), CFG.targets.balance_share)
+    bound = np.array([400.0, 400.0, 400.0, np.nan, np.nan])
+    cap = np.array([20.0, 8.0, 30.0, 10.0, 10.0])
+    target = grip.balanced_targets(w, bound, 0.7, cap_n=cap)
+    assert (target[:3] <= cap[:3] + 1e-9).all() and target[1] == pytest.approx(8.0)
+    np.testing.assert_allclose(target[:3] / target[0], w[:3] / w[0])
+    assert np.isnan(target[3:]).all()
+
+
 def test_balance_weights_load_the_opposing_finger():
     """A thumb opposing two fingers carries their sum: it gets the largest adaptive target, sized
     by its own F* (the most loaded contact sits at fraction * lambda * F*)."""

@@ -167,3 +167,20 @@ def test_table_ii_zone_note_says_how_far_the_paper_zone_ranks():
     assert any("no eligible grasp has its weakest contact on the rim" in n for n in none)
     assert [report._ordinal(n) for n in (1, 2, 3, 4, 11, 12, 13, 21, 22, 102)] == [
         "1st", "2nd", "3rd", "4th", "11th", "12th", "13th", "21st", "22nd", "102nd"]
+
+
+def test_a_violation_off_the_planned_contacts_says_where_it_pressed(tmp_path):
+    """A rim pick (F*_min 65 N) whose fingers violated on a 0.3 N wall: the note names the bound
+    they pressed on, not only the planned F*_min; a violation at the planned bound adds nothing."""
+    (tmp_path / "grip.json").write_text(json.dumps(
+        {"finger_bound_n": [65.0, 65.0, 0.31, 0.32, None], "finger_violated": [False, False, True, True, False]}))
+    row = {"object": "plastic_cup", "method": "ours", "zone": "rim", "paper_zone": "rim", "f_min_n": 65.0,
+           "paper_f_min_n": 65.0, "margin": None, "paper_margin": 5.9, "violations": 2,
+           "paper_violations": 0, "f_max_n": 0.67}
+    pick, run = {"forcemap.zones.rim.force_n": 65.0}, {"dir.grip": str(tmp_path)}
+    note = [n for n in report._notes_table_ii(row, pick, run) if "violations vs" in n]
+    assert len(note) == 1 and "the map gives 0.31 N" in note[0] and "off its planned contact" in note[0]
+    (tmp_path / "grip.json").write_text(json.dumps(
+        {"finger_bound_n": [65.0, 65.0, 65.0, 65.0, None], "finger_violated": [True, True, False, False, False]}))
+    note = [n for n in report._notes_table_ii(row, pick, run) if "violations vs" in n]
+    assert len(note) == 1 and "off its planned contact" not in note[0]

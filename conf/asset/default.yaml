@@ -14,6 +14,12 @@ ring_segments: 24              # boxes per ring (around the axis); outer-face co
 band_length_m: 0.004           # largest extent of one ring band along the wall (slant length), metres
 profile_step_m: 1.0e-4         # height step of the radial profile sampling (catches 0.3 mm bottoms), metres
 core_radius_step_m: 5.0e-4     # a solid part (stem, foot, base) becomes one cylinder while its radius varies less than this
+bead:                          # a rolled rim collides as a ring of capsules (a torus), not as faceted boxes
+  enabled: true
+  max_radius_m: 0.004          # a fitted rim circle larger than this is a wall, not a bead (cups: 1-1.5 mm)
+  fit_tolerance_m: 2.0e-5      # RMS distance of the top heights' outer radius from the fitted circle
+  min_arc_deg: 120.0           # the fitted heights must cover this much of the circle (a rounded-off wall top does not)
+  segments: 72                 # capsules round the axis; a chord stands r(1 - cos(pi/N)) inside the circle (0.04 mm on an 80 mm cup)
 geom_friction: [0.005, 0.0001] # MuJoCo torsional and rolling friction of the collision geoms (sliding = material.friction_static)
 geom_group: 3                  # MuJoCo visual group of the collision geoms (3 = collision by convention)
 
