@@ -11,7 +11,8 @@ Writes  object.usda   defaultPrim /Object (Xform: RigidBodyAPI, MassAPI with mas
         collision.xml MJCF <mujoco model="object">: body "object" with freejoint "object_free",
                       explicit <inertial>, collision geoms: rings of boxes for revolved objects
                       (wall grown inward to asset.collision_thickness_m, solid parts as
-                      cylinders), CoACD hulls otherwise
+                      cylinders, a rolled rim bead as a ring of capsules: the torus), CoACD
+                      hulls otherwise
         physics.json  mass_kg, density_kg_m3, friction_*, restitution, com_m, inertia_kg_m2,
                       collision {kind, thickness_m, n_geoms, ...}
 Config  material.* (density, friction, restitution) · asset.* (conf/asset/default.yaml)
@@ -32,7 +33,7 @@ import numpy as np
 from .errors import UserError
 from .workflow import Stage
 
-STAGE = Stage(name="asset", reads=("perceive",), config=("material", "asset"), code_version=2,
+STAGE = Stage(name="asset", reads=("perceive",), config=("material", "asset"), code_version=3,
               writes=("object.usda", "scene.usda", "collision.xml", "physics.json"))
 
 OBJECT_PRIM = "/Object"
@@ -171,7 +172,8 @@ def collision_model(mesh, info: dict, cfg) -> CollisionModel:
         bead = rim_bead(z, profile, cfg.bead) if cfg.bead.enabled else None
         geoms = []
         if bead is not None:
-            profile = without_bead(z, profile, bead, float(cfg.bead.fit_tolerance_m))
+            step = float(z[1] - z[0]) if len(z) > 1 else float(cfg.profile_step_m)
+            profile = without_bead(z, profile, bead, max(float(cfg.bead.fit_tolerance_m), step))
             geoms = bead_ring(bead, int(cfg.bead.segments))
         return CollisionModel("rings", float(cfg.collision_thickness_m),
                               ring_geoms(z, profile, cfg) + geoms)
@@ -290,6 +292,10 @@ def ring_geoms(z: np.ndarray, profile: list[np.ndarray], cfg) -> list[Geom]:
     return geoms
 
 
+#: Fewest heights a rim bead's circle is fitted to (three fit any circle exactly).
+BEAD_MIN_POINTS = 6
+
+
 @dataclass(frozen=True)
 class Bead:
     """A rolled rim: a torus round the axis, its cross-section a circle in the (r, z) meridian."""
@@ -313,9 +319,12 @@ def rim_bead(z: np.ndarray, profile: list[np.ndarray], cfg) -> Bead | None:
     ----------
     z : (L,) float64 metres
     profile : L arrays (k, 2) of (r_inner, r_outer) metres, outermost first
+    cfg : ``asset.bead``
     """
+    if int(cfg.segments) < 3:
+        raise UserError(f"asset.bead.segments={cfg.segments}: expected at least 3 capsules round the axis")
     filled = [i for i, rows in enumerate(profile) if len(rows) and rows[0, 0] > 0.0]
-    if len(filled) < 3 or filled[-1] != max(i for i, rows in enumerate(profile) if len(rows)):
+    if len(filled) < BEAD_MIN_POINTS or filled[-1] != max(i for i, rows in enumerate(profile) if len(rows)):
         return None
     best = None
     for count in range(3, len(filled) + 1):
@@ -325,15 +334,22 @@ def rim_bead(z: np.ndarray, profile: list[np.ndarray], cfg) -> Bead | None:
         points = np.array([(profile[i][0, 1], z[i]) for i in rows])
         centre, radius, residual = fit_circle(points)
         if residual > float(cfg.fit_tolerance_m) or radius > float(cfg.max_radius_m):
-            if count > 3 + 2:                      # a short fit may pass or fail by chance
+            if count > BEAD_MIN_POINTS:            # a short fit may pass or fail by chance
                 break
             continue
-        best = (centre, radius, points)
+        if count >= BEAD_MIN_POINTS:               # three points fit any circle exactly
+            best = (centre, radius, points)
     if best is None:
         return None
     centre, radius, points = best
+    # an outward bulge (a groove or fillet curves the other way: its centre lies outside the
+    # material), its arc measured about the points' mean direction (no wrap at +-pi)
+    if (points[:, 0] < centre[0] - float(cfg.fit_tolerance_m)).any() or points[-1, 1] < centre[1]:
+        return None
     angles = np.arctan2(points[:, 1] - centre[1], points[:, 0] - centre[0])
-    if np.degrees(np.ptp(angles)) < float(cfg.min_arc_deg):
+    mean = np.angle(np.exp(1j * angles).mean())
+    arc = np.ptp(np.angle(np.exp(1j * (angles - mean))))
+    if np.degrees(arc) < float(cfg.min_arc_deg):
         return None
     return Bead(float(centre[0]), float(centre[1]), float(radius))
 
@@ -353,8 +369,17 @@ def without_bead(z: np.ndarray, profile: list[np.ndarray], bead: Bead, tolerance
                  ) -> list[np.ndarray]:
     """The profile with the bead's material taken out, so that the box rings stop at the bead.
 
-    At each height the bead crosses, the outermost interval is dropped when it lies within the
-    bead's circle, or cut back to the circle's inner edge where the wall runs on inside it.
+    At each height the bead's circle crosses, every interval within the circle's radial span is
+    dropped (a curl's inner skin too), one that runs on inside the circle's inner edge (the wall
+    below a solid bead) is cut back to that edge, and what the cut leaves thinner than
+    ``tolerance_m`` is dropped too (a sliver would become a ring of 2 mm boxes).
+
+    Parameters
+    ----------
+    z : (L,) float64 metres
+    profile : L arrays (k, 2) of (r_inner, r_outer) metres, outermost first
+    tolerance_m : metres, at least the profile's height step: how far an interval may reach past
+        the circle's edges and still be the bead's
     """
     out = []
     for zi, rows in zip(z, profile):
@@ -362,14 +387,15 @@ def without_bead(z: np.ndarray, profile: list[np.ndarray], bead: Bead, tolerance
         if not len(rows) or abs(dz) >= bead.radius_m:
             out.append(rows)
             continue
-        inner_edge = bead.centre_r_m - math.sqrt(bead.radius_m ** 2 - dz ** 2)
-        r_in, r_out = rows[0]
-        if r_out < inner_edge or r_out > bead.centre_r_m + bead.radius_m + tolerance_m:
-            out.append(rows)                       # the outermost interval is not the bead's
-        elif r_in < inner_edge - tolerance_m:
-            out.append(np.vstack([[r_in, inner_edge], rows[1:]]))
-        else:
-            out.append(rows[1:])
+        half = math.sqrt(bead.radius_m ** 2 - dz ** 2)
+        inner_edge, outer_edge = bead.centre_r_m - half, bead.centre_r_m + half
+        kept = []
+        for r_in, r_out in rows:
+            if r_out <= inner_edge or r_in >= outer_edge + tolerance_m:
+                kept.append((r_in, r_out))                 # not the bead's
+            elif r_in < inner_edge - tolerance_m:
+                kept.append((r_in, inner_edge))            # the wall running on inside it
+        out.append(np.array(kept, dtype=np.float64).reshape(-1, 2))
     return out
 
 

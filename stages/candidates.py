@@ -14,8 +14,9 @@ Steps:
                         shares of them as thumb-opposed pinch templates: across the rim, and across
                         a horizontal section that a pre-shape's opening spans (stems, cup walls);
                         the pinches across the top bent into claws round the rim (``_rim_claw``:
-                        each pad on the rim's outline by IK, the thumb opposite); on heavy objects, enveloping starts with the palm on the hull (a share of
-                        the side ones with the finger stack centred on a thin band: a stem)
+                        each pad on the rim's outline by IK, the thumb opposite); on heavy
+                        objects, enveloping starts with the palm on the hull (a share of the side
+                        ones with the finger stack centred on a thin band: a stem)
 3. ``synthesise``       the fingertip starts by ``optimise``: one torch batch of annealed RMSProp
                         steps, contact switching and Metropolis acceptance on E = E_fc + E_dis +
                         E_pen + E_self + E_joint (+ table), E_fc with solved contact force shares
@@ -63,7 +64,7 @@ from .errors import UserError
 from .workflow import Stage
 
 STAGE = Stage(name="candidates", reads=("perceive", "asset"),
-              config=("hand", "candidates", "material.friction_static"), code_version=16,
+              config=("hand", "candidates", "material.friction_static"), code_version=17,
               writes=("candidates.npz", "candidates.csv", "protocol.json", "best.png"))
 
 log = logging.getLogger("graspsense.candidates")
@@ -311,8 +312,9 @@ def initial_grasps(problem: Problem, mesh, cfg) -> dict:
     pinch template (:func:`_rim_pinch_poses`, joints ``pinch_theta_rad`` with the same jitter), and
     a share ``init.top_section_fraction`` by a pinch across the top (:func:`_section_pinch_poses`,
     palm down), of which a share ``init.claw_fraction`` is bent into a claw round the rim
-    (:func:`_rim_claw`: kind ``rim_claw``, polished by :func:`polish` rather than annealed). On an object at least ``init.wrap_min_weight_n`` heavy a share ``init.wrap_fraction``
-    of all hands become enveloping-grasp starts (kinds ``wrap`` from the side, ``top_wrap`` from
+    (:func:`_rim_claw`: kind ``rim_claw``, polished by :func:`polish` rather than annealed). On
+    an object at least ``init.wrap_min_weight_n`` heavy a share ``init.wrap_fraction`` of all
+    hands become enveloping-grasp starts (kinds ``wrap`` from the side, ``top_wrap`` from
     above; :func:`seat_wraps` closes them): the approach untilted (side: unrolled too), the hull
     point ``init.wrap_palm_along_m`` from ``palm_point_m`` toward the knuckles and
     ``init.wrap_gap_m`` off the palm, the hand open; a share ``init.wrap_section_fraction`` of the
@@ -493,8 +495,8 @@ def _rim_claw(problem: Problem, hull, pose, z_m, init, opt):
             frames = problem.kin.forward(pose[:, :3], rot, coupled(problem, pose[:, 9:]))
             points = problem.kin.points_in_world(frames, c["body"], c["local"])      # (n,C,3)
             tip = problem.kin.tip_positions(frames)[:, c["finger"]]                 # (n,C,3)
-            radial = np.arctan2(points[..., 1].cpu().numpy(), points[..., 0].cpu().numpy())
-            rim = torch.as_tensor(outline(radial), dtype=points.dtype, device=points.device)
+            azimuth = np.arctan2(points[..., 1].cpu().numpy(), points[..., 0].cpu().numpy())
+            rim = torch.as_tensor(outline(azimuth), dtype=points.dtype, device=points.device)
             score = (points - tip).norm(dim=-1) + float(init.claw_facing_weight) * (points - rim).norm(dim=-1)
             index = torch.stack([ch[score[:, ch].argmin(dim=1)] for ch in problem.slots], dim=1)
             x = contact_points(problem, frames, index)
@@ -528,13 +530,15 @@ def claw_target_azimuths(azimuth, finger, thumb: int, spacing_rad):
 
     azimuth (n,S) rad of the slots' contact points, finger (n,S) their fingers (sh.FINGERS
     indices), spacing_rad (n,) -> (n,S) rad: the fingers in their order (first to little) round
-    the circle, ``spacing_rad`` apart about their mean azimuth and in the sense they already run
-    (so that no finger crosses another), the thumb opposite that mean."""
+    the circle, neighbours ``spacing_rad`` apart (ff, mf, lf as evenly as ff, mf, rf) about their
+    mean azimuth and in the sense they already run (so that no finger crosses another), the thumb
+    opposite that mean."""
     digits = finger != thumb
     centre = np.arctan2((np.sin(azimuth) * digits).sum(1), (np.cos(azimuth) * digits).sum(1))
     ahead = np.angle(np.exp(1j * (azimuth - centre[:, None])))                # wrapped, rad
-    order = np.where(digits, finger, np.nan)
-    offset = np.nan_to_num(order - np.nanmean(order, axis=1, keepdims=True))
+    rank = np.argsort(np.argsort(np.where(digits, finger, np.iinfo(np.int64).max), axis=1), axis=1)
+    count = digits.sum(axis=1, keepdims=True)
+    offset = np.where(digits, rank - (count - 1) / 2.0, 0.0)
     sense = np.sign(np.sum(np.where(digits, offset * ahead, 0.0), axis=1))
     sense[sense == 0] = 1.0
     target = centre[:, None] + (sense * spacing_rad)[:, None] * offset

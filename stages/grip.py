@@ -72,7 +72,7 @@ from .errors import UserError
 from .workflow import Context, Stage
 
 STAGE = Stage(name="grip", reads=("select", "candidates", "forcemap", "asset"),
-              config=("grip", "hand", "task.lambda"), code_version=16, writes=("grip.mcap", "grip.json", "grip.png"))
+              config=("grip", "hand", "task.lambda"), code_version=17, writes=("grip.mcap", "grip.json", "grip.png"))
 
 CONDITIONS = ("adaptive", "nominal", "under", "over")
 GRASPS = ("ours", "baseline")
@@ -787,11 +787,14 @@ def contact_state(model, data, index: SceneIndex, bound_fn, min_force_n: float) 
 
 def patch_load(force_n: np.ndarray, bound_n: np.ndarray) -> tuple[float, float]:
     """(load, F*) of one contact patch: load = sum_i f_i / F*_i over its contacts (n,) N, and the
-    patch's F* = sum_i f_i / load (= F* itself where every contact has the same one)."""
-    with np.errstate(divide="ignore"):
-        load = float(np.sum(np.asarray(force_n) / np.asarray(bound_n)))
-    total = float(np.sum(force_n))
-    return load, (total / load if load > 0 else float(np.min(bound_n)))
+    patch's F* = sum_i f_i / load (= F* itself where every contact has the same one). A contact
+    pressing where F* is zero or unknown (nan) makes the load infinite, F* 0."""
+    force, bound = np.asarray(force_n, np.float64), np.asarray(bound_n, np.float64)
+    pressing = force > 0
+    if (pressing & ~(np.isfinite(bound) & (bound > 0))).any():
+        return np.inf, 0.0
+    load = float(np.sum(force[pressing] / bound[pressing]))
+    return load, (float(force.sum()) / load if load > 0 else float(np.nanmin(bound)))
 
 
 def object_bound_fn(data, index: SceneIndex, forcemap: ForceMap):
@@ -808,7 +811,9 @@ def object_bound_fn(data, index: SceneIndex, forcemap: ForceMap):
 @dataclass
 class Targets:
     """Per finger (5,): normal-force target F_tar (N), the finger's force limit (N), whether the
-    condition's target was clipped to it, K_k relative to K_base; plus the condition's description."""
+    hand's limits lowered its target below the condition's (saturated: a blind target clipped to
+    its own limit; an adaptive one scaled down with the others because some finger reached its
+    limit), K_k relative to K_base; plus the condition's description."""
 
     condition: str
     target_n: np.ndarray
@@ -871,6 +876,7 @@ def grip_targets(condition: str, lam: float, grasp: Grasp, f_max_n: float, limit
     t = cfg.targets
     gamma, delta = float(cfg.impedance.gamma), float(cfg.impedance.delta_max_m)
     bound = np.where(grasp.grip, grasp.planned_bound_n, np.nan)
+    usable = float(t.force_limit_fraction) * limit_n
     if condition == "adaptive":
         k_base = gamma * f_max_n / delta
         factor = np.where(grasp.grip, bound / f_max_n * lam, 0.0)
@@ -881,23 +887,25 @@ def grip_targets(condition: str, lam: float, grasp: Grasp, f_max_n: float, limit
         wanted = balanced_targets(weights, bound, float(t.adaptive_fraction) * lam)
         # the hand's limit scales every target alike: clipping one finger alone unbalances the
         # others (seen: a rim claw at 24/15/12/20 N pushed a finger off the 3 mm bead onto the wall)
-        usable = float(t.force_limit_fraction) * limit_n
         target = balanced_targets(weights, bound, float(t.adaptive_fraction) * lam, cap_n=usable)
         saturated = grasp.grip & (target < wanted * (1.0 - 1e-9))
+        # what the balanced fingers can press inside both bounds, lambda F* and the hand's
+        reachable = np.where(grasp.grip, balanced_targets(weights, bound, lam, cap_n=usable), np.inf)
     else:
         weights = None  # the blind conditions ignore the contacts' balance
         k_base = gamma * float(t.nominal_force_n) / delta
         blind = blind_factor(condition, cfg)
         factor = np.where(grasp.grip, blind, 0.0)
         wanted = np.where(grasp.grip, blind * float(t.nominal_force_n), np.nan)
-        usable = float(t.force_limit_fraction) * limit_n
         saturated = grasp.grip & np.isfinite(usable) & (wanted > usable)
         target = np.where(saturated, usable, wanted)
-    reachable = np.where(grasp.grip, np.minimum(lam * bound, np.where(np.isfinite(usable), usable, np.inf)), np.inf)
+        reachable = np.where(grasp.grip, np.minimum(lam * bound, np.where(np.isfinite(usable), usable, np.inf)),
+                             np.inf)
     worst = float(np.nanmin(reachable[grasp.grip]))
     feasible = worst >= f_hold["f_hold_n"]
     reason = None if feasible else (
-        f"min over grip fingers of min(lambda*F*, hand limit) = {worst:.4g} N < f_hold = "
+        f"min over grip fingers of what each can press inside lambda*F* and the hand's limits "
+        f"(adaptive: the balanced targets) = {worst:.4g} N < f_hold = "
         f"{f_hold['f_hold_n']:.4g} N: no grip inside the bound can hold")
     return Targets(condition, target, limit_n, saturated, factor, k_base, f_max_n, bool(feasible), reason,
                    condition == "adaptive", lam, bound, weights)

@@ -453,7 +453,8 @@ def _notes_table_ii(r: dict, pick, run) -> list[str]:
         record = _grip_record(run) or {}
         touched = [b for b, v in zip(record.get("finger_bound_n") or [], record.get("finger_violated") or [])
                    if v and b is not None]
-        where = (f"; the violating fingers pressed where the map gives {fmt(min(touched))} N, below the "
+        where = (f"; the violating fingers pressed where the map gives {fmt(min(touched))} N (a patch's "
+                 f"effective F*), below the "
                  f"planned contacts' F*_min: in the episode a pad or phalanx touched the object off "
                  f"its planned contact" if touched and r["f_min_n"] is not None
                  and min(touched) < r["f_min_n"] else "")
@@ -567,8 +568,9 @@ def _notes_table_iv(r: dict, paper: dict, run=None) -> list[str]:
     name, notes = f"{r['object']} {r['mode']}", []
     if r.get("saturated"):
         notes.append(f"{name}: saturated — λ·F* ({fmt(r['f_star_min_n'])} N at the weakest contact) "
-                     f"exceeds what a Shadow Hand fingertip can push, so the target is the hand's "
-                     f"limit and the margin ({fmt(r['margin'])}) exceeds 1/λ.")
+                     f"exceeds what a Shadow Hand fingertip can push, so the balanced targets are "
+                     f"scaled down until the first finger reaches the hand's limit, and the margin "
+                     f"({fmt(r['margin'])}) exceeds 1/λ.")
     elif r["margin"] is not None and r["one_over_lambda"] and \
             abs(r["margin"] * r["lambda"] - 1.0) > 0.15:
         notes.append(f"{name}: margin {r['margin']:.3g} vs 1/λ = {r['one_over_lambda']:.3g} — the "

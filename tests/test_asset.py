@@ -457,10 +457,44 @@ def test_a_rolled_rim_becomes_a_ring_of_capsules_on_the_bead_circle(bead):
         assert abs(axis[2]) < 1e-9
         for end in (np.asarray(g.pos) + axis * g.size[1], np.asarray(g.pos) - axis * g.size[1]):
             assert abs(np.hypot(end[0], end[1]) - centre_r) < 5e-5
-    # the bead's top and outer edge are the capsules' surface; the boxes stay out of the bead
-    boxes = [g for g in geoms if g.type == "box"]
-    assert max(g.pos[2] for g in boxes) < centre_z
-    assert max(np.hypot(g.pos[0], g.pos[1]) for g in boxes) < centre_r - radius
+    # the bead's top and outer edge are the capsules' surface: no box corner reaches out of the
+    # bead's torus except below it or inside its inner edge (a curl's inner skin included)
+    import trimesh
+    corners = np.array([np.asarray(g.pos) + trimesh.transformations.quaternion_matrix(g.quat)[:3, :3]
+                        @ (np.asarray(g.size) * [sx, sy, sz])
+                        for g in geoms if g.type == "box"
+                        for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+    r, z = np.hypot(corners[:, 0], corners[:, 1]), corners[:, 2]
+    slack = 2e-4
+    dz = np.clip(z - centre_z, -radius, radius)
+    in_torus = np.hypot(r - centre_r, z - centre_z) <= radius + slack
+    below = z <= centre_z - radius + slack
+    inside_edge = r <= centre_r - np.sqrt(radius ** 2 - dz ** 2) + slack
+    assert (in_torus | below | inside_edge).all()
+    assert z.max() < obj.height_m - radius / 2
+
+
+def _bead_of_top(outer_rz: np.ndarray):
+    """rim_bead of a profile whose top heights' outermost interval ends at ``outer_rz`` (n, 2)."""
+    cfg = stage_config().asset
+    z = outer_rz[:, 1]
+    profile = [np.array([[r - 0.0004, r]]) for r in outer_rz[:, 0]]
+    return asset.rim_bead(z, profile, cfg.bead)
+
+
+def test_the_bead_needs_an_outward_arc_of_its_size():
+    """A bead is found on a 1.5 mm circle's outward arc; each guard alone rejects the rest: a
+    rounded-off wall top spans too little arc, a 6 mm round is too large, a groove curves inward."""
+    def arc(centre, radius, a0, a1, n=40):
+        t = np.linspace(a0, a1, n)
+        return np.stack([centre[0] + radius * np.cos(t), centre[1] + radius * np.sin(t)], axis=1)
+    wall = np.stack([np.linspace(0.0380, 0.0385, 60), np.linspace(0.05, 0.089, 60)], axis=1)
+    bead = arc((0.0385, 0.0905), 0.0015, -1.3, 1.4)
+    found = _bead_of_top(np.vstack([wall, bead]))
+    assert found is not None and abs(found.radius_m - 0.0015) < 1e-6
+    assert _bead_of_top(np.vstack([wall, arc((0.0370, 0.0890), 0.0015, 0.0, 1.2)])) is None   # 69 deg
+    assert _bead_of_top(np.vstack([wall, arc((0.0340, 0.0850), 0.0060, -1.3, 1.4)])) is None   # too large
+    assert _bead_of_top(np.vstack([wall, arc((0.0415, 0.0890), 0.0015, 3.8, 1.6)])) is None    # a groove, 126 deg
 
 
 def test_a_flat_topped_wall_and_a_goblet_have_no_bead():

@@ -415,6 +415,10 @@ def test_claw_azimuths_keep_the_fingers_order_and_put_the_thumb_opposite():
     np.testing.assert_allclose(wrap(target[0] - [np.pi, 0.3, 0.0, -0.3]), 0.0, atol=1e-9)
     centre = np.angle(np.exp(1j * np.array([3.0, -3.1, -2.9])).mean())
     np.testing.assert_allclose(wrap(target[1] - centre - [np.pi, -0.5, 0.0, 0.5]), 0.0, atol=1e-9)
+    # the little finger in the last slot, the thumb in the second: the same even spacing
+    lf = C.claw_target_azimuths(np.array([[0.1, 3.0, 0.0, -0.1]]), np.array([[1, 0, 2, 4]]), thumb,
+                                np.array([0.3]))
+    np.testing.assert_allclose(wrap(lf[0] - [0.3, np.pi, 0.0, -0.3]), 0.0, atol=1e-9)
 
 
 def test_rim_claw_starts_put_each_finger_on_the_rim_outline_round_the_circle(problem):
@@ -879,7 +883,8 @@ def test_synthesise_keeps_the_start_order_and_builds_each_family_its_way(heavy_c
     from stages import candidates as C
 
     prob, mesh, cfg = _problem_for(heavy_cup, num_candidates=8, **{
-        "init.wrap_fraction": 0.5, "optimiser.iterations": 4, "optimiser.refine_iterations": 2,
+        "init.wrap_fraction": 0.5, "init.top_section_fraction": 1.0, "init.claw_fraction": 1.0,
+        "optimiser.iterations": 4, "optimiser.refine_iterations": 2,
         "optimiser.settle_iterations": 1})
     init = C.initial_grasps(prob, mesh, cfg.candidates)
     wrap, claw = np.isin(init["kind"], C.WRAP_KINDS), np.isin(init["kind"], C.POLISH_KINDS)

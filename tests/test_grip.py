@@ -214,6 +214,9 @@ def test_a_patch_on_two_surfaces_loads_each_with_its_own_share():
     assert bound == pytest.approx(13.0 / load) and 3.3 < bound < 425.0
     load, bound = grip.patch_load(np.array([0.2, 0.1, 0.3]), np.full(3, 0.3))
     assert load == pytest.approx(0.6 / 0.3) and bound == pytest.approx(0.3)
+    # a pressing contact on an unknown or zero F* is never a safe one; a zero force adds nothing
+    assert grip.patch_load(np.array([1.0, 0.5]), np.array([10.0, np.nan])) == (np.inf, 0.0)
+    assert grip.patch_load(np.array([1.0, 0.0]), np.array([10.0, 0.0]))[0] == pytest.approx(0.1)
 
 
 def test_saturated_adaptive_targets_scale_together_and_still_balance():
@@ -228,6 +231,48 @@ def test_saturated_adaptive_targets_scale_together_and_still_balance():
     assert (target[:3] <= cap[:3] + 1e-9).all() and target[1] == pytest.approx(8.0)
     np.testing.assert_allclose(target[:3] / target[0], w[:3] / w[0])
     assert np.isnan(target[3:]).all()
+
+
+def _thumb_against_two(bound_n: float):
+    c, s_ = np.cos(np.pi / 6), np.sin(np.pi / 6)
+    n = np.array([[1.0, 0, 0], [-c, s_, 0], [-c, -s_, 0], [0, 0, 1.0], [0, 0, 1.0]])
+    return grip.Grasp(np.eye(4), np.zeros(24), np.zeros((5, 3)), -0.03 * n, n,
+                      np.array([True, True, True, False, False]),
+                      np.array([bound_n] * 3 + [np.nan] * 2), 0)
+
+
+def test_saturated_adaptive_grip_targets_keep_the_balance_and_the_feasibility_follows_them():
+    """A rim-like grasp (F* 400 N) with one weak finger limit: grip_targets scales all three
+    targets until that finger reaches its usable force, so they keep the balance weights (the
+    thumb carries both fingers' sum) and every grip finger is saturated; feasibility is judged on
+    those balanced targets, not on each finger's own limit."""
+    grasp = _thumb_against_two(400.0)
+    limit = np.array([30.0, 5.0, 30.0, np.nan, np.nan])
+    usable = CFG.targets.force_limit_fraction * limit
+    t = grip.grip_targets("adaptive", 0.7, grasp, 425.0, limit, {"f_hold_n": 0.05}, CFG)
+    w = grip.balance_weights(grasp.contact_m, grasp.normal_in, grasp.grip, CFG.targets.balance_share)
+    np.testing.assert_allclose(t.target_n[:3] / t.target_n[0], w[:3] / w[0], rtol=1e-9)
+    assert t.target_n[1] == pytest.approx(usable[1]) and (t.target_n[:3] <= usable[:3] + 1e-9).all()
+    assert t.saturated[:3].all() and not t.saturated[3:].any()
+    assert t.feasible
+    # the balanced fingers press 4 N / 4 N / 6.9 N at most: a 5 N hold is out of reach
+    weak = grip.grip_targets("adaptive", 0.7, grasp, 425.0, limit, {"f_hold_n": 5.0}, CFG)
+    assert not weak.feasible and "balanced" in weak.feasible_reason
+
+
+def test_adaptive_target_at_run_time_keeps_the_cap_of_the_other_fingers():
+    """Once a finger touches a weaker spot every target is redone; a finger's limit still holds
+    the others back, so finger 0's run-time target is the balanced one, not its own limit."""
+    grasp = _thumb_against_two(400.0)
+    limit = np.array([30.0, 5.0, 30.0, np.nan, np.nan])
+    t = grip.grip_targets("adaptive", 0.7, grasp, 425.0, limit, {"f_hold_n": 0.05}, CFG)
+    seen = np.array([300.0, np.nan, np.nan, np.nan, np.nan])
+    at_run = [grip.adaptive_target(t, k, seen, CFG) for k in range(3)]
+    np.testing.assert_allclose(at_run, t.target_n[:3], rtol=1e-9)
+    weak = np.array([1.0, np.nan, np.nan, np.nan, np.nan])          # the thumb on a 1 N spot
+    at_run = np.array([grip.adaptive_target(t, k, weak, CFG) for k in range(3)])
+    assert at_run[0] == pytest.approx(CFG.targets.adaptive_fraction * 0.7 * 1.0)
+    np.testing.assert_allclose(at_run / at_run[0], t.weights[:3] / t.weights[0], rtol=1e-9)
 
 
 def test_balance_weights_load_the_opposing_finger():
