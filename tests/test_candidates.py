@@ -206,6 +206,22 @@ def test_collision_cloud_samples_a_capsule_bead_on_its_surface_normals_outward()
     assert (np.abs(pts[first, 0]) > 0.004).any()                        # the caps are sampled
 
 
+def test_collision_cloud_spreads_a_capsule_by_area_side_and_caps():
+    """One capsule (radius 1.5 mm, half-length 4 mm): the share of samples on its round caps is
+    their share of its area, 4 pi r^2 / (4 pi r^2 + 2 pi r 2h)."""
+    import mujoco
+
+    from stages import grasp_energy as ge
+
+    r, h = 0.0015, 0.004
+    model = mujoco.MjModel.from_xml_string(
+        f'<mujoco><worldbody><body name="object"><freejoint/><geom type="capsule" size="{r} {h}"/>'
+        '</body></worldbody></mujoco>')
+    pts = ge.collision_cloud(model, "object", 4000, 10, 0, 1e-4).points.numpy()
+    on_caps = (np.abs(pts[:, 2]) > h).mean()
+    assert on_caps == pytest.approx(4 * np.pi * r * r / (4 * np.pi * r * r + 4 * np.pi * r * h), abs=0.03)
+
+
 def test_optimisation_lowers_the_energy_and_respects_limits_and_coupling(problem):
     from stages import candidates as C
 
@@ -454,6 +470,34 @@ def test_rim_claw_starts_put_each_finger_on_the_rim_outline_round_the_circle(pro
     spread = np.abs(np.angle(np.exp(1j * (azimuth[:, 1] - azimuth[:, 3]))))        # ff to rf/lf
     np.testing.assert_allclose(spread, 2 * cfg.candidates.init.claw_spacing_m / radius[:, 1:].mean(axis=1),
                                rtol=0.1)
+
+
+def test_rim_claw_descent_lowers_the_penetration_and_keeps_the_pads_near_the_rim(problem):
+    """The descent after the claw's IK trades E_pen against the pads' distance to their targets:
+    the penetration term does not rise, and no pad is carried more than a centimetre away."""
+    import torch
+
+    from stages import candidates as C
+    from stages import shadow_hand as sh
+
+    prob, mesh, _ = problem
+    base = {"init.top_fraction": 1.0, "init.pinch_fraction": 0.0, "init.top_section_fraction": 1.0,
+            "init.claw_fraction": 1.0, "init.theta_sigma_rad": 0.0, "init.wrist_sigma_rad": 0.0,
+            "num_candidates": 4}
+
+    def placed(descent: int):
+        cfg = _cfg(**base, **{"init.claw_descent_iterations": descent})
+        init = C.initial_grasps(prob, mesh, cfg.candidates)
+        pose = init["pose"]
+        with torch.no_grad():
+            _, terms, extra = C.energy(prob, pose, init["index"])
+        return terms["pen"].numpy(), extra["x"].numpy()
+
+    pen0, x0 = placed(0)
+    pen1, x1 = placed(150)
+    assert (pen1 <= pen0 + 1e-9).all() and (pen1 < pen0).any()
+    # on this bead-less test cup the pads rise off the sharp top edge, up to ~9 mm
+    assert np.linalg.norm(x1 - x0, axis=-1).max() < 0.01
 
 
 def _goblet_like_mesh():
