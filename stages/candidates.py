@@ -476,11 +476,9 @@ def _rim_claw(problem: Problem, hull, pose, z_m, init, opt):
 
     def outline(azimuth):
         """(n,P) rad -> (n,P,3) m: the hull's outline at height z_m, claw_gap_m outside."""
-        radial = np.stack([np.cos(azimuth), np.sin(azimuth), np.zeros_like(azimuth)], axis=-1)
-        origins = np.zeros_like(radial)
-        origins[..., 2] = z_m[:, None]
-        reach = _hull_exit(hull, origins.reshape(-1, 3), radial.reshape(-1, 3)).reshape(azimuth.shape)
-        return origins + radial * (reach + float(init.claw_gap_m))[..., None]
+        heights = np.broadcast_to(z_m[:, None], azimuth.shape).ravel()
+        points, radial = _side_hull_points(hull, heights, azimuth.ravel())
+        return (points + float(init.claw_gap_m) * radial).reshape(*azimuth.shape, 3)
 
     def claw_targets(x, finger):
         """slot points x (n,S,3), their fingers (n,S) -> targets (n,S,3) m on the outline."""
@@ -774,8 +772,8 @@ def synthesise(problem: Problem, init: dict, cfg) -> dict:
     """The K grasps from their starts, in init's order: the fingertip starts by the annealed
     energy minimisation (:func:`optimise`, one batch), the rim claws (:data:`POLISH_KINDS`, their
     contacts placed by the start) by its descent-only end (:func:`polish`), the enveloping ones
-    (:data:`WRAP_KINDS`) by the auto-grasp in MuJoCo (:func:`seat_wraps`). Returns numpy arrays per candidate (:func:`finish`'s
-    keys, ``init_kind`` and ``wrap_target_rad``)."""
+    (:data:`WRAP_KINDS`) by the auto-grasp in MuJoCo (:func:`seat_wraps`). Returns numpy arrays
+    per candidate (:func:`finish`'s keys, ``init_kind`` and ``wrap_target_rad``)."""
     kind = np.asarray(init["kind"])
     wrap, polished = np.isin(kind, WRAP_KINDS), np.isin(kind, POLISH_KINDS)
     parts = []

@@ -876,7 +876,7 @@ def grip_targets(condition: str, lam: float, grasp: Grasp, f_max_n: float, limit
     t = cfg.targets
     gamma, delta = float(cfg.impedance.gamma), float(cfg.impedance.delta_max_m)
     bound = np.where(grasp.grip, grasp.planned_bound_n, np.nan)
-    usable = float(t.force_limit_fraction) * limit_n
+    usable = usable_forces(limit_n, t)
     if condition == "adaptive":
         k_base = gamma * f_max_n / delta
         factor = np.where(grasp.grip, bound / f_max_n * lam, 0.0)
@@ -909,6 +909,12 @@ def grip_targets(condition: str, lam: float, grasp: Grasp, f_max_n: float, limit
         f"{f_hold['f_hold_n']:.4g} N: no grip inside the bound can hold")
     return Targets(condition, target, limit_n, saturated, factor, k_base, f_max_n, bool(feasible), reason,
                    condition == "adaptive", lam, bound, weights)
+
+
+def usable_forces(limit_n: np.ndarray, targets_cfg) -> np.ndarray:
+    """(F,) N: the share ``force_limit_fraction`` of each finger's own force limit that a target
+    may use (the rest is left for tangential holding); nan where a finger has no limit."""
+    return float(targets_cfg.force_limit_fraction) * np.asarray(limit_n, np.float64)
 
 
 def blind_factor(condition: str, cfg) -> float:
@@ -992,7 +998,7 @@ def adaptive_target(targets: Targets, k: int, bound_now_n: np.ndarray, cfg) -> f
     if not targets.adaptive or not np.isfinite(seen).any():
         return float(targets.target_n[k])
     bound = np.fmin(seen, targets.planned_bound_n)
-    usable = float(cfg.targets.force_limit_fraction) * targets.limit_n
+    usable = usable_forces(targets.limit_n, cfg.targets)
     return float(balanced_targets(targets.weights, bound, float(cfg.targets.adaptive_fraction) * targets.lam,
                                   cap_n=usable)[k])
 
@@ -1462,7 +1468,7 @@ def wrap_gain_factor(targets: Targets, n_fingers: int, cfg) -> np.ndarray:
     weakest F*), at most 1: saturated, the servos push what their force ranges give."""
     if targets.condition != "adaptive":
         return np.full(n_fingers, blind_factor(targets.condition, cfg))
-    usable = float(cfg.targets.force_limit_fraction) * targets.limit_n
+    usable = usable_forces(targets.limit_n, cfg.targets)
     share = np.where(np.isfinite(targets.planned_bound_n), targets.lam * targets.planned_bound_n / usable, np.nan)
     return np.full(n_fingers, min(1.0, float(np.nanmin(share))))
 
