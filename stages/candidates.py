@@ -64,7 +64,7 @@ from .errors import UserError
 from .workflow import Stage
 
 STAGE = Stage(name="candidates", reads=("perceive", "asset"),
-              config=("hand", "candidates", "material.friction_static"), code_version=17,
+              config=("hand", "candidates", "material.friction_static"), code_version=19,
               writes=("candidates.npz", "candidates.csv", "protocol.json", "best.png"))
 
 log = logging.getLogger("graspsense.candidates")
@@ -115,11 +115,12 @@ class Problem:
     cloud: Any               # grasp_energy.ObjectCloud
     slots: list              # per slot: LongTensor of contact-candidate indices
     slot_fingers: list       # per slot: finger names
-    lower: Any               # (24,) effective joint limits (J1 capped so that J0 = ratio*J1 fits)
+    lower: Any               # (24,) effective joint limits (J1 capped so that its coupled J0 fits)
     upper: Any
     j0: Any
     j1: Any
     ratio: float
+    slack_rad: float         # J0 = max(0, ratio * J1 - slack_rad) (conf/hand coupling)
     self_pairs: Any          # (2,Q) long: keypoint pairs on different fingers
     weights: dict
     fc_scale_m: float        # torques in E_fc are divided by this
@@ -196,7 +197,8 @@ def build_problem(mesh, info: dict, collision_xml: Path, physics: dict, hand_cfg
     limits = sh.joint_limits(model_hold)
     j0, j1, ratio = sh.coupled_indices(hand_cfg)
     upper = limits[:, 1].copy()
-    upper[j1] = np.minimum(upper[j1], limits[j0, 1] / ratio)
+    slack = float(hand_cfg["coupling"]["slack_rad"])
+    upper[j1] = np.minimum(upper[j1], (limits[j0, 1] + slack) / ratio)
     kp_finger = kin.keypoints["finger"]
     pairs = (kp_finger[:, None] != kp_finger[None, :]) & (kp_finger[:, None] >= 0) & (kp_finger[None, :] >= 0)
     pairs = torch.triu(pairs, diagonal=1).nonzero().T.contiguous()
@@ -208,7 +210,7 @@ def build_problem(mesh, info: dict, collision_xml: Path, physics: dict, hand_cfg
                    for n in kin.geoms.names])
     return Problem(kin=kin, cloud=cloud, slots=slots, slot_fingers=slot_fingers,
                    lower=t(limits[:, 0]), upper=t(upper), j0=torch.as_tensor(j0, device=device),
-                   j1=torch.as_tensor(j1, device=device), ratio=ratio, self_pairs=pairs,
+                   j1=torch.as_tensor(j1, device=device), ratio=ratio, slack_rad=slack, self_pairs=pairs,
                    weights={k: float(cfg.energy[f"w_{k}"]) for k in TERMS}, fc_scale_m=scale,
                    normal_smoothing_m=float(cfg.object.normal_smoothing_m),
                    force_bounds=force_share_bounds(cfg.energy),
@@ -245,9 +247,12 @@ def force_share_bounds(energy_cfg):
 # -- 1./3. energy ----------------------------------------------------------------------------------
 
 def coupled(problem: Problem, theta):
-    """(B,24) with each J0 set to ratio * J1 (the MJCF's tendon coupling)."""
+    """(B,24) with each J0 where the MJCF's tendon coupling puts it when J1 closes the finger:
+    max(0, ratio * J1 - slack_rad), the extension end of the tendon's slack (conf/hand)."""
+    from . import shadow_hand as sh
+
     theta = theta.clone()
-    theta[:, problem.j0] = problem.ratio * theta[:, problem.j1]
+    theta[:, problem.j0] = sh.coupled_j0(theta[:, problem.j1], problem.ratio, problem.slack_rad)
     return theta
 
 
@@ -1049,7 +1054,7 @@ def clear_penetration(problem: Problem, pose, opt):
         for _ in range(int(opt.clear_iterations)):
             if depth <= target:
                 break
-            step = penetration_step(model, data, free, j0, j1, problem.ratio, target,
+            step = penetration_step(model, data, free, j0, j1, problem.ratio, problem.slack_rad, target,
                                     float(opt.settle_damping))
             for scale in opt.settle_step_scales:
                 trial = out[b].copy()
@@ -1063,22 +1068,24 @@ def clear_penetration(problem: Problem, pose, opt):
     return torch.as_tensor(out, dtype=pose.dtype, device=pose.device)
 
 
-def penetration_step(model, data, free, j0, j1, ratio: float, target_m: float, damping: float):
+def penetration_step(model, data, free, j0, j1, ratio: float, slack_rad: float, target_m: float,
+                     damping: float):
     """(F,) rad: the motion of the free finger joints that moves each contact of ``data`` between
     the hand and the object deeper than target_m out to the surface, by damped least squares
     (its minimum-norm solution: the other contacts are free to move) over
     :func:`penetration_rows`."""
-    rows, depth_m = penetration_rows(model, data, free, j0, j1, ratio, target_m)
+    rows, depth_m = penetration_rows(model, data, free, j0, j1, ratio, slack_rad, target_m)
     if not len(rows):
         return np.zeros(int(free.sum()))
     return rows.T @ np.linalg.solve(rows @ rows.T + damping * np.eye(len(rows)), depth_m)
 
 
-def penetration_rows(model, data, free, j0, j1, ratio: float, target_m: float):
+def penetration_rows(model, data, free, j0, j1, ratio: float, slack_rad: float, target_m: float):
     """For each hand-object contact of ``data`` deeper than target_m: d(its distance)/d(free
     joints), m per rad, from MuJoCo's point Jacobian at the contact along the normal out of the
     object, and its depth (m, > 0). free (24,) bool over JOINT_NAMES; a J1 column carries its
-    coupled J0 (j0, j1 (4,) int, J0 = ratio J1). Returns ((N, F), (N,))."""
+    coupled J0 (j0, j1 (4,) int, J0 = ``shadow_hand.coupled_j0``: ratio per rad of J1, 0 where J0
+    rests at its limit). Returns ((N, F), (N,))."""
     import mujoco
 
     from . import shadow_hand as sh
@@ -1087,6 +1094,8 @@ def penetration_rows(model, data, free, j0, j1, ratio: float, target_m: float):
     dist = data.contact.dist[rows] if len(rows) else np.zeros(0)
     deep = dist < -target_m
     dofs = sh.joint_dof_addresses(model)
+    j1_rad = data.qpos[sh.joint_qpos_addresses(model)[j1]]
+    slope = np.where(ratio * j1_rad > slack_rad, ratio, 0.0)     # d J0 / d J1
     jacp = np.zeros((3, model.nv))
     lines = []
     for j, second in zip(rows[deep], object_second[deep]):
@@ -1096,7 +1105,7 @@ def penetration_rows(model, data, free, j0, j1, ratio: float, target_m: float):
         out_of_object = -c.frame[:3] if second else c.frame[:3]
         mujoco.mj_jac(model, data, jacp, None, c.pos, model.geom_bodyid[hand_geom])
         joint = jacp[:, dofs].copy()
-        joint[:, j1] += ratio * joint[:, j0]
+        joint[:, j1] += slope * joint[:, j0]
         lines.append(out_of_object @ joint[:, free])
     return np.array(lines).reshape(-1, int(free.sum())), -dist[deep]
 

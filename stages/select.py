@@ -19,6 +19,9 @@ Steps, for the K candidates (only validated ones can be picked):
    candidate's planned contacts, candidates.npz) or, for a finger without one, its fingertip site
    when within ``select.contacts.tolerance_m`` of the surface; each projected to its closest
    triangle; F_k by barycentric interpolation of the vertex forces (paper eq. 5);
+   With ``select.contacts.include_squeeze`` the contacts also include those that pressed in the
+   validation's squeeze (MuJoCo's points, palm and phalanges included: a rim grasp's middle
+   phalanges on the wall below), each located on the map the same way;
 2. S_F = min_k F_k - alpha Var_k F_k (eq. 6) over the contacts;
 3. functional filter: P(c_F | o, a) >= tau_F (eq. 3) from a geometric task-affordance evaluator
    (``TaskAffordanceEvaluator``; a learned one can replace it);
@@ -66,7 +69,7 @@ STAGE = Stage(name="select", reads=("candidates", "forcemap", "asset"),
               config=("select", "task.action", "task.lambda", "hand", "grip.sim",
                       *(f"grip.approach.{k}" for k in APPROACH_PLANNER_KEYS),
                       "grip.contact.planned_tolerance_m", "grip.impedance.ik_damping_m"),
-              code_version=7,
+              code_version=8,
               writes=("rankings.csv", "selection.json"))
 
 FLOAT_FORMAT = "{:.6g}"  # rankings.csv: fixed formatting keeps the bytes deterministic
@@ -93,6 +96,17 @@ class Contacts:
     barycentric: np.ndarray   # (K, 5, 3) of point_m in that triangle
     normal_out: np.ndarray    # (K, 5, 3) unit surface normal at point_m, toward the finger's side
     in_contact: np.ndarray    # (K, 5) bool
+
+
+@dataclass(frozen=True)
+class ScoredContacts:
+    """The contacts S_F, the zones and the lambda filter score: the five fingertips' (FINGERS
+    order) and then, where candidates.npz has them and ``select.contacts.include_squeeze`` is on,
+    the C contacts that pressed in the validation's squeeze (palm and phalanges included)."""
+
+    force_n: np.ndarray       # (K, 5 + C) admissible force F* at each contact, newtons
+    in_contact: np.ndarray    # (K, 5 + C) bool
+    zones: list               # (K, 5 + C) zone labels (None off contact)
 
 
 @dataclass(frozen=True)
@@ -147,10 +161,13 @@ def run(ctx: Context) -> dict:
                                facing_m=cand["tip_pos_m"])
     force_n = contact_forces(surface.faces, surface.force_n, contacts.triangle,
                              contacts.barycentric)
-    f_min_n, f_var_n2, s_f = force_score(force_n, contacts.in_contact, float(cfg.alpha_per_n))
     finger_zones = contact_zone_labels(contacts.point_m[..., 2], contacts.in_contact, zones)
-    weakest = weakest_finger(force_n, contacts.in_contact)
-    zone = grasp_zones(finger_zones, weakest)
+    pressed = (pressed_contacts(surface, cand, float(cfg.contacts.tolerance_m))
+               if bool(cfg.contacts.include_squeeze) else None)
+    scored = scored_contacts(force_n, contacts.in_contact, finger_zones, pressed, zones)
+    f_min_n, f_var_n2, s_f = force_score(scored.force_n, scored.in_contact, float(cfg.alpha_per_n))
+    weakest = weakest_contact(scored.force_n, scored.in_contact)
+    zone = grasp_zones(scored.zones, weakest)
 
     approach = approach_axes(cand["r6d"], np.asarray(cfg.utility.reachability.approach_axis, float))
     open_above = nothing_above(surface.mesh, cand["tip_pos_m"])
@@ -162,7 +179,7 @@ def run(ctx: Context) -> dict:
     levels = utility_criteria(cand, contacts, approach, obj, p_func, cfg.utility)
     utility = grace_utility(levels)
 
-    delicate_ok = interaction_mode_keep(force_n, contacts.in_contact, lam, f_max_n,
+    delicate_ok = interaction_mode_keep(scored.force_n, scored.in_contact, lam, f_max_n,
                                         float(cfg.delicate_lambda))
     pick_of = lambda i: pick_record(i, cand, contacts, force_n, f_min_n, s_f, utility, finger_zones,
                                     zone, weakest)
@@ -171,7 +188,7 @@ def run(ctx: Context) -> dict:
                    approach_check(ctx, surface, pick_of) if bool(cfg.approach_check) else None)
 
     rows = ranking_rows(cand, contacts, force_n, f_min_n, f_var_n2, s_f, finger_zones, zone, weakest,
-                        cues, p_func, levels, utility, table, lam, f_max_n, cfg)
+                        cues, p_func, levels, utility, table, lam, f_max_n, cfg, scored)
     write_rankings(ctx.out / "rankings.csv", rows)
     picks = {name: None if table[name] is None else pick_of(table[name]) for name in ("baseline", "ours")}
     selection = selection_record(picks, table, zone, f_max_n, lam, action, int(cfg.top_m),
@@ -320,8 +337,43 @@ def force_score(force_n: np.ndarray, in_contact: np.ndarray, alpha_per_n: float)
     return f_min, f_var, f_min - alpha_per_n * f_var
 
 
-def weakest_finger(force_n: np.ndarray, in_contact: np.ndarray) -> np.ndarray:
-    """(K,) int: the finger index of the least admissible contact; -1 without contacts."""
+def pressed_contacts(surface: Surface, cand: dict, tolerance_m: float) -> tuple | None:
+    """The validation's squeeze contacts that pressed (candidates.npz squeeze_contact_*, MuJoCo's
+    points on the collision model), each projected to its closest triangle of the map's mesh:
+    ((K, C) F* newtons, (K, C) bool pressed and within tolerance_m of the surface, (K, C) z m).
+    None for a candidates.npz without them. A grasp whose fingertips are on a rim may press the
+    wall under it with its middle phalanges; its grip then presses there too (plastic cup: 0.32 N
+    wall contacts 6 mm under a rim claw's pads, 2 violations in the grip stage)."""
+    if "squeeze_contact_pos_m" not in cand:
+        return None
+    pos = np.nan_to_num(np.asarray(cand["squeeze_contact_pos_m"], float))
+    inward = np.nan_to_num(np.asarray(cand["squeeze_contact_normal"], float))
+    located = locate_contacts(surface.mesh, pos, tolerance_m, facing_m=pos - 1e-3 * inward)
+    force = contact_forces(surface.faces, surface.force_n, located.triangle, located.barycentric)
+    pressed = (np.asarray(cand["squeeze_contact_force_n"], float) > 0) & located.in_contact
+    return force, pressed, located.point_m[..., 2]
+
+
+def scored_contacts(force_n: np.ndarray, in_contact: np.ndarray, finger_zones: list,
+                    pressed: tuple | None, zones: dict) -> ScoredContacts:
+    """The fingertip contacts (K, 5), followed by the squeeze's pressed ones (``pressed_contacts``)."""
+    if pressed is None:
+        return ScoredContacts(force_n, in_contact, finger_zones)
+    force, touch, z_m = pressed
+    labels = contact_zone_labels(z_m, touch, zones)
+    return ScoredContacts(np.concatenate([force_n, force], axis=1),
+                          np.concatenate([in_contact, touch], axis=1),
+                          [a + b for a, b in zip(finger_zones, labels)])
+
+
+def contact_name(k: int) -> str:
+    """The name of scored contact k: a finger's (its fingertip) or squeeze contact k - 5."""
+    return FINGERS[k] if k < len(FINGERS) else f"squeeze{k - len(FINGERS)}"
+
+
+def weakest_contact(force_n: np.ndarray, in_contact: np.ndarray) -> np.ndarray:
+    """(K,) int: the index of the least admissible contact (< 5: a finger's, in FINGERS order;
+    >= 5: a squeeze contact of :class:`ScoredContacts`); -1 without contacts."""
     masked = np.where(in_contact, force_n, np.inf)
     return np.where(in_contact.any(axis=1), masked.argmin(axis=1), -1)
 
@@ -597,7 +649,7 @@ def discard_reason(i: int, table: dict, n_contacts, p_func, cues, weakest, force
                 f"({detail})")
     if stage == "interaction_mode":
         k = int(weakest[i])
-        return (f"interaction mode: F_{FINGERS[k]}={force_n[i, k]:.3g} N < "
+        return (f"interaction mode: F_{contact_name(k)}={force_n[i, k]:.3g} N < "
                 f"lambda*F_max={lam * f_max_n:.3g} N (lambda={lam:g})")
     if stage == "approach":
         return table["approach"][i]
@@ -614,14 +666,20 @@ def _num(x) -> float | None:
 
 
 def ranking_rows(cand, contacts, force_n, f_min_n, f_var_n2, s_f, finger_zones, zone, weakest, cues,
-                 p_func, criteria, utility, table, lam, f_max_n, cfg) -> list[dict]:
+                 p_func, criteria, utility, table, lam, f_max_n, cfg, scored: ScoredContacts) -> list[dict]:
     """One dict per candidate: every score, the filters' verdicts, the discard reason."""
     rows = []
+    n_f = len(FINGERS)
     for i in range(len(utility)):
         touch = contacts.in_contact[i]
+        squeezed = scored.in_contact[i, n_f:]
+        weakest_squeeze = n_f + int(np.argmin(np.where(squeezed, scored.force_n[i, n_f:], np.inf))) \
+            if squeezed.any() else None
         row = {"index": i, "passed": bool(cand["passed"][i]), "n_contacts": int(touch.sum()),
-               "zone": zone[i],
-               "f_min_n": f_min_n[i], "f_var_n2": f_var_n2[i], "S_F": s_f[i]}
+               "zone": zone[i], "weakest": contact_name(int(weakest[i])) if weakest[i] >= 0 else None,
+               "f_min_n": f_min_n[i], "f_var_n2": f_var_n2[i], "S_F": s_f[i],
+               "F_squeeze_min_n": None if weakest_squeeze is None else scored.force_n[i, weakest_squeeze],
+               "zone_squeeze_min": None if weakest_squeeze is None else scored.zones[i][weakest_squeeze]}
         for k, finger in enumerate(FINGERS):
             row[f"F_{finger}_n"] = force_n[i, k] if touch[k] else None
         for k, finger in enumerate(FINGERS):
@@ -635,8 +693,8 @@ def ranking_rows(cand, contacts, force_n, f_min_n, f_var_n2, s_f, finger_zones, 
                     "in_pool": i in table["pool"], "baseline": i == table["baseline"],
                     "ours": i == table["ours"],
                     "discard_reason": discard_reason(i, table, contacts.in_contact.sum(axis=1),
-                                                     p_func, cues, weakest, force_n, lam, f_max_n,
-                                                     cfg)})
+                                                     p_func, cues, weakest, scored.force_n, lam,
+                                                     f_max_n, cfg)})
         rows.append(row)
     return rows
 
@@ -666,7 +724,7 @@ def pick_record(i: int, cand, contacts, force_n, f_min_n, s_f, utility, finger_z
     """A pick of selection.json: the full grasp and its per-finger contacts."""
     touch = contacts.in_contact[i]
     return {"index": i, "zone": zone[i], "f_min_n": _num(f_min_n[i]),
-            "weakest_finger": FINGERS[weakest[i]], "S_F": _num(s_f[i]), "U": _num(utility[i]),
+            "weakest_contact": contact_name(int(weakest[i])), "S_F": _num(s_f[i]), "U": _num(utility[i]),
             "fingers": list(FINGERS),
             "contact_force_n": [_num(f) if t else None for f, t in zip(force_n[i], touch)],
             "contact_zones": finger_zones[i],

@@ -435,6 +435,13 @@ def joint_limits(model) -> np.ndarray:
     return np.array([model.jnt_range[model.joint(n).id] for n in JOINT_NAMES], dtype=np.float64)
 
 
+def coupled_j0(j1_rad, ratio: float, slack_rad: float):
+    """J0 (radians, numpy array or torch tensor like j1_rad) where the J0-J1 tendon leaves it when
+    J1's servo closes the finger: max(0, ratio * J1 - slack_rad), the extension end of the
+    tendon's band (conf/hand coupling)."""
+    return (ratio * j1_rad - slack_rad).clip(min=0.0)
+
+
 def coupled_indices(hand_cfg) -> tuple[np.ndarray, np.ndarray, float]:
     """(j0 (4,), j1 (4,), ratio): indices into JOINT_NAMES of each coupled J0 and its J1."""
     pairs = [(JOINT_NAMES.index(str(a)), JOINT_NAMES.index(str(b)))

@@ -114,7 +114,7 @@ def grasp_view(pick: dict | None, hand_cfg) -> dict | None:
     """What the page draws of one pick: fingertips, contacts with their F*, the posed hand."""
     if not pick:
         return None
-    view = {k: pick.get(k) for k in ("index", "zone", "f_min_n", "weakest_finger", "fingers",
+    view = {k: pick.get(k) for k in ("index", "zone", "f_min_n", "weakest_contact", "fingers",
                                      "tip_pos_m", "contact_point_m", "contact_force_n", "t_m")}
     view["hand"] = None
     if hand_cfg is not None and all(pick.get(k) is not None for k in ("t_m", "r6d", "theta_rad")):
@@ -400,7 +400,7 @@ for (const name of ["baseline", "ours"]) document.getElementById("sw_" + name).s
 let rows = "<table><tr><th></th><th>zone</th><th>F*<sub>min</sub> [N]</th><th>weakest</th></tr>";
 for (const name of ["baseline", "ours"]) { const g = D.grasps[name];
   rows += "<tr><td>" + name + "</td><td>" + fmt(g && g.zone) + "</td><td>" + fmt(g && g.f_min_n) +
-          "</td><td>" + fmt(g && g.weakest_finger) + "</td></tr>"; }
+          "</td><td>" + fmt(g && g.weakest_contact) + "</td></tr>"; }
 rows += "</table><p>zones (median force [N]): " + Object.entries(D.zones).map(([z, v]) => z + " " + fmt(v.force_n)).join(", ") + "</p>";
 if (D.grip) rows += "<p>grip: " + D.grip.grasp + ", " + D.grip.condition + ", margin " + fmt(D.grip.margin) +
   ", violations " + fmt(D.grip.violations) + ", held " + fmt(D.grip.held) + ", success " + fmt(D.grip.success) + "</p>";

@@ -235,7 +235,8 @@ def test_optimisation_lowers_the_energy_and_respects_limits_and_coupling(problem
     lower, upper = prob.lower.numpy(), prob.upper.numpy()
     assert (after["theta_rad"] >= lower - 1e-6).all() and (after["theta_rad"] <= upper + 1e-6).all()
     j0, j1 = prob.j0.numpy(), prob.j1.numpy()
-    assert np.allclose(after["theta_rad"][:, j0], prob.ratio * after["theta_rad"][:, j1], atol=1e-6)
+    assert np.allclose(after["theta_rad"][:, j0],
+                       np.maximum(0.0, prob.ratio * after["theta_rad"][:, j1] - prob.slack_rad), atol=1e-6)
     slots = len(cfg.candidates.contacts.slots)
     assert after["tip_pos_m"].shape == (6, 5, 3) and after["contact_pos_m"].shape == (6, slots, 3)
     assert after["contact_force_share"].shape == (6, slots)
@@ -657,7 +658,8 @@ def test_clear_penetration_backs_the_fingers_out_of_what_mujoco_collides(problem
     assert torch.equal(cleared[:, :9], settled[:, :9])                          # hand pose kept
     assert torch.equal(cleared[:, 9:11], settled[:, 9:11])                      # wrist kept
     theta = cleared[:, 9:]
-    assert torch.allclose(theta[:, problem.j0], problem.ratio * theta[:, problem.j1])
+    assert torch.allclose(theta[:, problem.j0],
+                          (problem.ratio * theta[:, problem.j1] - problem.slack_rad).clamp(min=0.0))
     assert (theta >= problem.lower - 1e-6).all() and (theta <= problem.upper + 1e-6).all()
 
 
@@ -690,7 +692,7 @@ def test_penetration_rows_are_the_contact_distances_derivatives_coupled_joints_i
     for q in settled.numpy().astype(float):
         theta = q[9:].copy()
         base = contacts(q, theta)                              # data now at the settled grasp
-        lines, _ = C.penetration_rows(model, data, free, j0, j1, problem.ratio, 0.0)
+        lines, _ = C.penetration_rows(model, data, free, j0, j1, problem.ratio, problem.slack_rad, 0.0)
         rows, _ = C.hand_object_contacts(model, data)
         deep = [tuple(sorted((int(data.contact.geom1[r]), int(data.contact.geom2[r]))))
                 for r in rows if data.contact.dist[r] < 0]     # the rows' contacts, in order
@@ -700,7 +702,7 @@ def test_penetration_rows_are_the_contact_distances_derivatives_coupled_joints_i
             for c in np.flatnonzero(np.abs(line) > 1e-3):        # joints that move this contact
                 moved = theta.copy()
                 moved[columns[c]] += h
-                moved[j0] = problem.ratio * moved[j1]
+                moved[j0] = np.maximum(0.0, problem.ratio * moved[j1] - problem.slack_rad)
                 after = contacts(q, moved).get(pair)
                 if after is None:
                     continue

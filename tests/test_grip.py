@@ -426,3 +426,43 @@ def test_a_pick_whose_best_approach_passes_through_the_object_is_not_run():
     reason = grip.approach_blocked(approach(False, -0.0053), 0.002)
     assert reason.startswith("no approach: the best of 63 straight lines passes 5.3 mm inside")
     assert "max_penetration_m = 2 mm" in reason
+
+
+PATCH_RIG = """<mujoco><option timestep="0.002" cone="elliptic"/>
+<worldbody>
+ <body name="palm" pos="0 0 0.05"><geom type="box" size="0.01 0.01 0.01" contype="0" conaffinity="0"/>
+  <body name="pad" pos="0 0 -0.03"><joint name="lift" type="slide" axis="0 0 1" damping="1"/>
+   <geom type="capsule" fromto="-0.02 0 0 0.02 0 0" size="0.005" mass="0.05"/>
+   <site name="tip" pos="0.02 0 0"/></body></body>
+ <body name="object" pos="0 0 0.015">
+  <geom type="box" pos="-0.015 0 0" size="0.004 0.01 0.0002"/>
+  <geom type="box" pos="0.012 0 0" size="0.004 0.01 0.0002"/></body>
+</worldbody></mujoco>"""
+
+
+def test_contact_state_loads_each_surface_of_one_patch_with_its_own_force():
+    """One finger geom resting on two object geoms (a pad on a rim bead and the wall under it):
+    one patch of two MuJoCo contacts; its load is sum f_i / F*_i with each contact's own F*, not
+    the patch's total against the weaker surface's F*."""
+    spec = mujoco.MjSpec.from_string(PATCH_RIG)
+    grip.add_impedance_actuators(spec, "palm", ["tip"], ["f"])
+    model = spec.compile()
+    data = mujoco.MjData(model)
+    index = grip.index_scene(model, ["f"], ["tip"], ["pad"], "palm", "object")
+    for _ in range(200):   # the pad settles on both boxes under its weight
+        mujoco.mj_step(model, data)
+    rows = np.arange(data.ncon)
+    assert len(rows) == 2 and len(set(data.contact.geom[rows, 1])) == 2
+    force = sh.contact_normal_forces(model, data, rows)
+    assert (force > 0).all()
+    bound_of = lambda points: np.where(points[:, 0] > 0, 400.0, 3.3)   # strong right box, weak left
+    state = grip.contact_state(model, data, index, bound_of, float(CFG.contact.min_force_n))
+    load = float(np.sum(force / bound_of(data.contact.pos[rows])))
+    assert state.in_contact[0]
+    assert state.force_n[0] == pytest.approx(force.sum())
+    assert state.ratio[0] == pytest.approx(load)
+    assert state.bound_n[0] == pytest.approx(force.sum() / load)
+    assert 3.3 < state.bound_n[0] < 400.0
+    assert state.ratio[0] < force.sum() / 3.3 - 1e-6       # the old, total-against-weakest charge
+    weighted = (force[:, None] * data.contact.pos[rows]).sum(axis=0) / force.sum()
+    assert np.allclose(state.point_w[0], weighted)

@@ -223,7 +223,7 @@ def test_force_score_is_min_minus_alpha_variance_over_contacts():
     f_min, f_var, s_f = select.force_score(force, touch, alpha_per_n=0.5)
     assert f_min[0] == 4.0 and f_var[0] == pytest.approx(np.var([4.0, 10.0, 6.0, 8.0]))
     assert s_f[0] == pytest.approx(4.0 - 0.5 * 5.0)
-    assert select.weakest_finger(force, touch)[0] == 0
+    assert select.weakest_contact(force, touch)[0] == 0
     f_min, _, s_f = select.force_score(force, np.zeros_like(touch), 0.5)
     assert np.isnan(f_min[0]) and np.isnan(s_f[0])
 
@@ -529,3 +529,65 @@ def test_the_approach_check_runs_the_grip_planner_on_the_real_scene(tmp_path):
             "tip_pos_m": tips[0].tolist(), "contact_point_m": [None] * 5}
     assert select.approach_check(ctx, select.load_surface(forcemap / "forcemap.usda"),
                                  lambda i: lost)(0).startswith("grip cannot run it: selection.json pick")
+
+
+def add_squeeze_contacts(tmp_path: Path, per_grasp: dict, count: int = 6) -> None:
+    """Append squeeze_contact_* to the written candidates.npz: per_grasp {index: [(r, z, phi,
+    force_n)]} contacts on the outer wall, normals into the object; the other grasps none."""
+    path = tmp_path / "candidates" / "candidates.npz"
+    arrays = dict(np.load(path))
+    k = len(arrays["passed"])
+    pos, normal, force = np.full((k, count, 3), np.nan), np.full((k, count, 3), np.nan), np.zeros((k, count))
+    for i, contacts in per_grasp.items():
+        for c, (r, z, phi, f) in enumerate(contacts):
+            pos[i, c] = (r * np.cos(phi), r * np.sin(phi), z)
+            normal[i, c] = (-np.cos(phi), -np.sin(phi), 0.0)
+            force[i, c] = f
+    np.savez(path, **arrays, squeeze_contact_pos_m=pos, squeeze_contact_normal=normal,
+             squeeze_contact_force_n=force)
+
+
+def test_a_squeeze_contact_on_the_wall_makes_a_rim_grasp_a_wall_grasp(tmp_path):
+    """The rim grasp's fingertips are all on the rim, but in the validation's squeeze a phalanx
+    also pressed the wall: its weakest contact, its zone and S_F are the wall's, so ours is no
+    longer the rim grasp; the lambda filter names that contact. Without include_squeeze the
+    fingertips alone decide (the issue's definition)."""
+    z_rim, z_wall = H - 0.004, 0.05
+    rim_presses = [(outer_radius(z_rim), z_rim, p, 1.0) for p in (np.pi, -0.3, 0.3)]
+    wall_phalanx = [(outer_radius(z_wall), z_wall, 0.0, 0.4)]
+    grasps, passed = known_grasps(), [True, True, False, True]
+
+    ctx = make_ctx(tmp_path / "rim_only", grasps, passed)
+    add_squeeze_contacts(tmp_path / "rim_only", {RIM_GRASP: rim_presses})
+    select.run(ctx)
+    rows, sel = read_outputs(ctx)
+    assert sel["ours"]["index"] == RIM_GRASP and sel["ours"]["zone"] == "rim"
+    assert float(rows[RIM_GRASP]["F_squeeze_min_n"]) == pytest.approx(F_RIM, rel=1e-6)
+
+    ctx = make_ctx(tmp_path / "phalanx", grasps, passed)
+    add_squeeze_contacts(tmp_path / "phalanx", {RIM_GRASP: rim_presses + wall_phalanx})
+    select.run(ctx)
+    rows, sel = read_outputs(ctx)
+    rim = rows[RIM_GRASP]
+    assert rim["zone"] == "wall" and rim["weakest"] == "squeeze3" and rim["zone_squeeze_min"] == "wall"
+    assert float(rim["f_min_n"]) == pytest.approx(F_WALL, rel=1e-6)
+    assert [rim[f"zone_{f}"] for f in FINGERS] == ["rim"] * 5          # the fingertips are on the rim
+    assert sel["ours"]["zone"] == "wall"
+
+    ctx = make_ctx(tmp_path / "phalanx_gently", grasps, passed, lam=0.3)
+    add_squeeze_contacts(tmp_path / "phalanx_gently", {RIM_GRASP: rim_presses + wall_phalanx})
+    select.run(ctx)
+    rows, sel = read_outputs(ctx)
+    assert rows[RIM_GRASP]["discard_reason"].startswith("interaction mode: F_squeeze3=5 N")
+    assert sel["ours"] is None
+
+    ctx = make_ctx(tmp_path / "tips", grasps, passed)
+    add_squeeze_contacts(tmp_path / "tips", {RIM_GRASP: rim_presses + wall_phalanx})
+    cfg = OmegaConf.to_container(ctx.cfg)
+    cfg["select"]["contacts"]["include_squeeze"] = False
+    ctx = Context(stage=ctx.stage, cfg=OmegaConf.create(cfg), out=ctx.out, upstream=ctx.upstream,
+                  user_paths={})
+    select.run(ctx)
+    rows, sel = read_outputs(ctx)
+    assert sel["ours"]["index"] == RIM_GRASP and sel["ours"]["zone"] == "rim"
+    assert rows[RIM_GRASP]["weakest"] in FINGERS

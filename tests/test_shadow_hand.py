@@ -254,3 +254,34 @@ def test_building_a_scene_keeps_quiet_about_its_deliberate_empty_prefix_only(tmp
         assert mujoco.get_mju_user_warning() is not None and mine == ["another warning"]
     finally:
         mujoco.set_mju_user_warning(before)
+
+
+def test_coupling_slack_is_the_tendons_band_and_where_a_closing_finger_puts_j0(hand_cfg, hand_model):
+    """J0 has no actuator: the tendon lets it lie within ratio * J1 +- slack. Flexing J1 from flat
+    fingers with its own servo drags J0 along at the band's extension end, where the optimiser
+    puts it (conf/hand coupling.slack_rad); the band's middle (J0 = ratio * J1) is off by the slack."""
+    import mujoco
+
+    j0, j1, ratio = sh.coupled_indices(hand_cfg)
+    slack = float(hand_cfg.coupling.slack_rad)
+    for b in j1:
+        tendon = hand_model.tendon(sh.JOINT_NAMES[b].replace("robot0:", "robot0:T_") + "c")
+        adr = hand_model.tendon_adr[tendon.id]
+        coef = {hand_model.wrap_objid[adr + k]: hand_model.wrap_prm[adr + k] for k in range(2)}
+        c0 = coef[hand_model.joint(sh.JOINT_NAMES[b].replace("J1", "J0")).id]
+        assert hand_model.tendon_limited[tendon.id]
+        assert slack == pytest.approx(hand_model.tendon_range[tendon.id, 1] / c0, rel=1e-6)
+        assert slack == pytest.approx(-hand_model.tendon_range[tendon.id, 0] / c0, rel=1e-6)
+
+    model = sh.hand_spec(hand_cfg).compile()
+    model.opt.gravity[:] = 0.0
+    data = mujoco.MjData(model)
+    theta = np.zeros(24)
+    theta[j1] = 0.9
+    data.ctrl[:] = sh.actuator_targets(model, theta)
+    for _ in range(int(2.0 / model.opt.timestep)):
+        mujoco.mj_step(model, data)
+    q = data.qpos[sh.joint_qpos_addresses(model)]
+    expected = np.maximum(0.0, ratio * q[j1] - slack)
+    assert np.abs(q[j0] - expected).max() < 0.25 * slack
+    assert (np.abs(q[j0] - ratio * q[j1]) > 0.75 * slack).all()

@@ -97,24 +97,26 @@ init:
   # object's top, palm down over it, with a section pre-shape whose pad opening spans it: the thumb
   # pad on one side of the rim, the finger pads on the other, all at one height. Measured (K = 50,
   # seed 0): paper cup 25 passed (0: 22), plastic cup 24 (0: 23)
-  top_section_fraction: 0.5
+  top_section_fraction: 1.0   # 1.0: every top hand is a top section (claws, below)
   top_section_depth_m: [0.0005, 0.003]  # the pads' centre this far below the hull's top (a rim bead's side)
-  # rim claws (candidates._rim_claw), OFF by default: this share of the top sections bends the
-  # straight finger row round the rim. Damped least-squares steps of the finger joints and the
-  # hand's translation put each slot's pad point (the finger's candidate nearest its tip site,
-  # claw_facing_weight x its distance to the rim breaking ties toward the rim) on the hull's outline
-  # at claw_depth_m under the top (a rolled bead's equator: paper cup 1.5 mm), claw_gap_m outside
-  # it: the fingers in their order claw_spacing_m apart round the circle, the thumb opposite their
-  # middle. Then a descent on E_pen + E_self + E_joint + E_table + claw_weight x the pads' distance
-  # to those points backs the phalanges out of the rim; optimise's refine / settle / clear steps
-  # follow (no annealing). Measured with claw_fraction 1.0 and top_section_fraction 1.0 (K = 50,
-  # lambda 0.7): select's ours = a rim claw on the paper cup at seeds 0 and 1 (286-364 N against the
-  # baseline's 3.3-3.7 N wall; 3rd / 2nd by U), a wall grasp at seed 2, and on the plastic cup a rim
-  # claw at seeds 0 and 1 -- but in the grip stage (approach from a pre-grasp, guarded closing, a
-  # real lift) 2 of the paper cup's 7 validated rim claws held under the nominal controller, against
-  # 12 of 14 wall grasps (the pads leave the 3 mm bead; the validation's weld-held squeeze does not
-  # show it), and the plastic cup's claws press the 0.31 N wall with their middle phalanges
-  claw_fraction: 0.0
+  # rim claws (candidates._rim_claw): this share of the top sections bends the straight finger row
+  # round the rim. Damped least-squares steps of the finger joints and the hand's translation put
+  # each slot's pad point (the finger's candidate nearest its tip site, claw_facing_weight x its
+  # distance to the rim breaking ties toward the rim) on the hull's outline at claw_depth_m under
+  # the top (a rolled bead's equator: paper cup 1.5 mm), claw_gap_m outside it; neighbours
+  # claw_spacing_m apart round the rim, the thumb opposite their middle. Then a descent on E_pen +
+  # E_self + E_joint + E_table + claw_weight x the pads' distance to those points backs the
+  # phalanges out of the rim; optimise's refine / settle / clear steps follow (no annealing).
+  # With both fractions at 1.0 the top sections are all claws (the thumb-inside rim pinches they
+  # replace scored epsilon 0.000-0.013: one wall pinched, no resistance to tipping about the rim).
+  # Measured (K = 50, seed 0, hand coupling with its tendon slack): validated paper cup 22 (rim 11,
+  # wall 11; off: 32, rim 12), plastic cup 25 (rim 10, wall 15; off: 22, no rim). At lambda 0.3 the
+  # lambda filter leaves only grasps that touch nothing but the rim, and both cups' picks succeed
+  # (off: the paper cup's drops, the plastic cup has none). At lambda 0.7 the claws with the best
+  # epsilon also press the wall with their middle phalanges in the validation's squeeze (paper cup
+  # seeds 1 and 2: 0.1-0.2 N at z 80-84 mm; they hold in the grip), so select calls them wall
+  # grasps (select.contacts.include_squeeze); the best rim-only grasp ranks 14th-16th by U
+  claw_fraction: 1.0
   claw_depth_m: [0.0012, 0.0018]   # the paper cup's 3 mm bead; the plastic cup's 2 mm one has its equator 1.0 mm down (the asset's fitted bead is not passed on yet)
   claw_gap_m: 0.001
   claw_spacing_m: 0.03       # 0.02: the fingers span 57 deg of an 80 mm rim, and no rim grasp reached the top M

@@ -13,10 +13,15 @@ base:
   no_world_contact: ["robot0:forearm"]
 
 coupling:
-  # The MJCF's tendon T_*J1c keeps 0.00705*J0 - 0.00805*J1 within +-1 mm: J0 = ratio * J1
-  # (ratio = 0.00805/0.00705). The optimiser sets J0 from J1; tests check the ratio against the
-  # model's tendon coefficients.
+  # The MJCF's tendon T_*J1c keeps 0.00705*J0 - 0.00805*J1 within +-1 mm, and only J1 has an
+  # actuator: J0 lies anywhere in ratio * J1 +- slack_rad (ratio = 0.00805/0.00705, slack =
+  # 0.001/0.00705 rad, 8.1 deg). Flexing J1 from open fingers drags J0 along at the extension end
+  # of that band, and a load on the distal pad holds it there: the grip stage's approach arrived
+  # with every J0 10-11 deg short of ratio * J1 (J1 lagging its servo by ~2 deg), which put rim
+  # claws' pads 2-6 mm off the bead. So the optimiser sets J0 = max(0, ratio * J1 - slack_rad),
+  # the posture the hand really reaches; tests check both numbers against the model's tendon.
   ratio: 1.1418439716
+  slack_rad: 0.1418439716
   pairs:            # [J0, J1] joint names
     - ["robot0:FFJ0", "robot0:FFJ1"]
     - ["robot0:MFJ0", "robot0:MFJ1"]

@@ -21,6 +21,12 @@ contacts:
   # plus ~3 mm for contacts on the pad a little behind the site.
   tolerance_m: 0.012
   min_count: 1              # fewer fingertips on the surface than this: no S_F, discarded
+  # S_F, the zone and the lambda filter also take the contacts that pressed in the validation's
+  # squeeze (candidates.npz squeeze_contact_*: MuJoCo's, palm and phalanges included), each located
+  # on the map within tolerance_m. The issue's fingertips alone (false) called a plastic-cup rim claw
+  # "rim" while its middle phalanges pressed the 0.32 N wall 6 mm lower, in the validation and then
+  # in the grip (2 violations)
+  include_squeeze: true
 
 functional:
   tau: 0.5                  # tau_F: keep a grasp when P(c_F | o, y) >= tau_F (paper eq. 3)
