@@ -1038,7 +1038,7 @@ def ik_step(model, data, index: SceneIndex, k: int, goal_w: np.ndarray, damping_
             jac=None) -> np.ndarray:
     """Damped least squares dq (finger k's dofs) moving its tip towards goal_w (world, m).
 
-    Coupled J0-J1 pairs move together (J0 = ratio J1), as the tendon holds them. jac: the tip
+    Coupled J0-J1 pairs move together (dJ0 = ratio dJ1), as the tendon holds them. jac: the tip
     site's (3, nv) Jacobian (:func:`site_jacobian`), if already computed.
     """
     if jac is None:

@@ -424,6 +424,11 @@ def _notes_table_ii(r: dict, pick, run) -> list[str]:
         where = (f"the best-ranked grasp whose weakest contact is on the {r['paper_zone']} ranks "
                  f"{_ordinal(rank)} by U{among}"
                  if rank else f"no eligible grasp has its weakest contact on the {r['paper_zone']}")
+        tip_rank = _prefixed(pick, "select.best_rank_by_fingertip_zone").get(r["paper_zone"])
+        if tip_rank and (not rank or tip_rank < rank):
+            where += (f"; by its fingertips alone (the paper's contacts) one ranks {_ordinal(tip_rank)}, "
+                      f"but in the validation's squeeze another link of it pressed a weaker zone "
+                      f"(select.contacts.include_squeeze)")
         notes.append(f"{name}: zone {r['zone']} vs the paper's {r['paper_zone']} — {why}; "
                      f"our validated candidates by zone: {by_zone or 'unknown'}; {where}.")
     if r["f_min_n"] is not None and not _close(r["f_min_n"], r["paper_f_min_n"]):

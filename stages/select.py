@@ -8,7 +8,7 @@ Reads   candidates: candidates.npz (t_m, r6d, theta_rad, tip_pos_m, penetration_
         asset:      collision.xml, physics.json (the grip scene of the approach check)
 Writes  rankings.csv   every candidate, every score, the reason it was discarded
         selection.json {"ok", "error", "baseline": pick, "ours": pick, "f_max_n", "lambda",
-                       "action", "top_m", "counts", "best_rank_by_zone"}; a pick carries the full grasp (t_m, r6d,
+                       "action", "top_m", "counts", "best_rank_by_zone", "best_rank_by_fingertip_zone"}; a pick carries the full grasp (t_m, r6d,
                        theta_rad, tip_pos_m) so the grip stage needs nothing else
 Config  select.* · task.action · task.lambda · hand · grip.sim, grip.approach.<the planner's keys:
         APPROACH_PLANNER_KEYS>, grip.contact.planned_tolerance_m, grip.impedance.ik_damping_m (the
@@ -69,7 +69,7 @@ STAGE = Stage(name="select", reads=("candidates", "forcemap", "asset"),
               config=("select", "task.action", "task.lambda", "hand", "grip.sim",
                       *(f"grip.approach.{k}" for k in APPROACH_PLANNER_KEYS),
                       "grip.contact.planned_tolerance_m", "grip.impedance.ik_damping_m"),
-              code_version=8,
+              code_version=10,
               writes=("rankings.csv", "selection.json"))
 
 FLOAT_FORMAT = "{:.6g}"  # rankings.csv: fixed formatting keeps the bytes deterministic
@@ -191,8 +191,9 @@ def run(ctx: Context) -> dict:
                         cues, p_func, levels, utility, table, lam, f_max_n, cfg, scored)
     write_rankings(ctx.out / "rankings.csv", rows)
     picks = {name: None if table[name] is None else pick_of(table[name]) for name in ("baseline", "ours")}
+    fingertip_zone = grasp_zones(finger_zones, weakest_contact(force_n, contacts.in_contact))
     selection = selection_record(picks, table, zone, f_max_n, lam, action, int(cfg.top_m),
-                                 cfg.delicate_lambda)
+                                 cfg.delicate_lambda, fingertip_zone)
     (ctx.out / "selection.json").write_text(json.dumps(selection, indent=2, sort_keys=True) + "\n")
     if not selection["ok"]:
         ctx.log.warning("select: %s", selection["error"])
@@ -748,9 +749,11 @@ def best_rank_by_zone(rank_u: np.ndarray, grasp_zones: list, blocked=()) -> dict
 
 
 def selection_record(picks: dict, table: dict, zone: list, f_max_n: float, lam: float, action: str,
-                     top_m: int, delicate_lambda) -> dict:
+                     top_m: int, delicate_lambda, fingertip_zone: list | None = None) -> dict:
     """selection.json: both picks, the task, the counts, how far each zone's best grasp ranks
-    (zone: (K,) :func:`grasp_zones`); ok=false and an error if a pick is missing."""
+    (zone: (K,) :func:`grasp_zones`) and, by the zone of the weakest fingertip contact alone
+    (fingertip_zone (K,), default zone), how far it would rank; ok=false and an error if a pick
+    is missing."""
     counts = table["counts"]
     blocked = (f"; the approach check discarded {counts['approach_blocked']} of them (rankings.csv)"
                if counts.get("approach_blocked") else "")
@@ -769,7 +772,9 @@ def selection_record(picks: dict, table: dict, zone: list, f_max_n: float, lam: 
     return {"ok": error is None, "error": error, "baseline": picks["baseline"],
             "ours": picks["ours"], "f_max_n": f_max_n, "lambda": lam, "action": action,
             "top_m": top_m, "pool": [int(i) for i in table["pool"]], "counts": counts,
-            "best_rank_by_zone": best_rank_by_zone(table["rank_u"], zone, table.get("approach", {}))}
+            "best_rank_by_zone": best_rank_by_zone(table["rank_u"], zone, table.get("approach", {})),
+            "best_rank_by_fingertip_zone": best_rank_by_zone(table["rank_u"], fingertip_zone or zone,
+                                                             table.get("approach", {}))}
 
 
 def result_record(selection: dict) -> dict:
@@ -784,4 +789,5 @@ def result_record(selection: dict) -> dict:
     return {"ok": selection["ok"], "error": selection["error"], "baseline": brief(base),
             "ours": brief(ours), "ratio": ratio, "f_max_n": selection["f_max_n"],
             "lambda": selection["lambda"], "action": selection["action"],
-            "counts": selection["counts"], "best_rank_by_zone": selection["best_rank_by_zone"]}
+            "counts": selection["counts"], "best_rank_by_zone": selection["best_rank_by_zone"],
+            "best_rank_by_fingertip_zone": selection["best_rank_by_fingertip_zone"]}

@@ -573,6 +573,8 @@ def test_a_squeeze_contact_on_the_wall_makes_a_rim_grasp_a_wall_grasp(tmp_path):
     assert float(rim["f_min_n"]) == pytest.approx(F_WALL, rel=1e-6)
     assert [rim[f"zone_{f}"] for f in FINGERS] == ["rim"] * 5          # the fingertips are on the rim
     assert sel["ours"]["zone"] == "wall"
+    assert sel["best_rank_by_zone"] == {"wall": 1}                    # no grasp is a rim grasp now
+    assert sel["best_rank_by_fingertip_zone"] == {"rim": 2, "wall": 1}   # by its fingertips it would be
 
     ctx = make_ctx(tmp_path / "phalanx_gently", grasps, passed, lam=0.3)
     add_squeeze_contacts(tmp_path / "phalanx_gently", {RIM_GRASP: rim_presses + wall_phalanx})
