@@ -33,7 +33,7 @@ import numpy as np
 from .errors import UserError
 from .workflow import Stage
 
-STAGE = Stage(name="asset", reads=("perceive",), config=("material", "asset"), code_version=3,
+STAGE = Stage(name="asset", reads=("perceive",), config=("material", "asset"), code_version=4,
               writes=("object.usda", "scene.usda", "collision.xml", "physics.json"))
 
 OBJECT_PRIM = "/Object"
@@ -154,6 +154,7 @@ class CollisionModel:
     kind: str                          # rings | coacd
     thickness_m: float | None          # the least wall thickness of the rings (None for coacd)
     geoms: list[Geom] = field(default_factory=list)
+    bead: "Bead | None" = None         # the rolled rim the rings end in, if any (rim_bead)
 
 
 def collision_model(mesh, info: dict, cfg) -> CollisionModel:
@@ -176,7 +177,7 @@ def collision_model(mesh, info: dict, cfg) -> CollisionModel:
             profile = without_bead(z, profile, bead, max(float(cfg.bead.fit_tolerance_m), step))
             geoms = bead_ring(bead, int(cfg.bead.segments))
         return CollisionModel("rings", float(cfg.collision_thickness_m),
-                              ring_geoms(z, profile, cfg) + geoms)
+                              ring_geoms(z, profile, cfg) + geoms, bead)
     return CollisionModel("coacd", None, coacd_geoms(mesh, cfg.coacd))
 
 
@@ -579,6 +580,9 @@ def physics_record(mass_kg: float, com_m: np.ndarray, inertia_kg_m2: np.ndarray,
         "collision": {"kind": collision.kind, "thickness_m": collision.thickness_m,
                       "n_geoms": len(collision.geoms), "file": "collision.xml",
                       "body": "object", "joint": "object_free", "geom_group": int(cfg.geom_group)},
+        "rim_bead": None if collision.bead is None else {
+            "centre_r_m": collision.bead.centre_r_m, "centre_z_m": collision.bead.centre_z_m,
+            "radius_m": collision.bead.radius_m},
     }
 
 

@@ -64,7 +64,7 @@ from .errors import UserError
 from .workflow import Stage
 
 STAGE = Stage(name="candidates", reads=("perceive", "asset"),
-              config=("hand", "candidates", "material.friction_static"), code_version=19,
+              config=("hand", "candidates", "material.friction_static"), code_version=20,
               writes=("candidates.npz", "candidates.csv", "protocol.json", "best.png"))
 
 log = logging.getLogger("graspsense.candidates")
@@ -121,6 +121,7 @@ class Problem:
     j1: Any
     ratio: float
     slack_rad: float         # J0 = max(0, ratio * J1 - slack_rad) (conf/hand coupling)
+    bead_z_m: float | None   # the rolled rim's equator (physics.json rim_bead centre), if any
     self_pairs: Any          # (2,Q) long: keypoint pairs on different fingers
     weights: dict
     fc_scale_m: float        # torques in E_fc are divided by this
@@ -216,6 +217,7 @@ def build_problem(mesh, info: dict, collision_xml: Path, physics: dict, hand_cfg
                    force_bounds=force_share_bounds(cfg.energy),
                    pen_bound_m=float(cfg.object.pen_bound_m),
                    clearance_m=clearance, model_hold=model_hold, mass_kg=float(physics["mass_kg"]),
+                   bead_z_m=(float(physics["rim_bead"]["centre_z_m"]) if physics.get("rim_bead") else None),
                    friction=float(physics["friction_static"]), device=device,
                    hand_cfg=hand_cfg)
 
@@ -451,7 +453,10 @@ def initial_grasps(problem: Problem, mesh, cfg) -> dict:
         if int(init.claw_iterations) < 1:
             raise UserError(f"candidates.init.claw_iterations={init.claw_iterations}: expected at least 1 "
                             "(the claw's contact points come from its IK)")
-        z_claw = hull.bounds[1, 2] - claw_rng.uniform(*[float(d) for d in init.claw_depth_m], size=k)
+        if problem.bead_z_m is not None:   # the pads on the asset's fitted bead, about its equator
+            z_claw = problem.bead_z_m + claw_rng.uniform(*[float(d) for d in init.claw_bead_offset_m], size=k)
+        else:
+            z_claw = hull.bounds[1, 2] - claw_rng.uniform(*[float(d) for d in init.claw_depth_m], size=k)
         rows = np.flatnonzero(claw)
         pose[rows], index[rows] = _rim_claw(problem, hull, pose[rows], z_claw[rows], init, cfg.optimiser)
         kind[claw] = "rim_claw"

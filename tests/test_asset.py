@@ -523,3 +523,23 @@ def test_fit_circle_recovers_a_circle_and_its_residual():
     bumped = points.copy()
     bumped[::2, 0] += 1e-4
     assert asset.fit_circle(bumped)[2] > 2e-5
+
+
+def test_physics_json_carries_the_fitted_bead_for_the_claws_and_null_without_one():
+    """physics.json rim_bead: the bead's circle as rim_bead fitted it (the candidates stage aims
+    rim claws at its equator); null for an object whose rings end in no bead."""
+    mesh, obj = rolled_rim_cup_mesh("solid")
+    cfg = stage_config().asset
+    material = OmegaConf.load(CONF / "material" / "paperboard.yaml")
+    collision = asset.collision_model(mesh, {"axisymmetric": True}, cfg)
+    record = asset.physics_record(0.007, np.zeros(3), np.eye(3) * 1e-6, material, collision, cfg,
+                                  {"volume_m3": 1e-5})
+    radius = obj.rim_bead_diameter_m / 2
+    bead = record["rim_bead"]
+    assert bead["radius_m"] == pytest.approx(radius, abs=5e-5)
+    assert bead["centre_z_m"] == pytest.approx(obj.height_m - radius, abs=5e-5)
+    assert bead["centre_r_m"] == pytest.approx(obj.top_diameter_m / 2 - radius, abs=5e-5)
+    assert json.loads(json.dumps(record))["rim_bead"] == bead
+    plain = asset.collision_model(mesh, {"axisymmetric": True}, stage_config(**{"bead.enabled": False}).asset)
+    assert asset.physics_record(0.007, np.zeros(3), np.eye(3) * 1e-6, material, plain, cfg,
+                                {"volume_m3": 1e-5})["rim_bead"] is None

@@ -471,6 +471,17 @@ def test_rim_claw_starts_put_each_finger_on_the_rim_outline_round_the_circle(pro
     spread = np.abs(np.angle(np.exp(1j * (azimuth[:, 1] - azimuth[:, 3]))))        # ff to rf/lf
     np.testing.assert_allclose(spread, 2 * cfg.candidates.init.claw_spacing_m / radius[:, 1:].mean(axis=1),
                                rtol=0.1)
+    # with a bead the asset fitted (physics.json rim_bead), the pads go to its equator instead
+    import dataclasses
+
+    bead_z = top - 0.004
+    on_bead = C.initial_grasps(dataclasses.replace(prob, bead_z_m=bead_z), mesh, cfg.candidates)
+    pose = on_bead["pose"]
+    with torch.no_grad():
+        frames = prob.kin.forward(pose[:, :3], sh.rotation_from_r6d(pose[:, 3:9]), C.coupled(prob, pose[:, 9:]))
+        z = C.contact_points(prob, frames, on_bead["index"]).cpu().numpy()[..., 2]
+    lo, hi = cfg.candidates.init.claw_bead_offset_m
+    assert ((z > bead_z + lo - 5e-4) & (z < bead_z + hi + 5e-4)).all()
 
 
 def test_rim_claw_descent_lowers_the_penetration_and_keeps_the_pads_near_the_rim(problem):

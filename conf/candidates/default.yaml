@@ -109,15 +109,16 @@ init:
   # phalanges out of the rim; optimise's refine / settle / clear steps follow (no annealing).
   # With both fractions at 1.0 the top sections are all claws (the thumb-inside rim pinches they
   # replace scored epsilon 0.000-0.013: one wall pinched, no resistance to tipping about the rim).
-  # Measured (K = 50, seed 0, hand coupling with its tendon slack): validated paper cup 22 (rim 11,
-  # wall 11; off: 32, rim 12), plastic cup 25 (rim 10, wall 15; off: 22, no rim). At lambda 0.3 the
-  # lambda filter leaves only grasps that touch nothing but the rim, and both cups' picks succeed
+  # Measured (K = 50, seed 0, hand coupling with its tendon slack): validated paper cup 22 (rim 10,
+  # wall 12; off: 32, rim 12), plastic cup 25 (rim 10, wall 15; off: 22, no rim). At lambda 0.3 the
+  # lambda filter leaves only grasps that touch nothing but the rim: both cups get a rim pick, held
   # (off: the paper cup's drops, the plastic cup has none). At lambda 0.7 the claws with the best
   # epsilon also press the wall with their middle phalanges in the validation's squeeze (paper cup
   # seeds 1 and 2: 0.1-0.2 N at z 80-84 mm; they hold in the grip), so select calls them wall
   # grasps (select.contacts.include_squeeze); the best rim-only grasp ranks 14th-16th by U
   claw_fraction: 1.0
-  claw_depth_m: [0.0012, 0.0018]   # the paper cup's 3 mm bead; the plastic cup's 2 mm one has its equator 1.0 mm down (the asset's fitted bead is not passed on yet)
+  claw_bead_offset_m: [-0.0003, 0.0003]  # the pads' height about the equator of the rim bead the asset fitted (physics.json rim_bead)
+  claw_depth_m: [0.0012, 0.0018]   # without a fitted bead: the pads this far under the top
   claw_gap_m: 0.001
   claw_spacing_m: 0.03       # 0.02: the fingers span 57 deg of an 80 mm rim, and no rim grasp reached the top M
   claw_facing_weight: 0.01
