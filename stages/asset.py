@@ -14,7 +14,8 @@ Writes  object.usda   defaultPrim /Object (Xform: RigidBodyAPI, MassAPI with mas
                       cylinders, a rolled rim bead as a ring of capsules: the torus), CoACD
                       hulls otherwise
         physics.json  mass_kg, density_kg_m3, friction_*, restitution, com_m, inertia_kg_m2,
-                      collision {kind, thickness_m, n_geoms, ...}
+                      collision {kind, thickness_m, n_geoms, ...}, rim_bead {centre_r_m,
+                      centre_z_m, radius_m} or null (the candidates stage aims rim claws at it)
 Config  material.* (density, friction, restitution) · asset.* (conf/asset/default.yaml)
 
 MuJoCo collides a mesh geom as its convex hull, so a cup's own mesh would be a solid frustum: the

@@ -1,7 +1,8 @@
 """Grasp candidates: K Shadow Hand grasps by force-closure energy optimisation, validated in MuJoCo
 (paper §III-D.1-2, in the manner of DexGraspNet).
 
-Reads   perceive: object.glb, object.json · asset: collision.xml, physics.json
+Reads   perceive: object.glb, object.json · asset: collision.xml, physics.json (mass, friction,
+        rim_bead: the height rim claws aim at)
 Writes  candidates.npz (stages/README.md) · candidates.csv (one row per candidate, with its
         reasons) · protocol.json (the validation protocol) · best.png (the best validated grasps)
 Config  hand.* · candidates.* · material.friction_static
@@ -64,7 +65,7 @@ from .errors import UserError
 from .workflow import Stage
 
 STAGE = Stage(name="candidates", reads=("perceive", "asset"),
-              config=("hand", "candidates", "material.friction_static"), code_version=20,
+              config=("hand", "candidates", "material.friction_static"), code_version=21,
               writes=("candidates.npz", "candidates.csv", "protocol.json", "best.png"))
 
 log = logging.getLogger("graspsense.candidates")
@@ -1278,11 +1279,13 @@ def squeeze_plan(problem: Problem, grasps: dict, vcfg) -> dict:
     finger = problem.kin.contacts["finger"][index]                                   # (K,S)
     step_m = float(vcfg.press_probe_m)
     press = torch.zeros(k, len(sh.FINGERS), 24, dtype=dt, device=dev)
+    # d J0 / d J1 of the coupling (shadow_hand.coupled_j0): 0 where J0 rests at its limit
+    slope = torch.where(problem.ratio * theta[:, problem.j1] > problem.slack_rad, problem.ratio, 0.0)
     for f in range(len(sh.FINGERS)):
         mine = (finger == f).to(dt)[..., None]                                       # (K,S,1)
         delta = torch.zeros(k, 24, dtype=dt, device=dev)
         delta[:, free] = solve(theta, -normal * mine * step_m) / step_m
-        delta[:, problem.j0] = problem.ratio * delta[:, problem.j1]
+        delta[:, problem.j0] = slope * delta[:, problem.j1]
         press[:, f] = delta
     active = torch.stack([(finger == f).any(dim=1) for f in range(len(sh.FINGERS))], dim=1)
     finger_force = torch.stack([(share * (finger == f)).sum(dim=1) for f in range(len(sh.FINGERS))], dim=1) * force_n

@@ -426,8 +426,8 @@ def _notes_table_ii(r: dict, pick, run) -> list[str]:
                  if rank else f"no eligible grasp has its weakest contact on the {r['paper_zone']}")
         tip_rank = _prefixed(pick, "select.best_rank_by_fingertip_zone").get(r["paper_zone"])
         if tip_rank and (not rank or tip_rank < rank):
-            where += (f"; by its fingertips alone (the paper's contacts) one ranks {_ordinal(tip_rank)}, "
-                      f"but in the validation's squeeze another link of it pressed a weaker zone "
+            where += (f"; by its fingertips alone (the issue's contacts) one ranks {_ordinal(tip_rank)}, "
+                      f"but in the validation's squeeze another contact of it pressed a weaker zone "
                       f"(select.contacts.include_squeeze)")
         notes.append(f"{name}: zone {r['zone']} vs the paper's {r['paper_zone']} — {why}; "
                      f"our validated candidates by zone: {by_zone or 'unknown'}; {where}.")
@@ -560,7 +560,8 @@ def table_iv(table):
                    "margin": _value(run, "grip.margin"), "one_over_lambda": 1.0 / lam if lam else None,
                    "success": _value(run, "grip.success"), "feasible": _value(run, "grip.feasible"),
                    "saturated": _value(run, "grip.saturated"),
-                   "f_star_min_n": _value(run, "select.ours.f_min_n")}
+                   "f_star_min_n": _value(run, "select.ours.f_min_fingertips_n")
+                   or _value(run, "select.ours.f_min_n")}   # grip targets the fingertip contacts' F*
             if obj == PAPER_TABLE_III_OBJECT:
                 row.update({"paper_f_max_n": paper["f_max_n"], "paper_margin": paper["margin"],
                             "paper_success": paper["success"]})

@@ -21,8 +21,10 @@ Steps, for the K candidates (only validated ones can be picked):
    triangle; F_k by barycentric interpolation of the vertex forces (paper eq. 5);
    With ``select.contacts.include_squeeze`` the contacts also include those that pressed in the
    validation's squeeze (MuJoCo's points, palm and phalanges included: a rim grasp's middle
-   phalanges on the wall below), each located on the map the same way;
-2. S_F = min_k F_k - alpha Var_k F_k (eq. 6) over the contacts;
+   phalanges on the wall below), each located on the map the same way within
+   ``select.contacts.squeeze_tolerance_m``;
+2. S_F = min_k F_k - alpha Var_k F_k (eq. 6) over the contacts (a pad the squeeze pressed counts
+   twice, as its planned contact and as MuJoCo's: immaterial at alpha = 1e-6 /N);
 3. functional filter: P(c_F | o, a) >= tau_F (eq. 3) from a geometric task-affordance evaluator
    (``TaskAffordanceEvaluator``; a learned one can replace it);
 4. baseline utility U = 1 + sum_i 2^(N-i) prod_{c in level i} sigma(c) (GRaCE): level 1 stability
@@ -69,7 +71,7 @@ STAGE = Stage(name="select", reads=("candidates", "forcemap", "asset"),
               config=("select", "task.action", "task.lambda", "hand", "grip.sim",
                       *(f"grip.approach.{k}" for k in APPROACH_PLANNER_KEYS),
                       "grip.contact.planned_tolerance_m", "grip.impedance.ik_damping_m"),
-              code_version=10,
+              code_version=11,
               writes=("rankings.csv", "selection.json"))
 
 FLOAT_FORMAT = "{:.6g}"  # rankings.csv: fixed formatting keeps the bytes deterministic
@@ -162,7 +164,7 @@ def run(ctx: Context) -> dict:
     force_n = contact_forces(surface.faces, surface.force_n, contacts.triangle,
                              contacts.barycentric)
     finger_zones = contact_zone_labels(contacts.point_m[..., 2], contacts.in_contact, zones)
-    pressed = (pressed_contacts(surface, cand, float(cfg.contacts.tolerance_m))
+    pressed = (pressed_contacts(surface, cand, float(cfg.contacts.squeeze_tolerance_m))
                if bool(cfg.contacts.include_squeeze) else None)
     scored = scored_contacts(force_n, contacts.in_contact, finger_zones, pressed, zones)
     f_min_n, f_var_n2, s_f = force_score(scored.force_n, scored.in_contact, float(cfg.alpha_per_n))
@@ -367,14 +369,19 @@ def scored_contacts(force_n: np.ndarray, in_contact: np.ndarray, finger_zones: l
                           [a + b for a, b in zip(finger_zones, labels)])
 
 
-def contact_name(k: int) -> str:
-    """The name of scored contact k: a finger's (its fingertip) or squeeze contact k - 5."""
+def contact_name(k: int) -> str | None:
+    """The name of scored contact k: a finger's (its fingertip), squeeze contact k - 5, or None
+    (k = -1: no contact)."""
+    if k < 0:
+        return None
     return FINGERS[k] if k < len(FINGERS) else f"squeeze{k - len(FINGERS)}"
 
 
 def weakest_contact(force_n: np.ndarray, in_contact: np.ndarray) -> np.ndarray:
     """(K,) int: the index of the least admissible contact (< 5: a finger's, in FINGERS order;
     >= 5: a squeeze contact of :class:`ScoredContacts`); -1 without contacts."""
+    if force_n.shape[1] == 0:
+        return np.full(len(force_n), -1)
     masked = np.where(in_contact, force_n, np.inf)
     return np.where(in_contact.any(axis=1), masked.argmin(axis=1), -1)
 
@@ -671,16 +678,15 @@ def ranking_rows(cand, contacts, force_n, f_min_n, f_var_n2, s_f, finger_zones, 
     """One dict per candidate: every score, the filters' verdicts, the discard reason."""
     rows = []
     n_f = len(FINGERS)
+    weakest_squeeze = weakest_contact(scored.force_n[:, n_f:], scored.in_contact[:, n_f:])
     for i in range(len(utility)):
         touch = contacts.in_contact[i]
-        squeezed = scored.in_contact[i, n_f:]
-        weakest_squeeze = n_f + int(np.argmin(np.where(squeezed, scored.force_n[i, n_f:], np.inf))) \
-            if squeezed.any() else None
+        w = n_f + int(weakest_squeeze[i]) if weakest_squeeze[i] >= 0 else None
         row = {"index": i, "passed": bool(cand["passed"][i]), "n_contacts": int(touch.sum()),
-               "zone": zone[i], "weakest": contact_name(int(weakest[i])) if weakest[i] >= 0 else None,
+               "zone": zone[i], "weakest": contact_name(int(weakest[i])),
                "f_min_n": f_min_n[i], "f_var_n2": f_var_n2[i], "S_F": s_f[i],
-               "F_squeeze_min_n": None if weakest_squeeze is None else scored.force_n[i, weakest_squeeze],
-               "zone_squeeze_min": None if weakest_squeeze is None else scored.zones[i][weakest_squeeze]}
+               "F_squeeze_min_n": None if w is None else scored.force_n[i, w],
+               "zone_squeeze_min": None if w is None else scored.zones[i][w]}
         for k, finger in enumerate(FINGERS):
             row[f"F_{finger}_n"] = force_n[i, k] if touch[k] else None
         for k, finger in enumerate(FINGERS):
@@ -724,7 +730,9 @@ def pick_record(i: int, cand, contacts, force_n, f_min_n, s_f, utility, finger_z
                 weakest) -> dict:
     """A pick of selection.json: the full grasp and its per-finger contacts."""
     touch = contacts.in_contact[i]
+    tips = np.where(contacts.in_contact[i], force_n[i], np.nan)
     return {"index": i, "zone": zone[i], "f_min_n": _num(f_min_n[i]),
+            "f_min_fingertips_n": _num(np.nanmin(tips)) if np.isfinite(tips).any() else None,
             "weakest_contact": contact_name(int(weakest[i])), "S_F": _num(s_f[i]), "U": _num(utility[i]),
             "fingers": list(FINGERS),
             "contact_force_n": [_num(f) if t else None for f, t in zip(force_n[i], touch)],
@@ -781,7 +789,8 @@ def result_record(selection: dict) -> dict:
     """result.select for run.json (DESIGN §3)."""
     def brief(pick):
         return None if pick is None else {
-            k: pick[k] for k in ("index", "zone", "f_min_n", "S_F", "U", "contact_zones")}
+            k: pick[k] for k in ("index", "zone", "f_min_n", "f_min_fingertips_n", "weakest_contact",
+                                 "S_F", "U", "contact_zones")}
 
     base, ours = selection["baseline"], selection["ours"]
     ratio = (ours["f_min_n"] / base["f_min_n"]

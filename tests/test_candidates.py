@@ -448,7 +448,10 @@ def test_rim_claw_starts_put_each_finger_on_the_rim_outline_round_the_circle(pro
     from stages import candidates as C
     from stages import shadow_hand as sh
 
+    import dataclasses
+
     prob, mesh, _ = problem
+    prob = dataclasses.replace(prob, bead_z_m=None)   # no fitted bead: the pads claw_depth_m under the top
     cfg = _cfg(**{"init.top_fraction": 1.0, "init.pinch_fraction": 0.0, "init.top_section_fraction": 1.0,
                   "init.claw_fraction": 1.0, "init.theta_sigma_rad": 0.0, "init.wrist_sigma_rad": 0.0,
                   "init.claw_descent_iterations": 0, "init.claw_iterations": 40, "num_candidates": 4})
@@ -472,8 +475,6 @@ def test_rim_claw_starts_put_each_finger_on_the_rim_outline_round_the_circle(pro
     np.testing.assert_allclose(spread, 2 * cfg.candidates.init.claw_spacing_m / radius[:, 1:].mean(axis=1),
                                rtol=0.1)
     # with a bead the asset fitted (physics.json rim_bead), the pads go to its equator instead
-    import dataclasses
-
     bead_z = top - 0.004
     on_bead = C.initial_grasps(dataclasses.replace(prob, bead_z_m=bead_z), mesh, cfg.candidates)
     pose = on_bead["pose"]

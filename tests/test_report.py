@@ -168,7 +168,7 @@ def test_table_ii_zone_note_says_how_far_the_paper_zone_ranks():
     squeezed = pick.copy()
     squeezed["select.best_rank_by_fingertip_zone.rim"] = 2.0   # its fingertips on the rim, a phalanx on the wall
     notes = report._notes_table_ii(row, squeezed, run={"grip.f_max_n": None})
-    assert any("by its fingertips alone (the paper's contacts) one ranks 2nd" in n for n in notes)
+    assert any("by its fingertips alone (the issue's contacts) one ranks 2nd" in n for n in notes)
     assert not any("fingertips alone" in n for n in report._notes_table_ii(row, pick, run={"grip.f_max_n": None}))
     assert [report._ordinal(n) for n in (1, 2, 3, 4, 11, 12, 13, 21, 22, 102)] == [
         "1st", "2nd", "3rd", "4th", "11th", "12th", "13th", "21st", "22nd", "102nd"]

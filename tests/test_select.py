@@ -576,6 +576,16 @@ def test_a_squeeze_contact_on_the_wall_makes_a_rim_grasp_a_wall_grasp(tmp_path):
     assert sel["best_rank_by_zone"] == {"wall": 1}                    # no grasp is a rim grasp now
     assert sel["best_rank_by_fingertip_zone"] == {"rim": 2, "wall": 1}   # by its fingertips it would be
 
+    # the rim grasp alone validated: both picks are it, and say which contact is their weakest
+    ctx = make_ctx(tmp_path / "phalanx_alone", grasps, [False, True, False, False])
+    add_squeeze_contacts(tmp_path / "phalanx_alone", {RIM_GRASP: rim_presses + wall_phalanx})
+    result = select.run(ctx)
+    _, sel = read_outputs(ctx)
+    for pick in (sel["ours"], result["ours"]):
+        assert pick["index"] == RIM_GRASP and pick["zone"] == "wall" and pick["weakest_contact"] == "squeeze3"
+        assert pick["f_min_n"] == pytest.approx(F_WALL, rel=1e-6)
+        assert pick["f_min_fingertips_n"] == pytest.approx(F_RIM, rel=1e-6)   # what grip's targets use
+
     ctx = make_ctx(tmp_path / "phalanx_gently", grasps, passed, lam=0.3)
     add_squeeze_contacts(tmp_path / "phalanx_gently", {RIM_GRASP: rim_presses + wall_phalanx})
     select.run(ctx)

@@ -61,14 +61,15 @@ init:
   thumb_up_below_m: 0.06     # side hands whose palm point starts lower than this keep the thumb up
   jitter_tilt_deg: 15.0      # approach direction tilted by up to this (uniform cone)
   roll_jitter_deg: 30.0      # side grasps: roll about the approach within this of thumb up/down
-  theta_mu_rad:              # open pre-grasp, JOINT_NAMES order (J0 = ratio*J1 anyway): fingers
+  theta_mu_rad:              # open pre-grasp, JOINT_NAMES order (each J0 is recoupled from its J1): fingers
     [0.0, 0.0,               # nearly straight, thumb rotated into opposition but lifted off the
      0.0, 0.1, 0.1, 0.11,    # palm, so that a palm at the hull gap starts free of the object
      0.0, 0.1, 0.1, 0.11,
      0.0, 0.1, 0.1, 0.11,
      0.0, 0.0, 0.1, 0.1, 0.11,
      0.9, 0.2, 0.0, 0.0, 0.0]
-  # rim pinch template: this share of the top hands pinch the rim, thumb inside, fingers outside
+  # rim pinch template: this share of the top hands that are not top sections pinch the rim,
+  # thumb inside, fingers outside (with top_section_fraction 1.0 there are none)
   pinch_fraction: 0.9
   rim_depth_m: [0.002, 0.012]  # pinch point this far below the hull's top, uniform (bead to upper wall)
   rim_inset_m: 0.0005        # ... and this far inside the hull's outer edge (mid-wall)
@@ -96,14 +97,15 @@ init:
   # top section pinches: this share of the top hands (replacing rim pinches) pinch across the
   # object's top, palm down over it, with a section pre-shape whose pad opening spans it: the thumb
   # pad on one side of the rim, the finger pads on the other, all at one height. Measured (K = 50,
-  # seed 0): paper cup 25 passed (0: 22), plastic cup 24 (0: 23)
+  # seed 0, at 0.5 and without claws, session 8): paper cup 25 passed (0: 22), plastic cup 24 (0: 23)
   top_section_fraction: 1.0   # 1.0: every top hand is a top section (claws, below)
   top_section_depth_m: [0.0005, 0.003]  # the pads' centre this far below the hull's top (a rim bead's side)
   # rim claws (candidates._rim_claw): this share of the top sections bends the straight finger row
   # round the rim. Damped least-squares steps of the finger joints and the hand's translation put
   # each slot's pad point (the finger's candidate nearest its tip site, claw_facing_weight x its
-  # distance to the rim breaking ties toward the rim) on the hull's outline at claw_depth_m under
-  # the top (a rolled bead's equator: paper cup 1.5 mm), claw_gap_m outside it; neighbours
+  # distance to the rim breaking ties toward the rim) on the hull's outline at the equator of the
+  # bead the asset fitted (physics.json rim_bead, + claw_bead_offset_m; without one claw_depth_m
+  # under the top), claw_gap_m outside it; neighbours
   # claw_spacing_m apart round the rim, the thumb opposite their middle. Then a descent on E_pen +
   # E_self + E_joint + E_table + claw_weight x the pads' distance to those points backs the
   # phalanges out of the rim; optimise's refine / settle / clear steps follow (no annealing).
@@ -115,7 +117,8 @@ init:
   # (off: the paper cup's drops, the plastic cup has none). At lambda 0.7 the claws with the best
   # epsilon also press the wall with their middle phalanges in the validation's squeeze (paper cup
   # seeds 1 and 2: 0.1-0.2 N at z 80-84 mm; they hold in the grip), so select calls them wall
-  # grasps (select.contacts.include_squeeze); the best rim-only grasp ranks 14th-16th by U
+  # grasps (select.contacts.include_squeeze); the best rim-only grasp ranks 14th (paper cup) and
+  # 10th (plastic cup) by U
   claw_fraction: 1.0
   claw_bead_offset_m: [-0.0003, 0.0003]  # the pads' height about the equator of the rim bead the asset fitted (physics.json rim_bead)
   claw_depth_m: [0.0012, 0.0018]   # without a fitted bead: the pads this far under the top

@@ -20,13 +20,16 @@ contacts:
   # Shadow Hand tip sites sit 5-7 mm inside the finger capsules (thumb 7-9 mm): 9.2 mm thumb radius
   # plus ~3 mm for contacts on the pad a little behind the site.
   tolerance_m: 0.012
-  min_count: 1              # fewer fingertips on the surface than this: no S_F, discarded
+  min_count: 1              # fewer fingertips on the surface than this: discarded
   # S_F, the zone and the lambda filter also take the contacts that pressed in the validation's
   # squeeze (candidates.npz squeeze_contact_*: MuJoCo's, palm and phalanges included), each located
   # on the map within tolerance_m. The issue's fingertips alone (false) called a plastic-cup rim claw
   # "rim" while its middle phalanges pressed the 0.32 N wall 6 mm lower, in the validation and then
   # in the grip (2 violations)
   include_squeeze: true
+  squeeze_tolerance_m: 0.003  # a squeeze contact lies on the collision model, not 5-9 mm behind the
+                              # surface like a tip site: measured <= 1.9 mm from the mesh (seed 0, all
+                              # three objects, 1356 contacts); one farther off is not on this surface
 
 functional:
   tau: 0.5                  # tau_F: keep a grasp when P(c_F | o, y) >= tau_F (paper eq. 3)
