@@ -1101,7 +1101,7 @@ def penetration_rows(model, data, free, j0, j1, ratio: float, slack_rad: float, 
     deep = dist < -target_m
     dofs = sh.joint_dof_addresses(model)
     j1_rad = data.qpos[sh.joint_qpos_addresses(model)[j1]]
-    slope = np.where(ratio * j1_rad > slack_rad, ratio, 0.0)     # d J0 / d J1
+    slope = sh.coupled_j0_slope(j1_rad, ratio, slack_rad)
     jacp = np.zeros((3, model.nv))
     lines = []
     for j, second in zip(rows[deep], object_second[deep]):
@@ -1280,7 +1280,7 @@ def squeeze_plan(problem: Problem, grasps: dict, vcfg) -> dict:
     step_m = float(vcfg.press_probe_m)
     press = torch.zeros(k, len(sh.FINGERS), 24, dtype=dt, device=dev)
     # d J0 / d J1 of the coupling (shadow_hand.coupled_j0): 0 where J0 rests at its limit
-    slope = torch.where(problem.ratio * theta[:, problem.j1] > problem.slack_rad, problem.ratio, 0.0)
+    slope = sh.coupled_j0_slope(theta[:, problem.j1], problem.ratio, problem.slack_rad)
     for f in range(len(sh.FINGERS)):
         mine = (finger == f).to(dt)[..., None]                                       # (K,S,1)
         delta = torch.zeros(k, 24, dtype=dt, device=dev)

@@ -730,7 +730,7 @@ def pick_record(i: int, cand, contacts, force_n, f_min_n, s_f, utility, finger_z
                 weakest) -> dict:
     """A pick of selection.json: the full grasp and its per-finger contacts."""
     touch = contacts.in_contact[i]
-    tips = np.where(contacts.in_contact[i], force_n[i], np.nan)
+    tips = np.where(touch, force_n[i], np.nan)
     return {"index": i, "zone": zone[i], "f_min_n": _num(f_min_n[i]),
             "f_min_fingertips_n": _num(np.nanmin(tips)) if np.isfinite(tips).any() else None,
             "weakest_contact": contact_name(int(weakest[i])), "S_F": _num(s_f[i]), "U": _num(utility[i]),

@@ -442,6 +442,12 @@ def coupled_j0(j1_rad, ratio: float, slack_rad: float):
     return (ratio * j1_rad - slack_rad).clip(min=0.0)
 
 
+def coupled_j0_slope(j1_rad, ratio: float, slack_rad: float):
+    """d J0 / d J1 of :func:`coupled_j0` (numpy array or torch tensor like j1_rad): ratio, or 0
+    where J0 rests at its limit."""
+    return ratio * (ratio * j1_rad > slack_rad)
+
+
 def coupled_indices(hand_cfg) -> tuple[np.ndarray, np.ndarray, float]:
     """(j0 (4,), j1 (4,), ratio): indices into JOINT_NAMES of each coupled J0 and its J1."""
     pairs = [(JOINT_NAMES.index(str(a)), JOINT_NAMES.index(str(b)))

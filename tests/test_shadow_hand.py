@@ -273,6 +273,12 @@ def test_coupling_slack_is_the_tendons_band_and_where_a_closing_finger_puts_j0(h
         assert slack == pytest.approx(hand_model.tendon_range[tendon.id, 1] / c0, rel=1e-6)
         assert slack == pytest.approx(-hand_model.tendon_range[tendon.id, 0] / c0, rel=1e-6)
 
+    j1_rad = np.array([0.05, 0.1, 0.2, 0.9])                        # both sides of J0's limit
+    h = 1e-6
+    numeric = (sh.coupled_j0(j1_rad + h, ratio, slack) - sh.coupled_j0(j1_rad, ratio, slack)) / h
+    np.testing.assert_allclose(sh.coupled_j0_slope(j1_rad, ratio, slack), numeric, atol=1e-6)
+    assert sh.coupled_j0_slope(j1_rad, ratio, slack)[0] == 0.0
+
     model = sh.hand_spec(hand_cfg).compile()
     model.opt.gravity[:] = 0.0
     data = mujoco.MjData(model)
