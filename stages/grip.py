@@ -72,7 +72,7 @@ from .errors import UserError
 from .workflow import Context, Stage
 
 STAGE = Stage(name="grip", reads=("select", "candidates", "forcemap", "asset"),
-              config=("grip", "hand", "task.lambda"), code_version=17, writes=("grip.mcap", "grip.json", "grip.png"))
+              config=("grip", "hand", "task.lambda"), code_version=18, writes=("grip.mcap", "grip.json", "grip.png"))
 
 CONDITIONS = ("adaptive", "nominal", "under", "over")
 GRASPS = ("ours", "baseline")
@@ -371,7 +371,8 @@ class SceneIndex:
     ref_site (F,), imp_act (F, 3) actuators [tangent 1, tangent 2, normal];
     finger_dof / finger_qpos: per finger the hinge dofs and qpos addresses (arrays);
     posture_act / posture_qpos: per finger its joint actuators and their joints' qpos addresses;
-    coupled: per finger {dof index position of J0: position of J1} pairs with ``ratio``;
+    coupled: per finger {dof index position of J0: position of J1} pairs with ``ratio`` and
+    ``slack_rad`` (``shadow_hand.coupled_j0``);
     geom_finger (ngeom,) finger of each geom or -1; geom_object (ngeom,) bool;
     palm_body, object_body, object_qpos (7 addresses), root_mocap (or -1).
     """
@@ -386,6 +387,7 @@ class SceneIndex:
     posture_qpos: list
     coupled: list
     ratio: float
+    slack_rad: float
     geom_finger: np.ndarray
     geom_object: np.ndarray
     palm_body: int
@@ -426,7 +428,8 @@ def build_scene(collision_xml: Path, physics: dict, hand_cfg, cfg, points: dict 
     data = mujoco.MjData(model)
     index = index_scene(model, sh.FINGERS, control_sites,
                         [sh.FINGER_ROOT_BODIES[f] for f in sh.FINGERS], "robot0:palm", sh.OBJECT_BODY,
-                        str(hand_cfg.base.root_body), coupling=sh.coupled_indices(hand_cfg))
+                        str(hand_cfg.base.root_body),
+                        coupling=(*sh.coupled_indices(hand_cfg), float(hand_cfg.coupling.slack_rad)))
     index.fingertip_site = np.array([model.site(sh.TIP_SITES[f]).id for f in sh.FINGERS])
     return model, data, index
 
@@ -494,7 +497,10 @@ def add_impedance_actuators(spec, ref_body: str, tip_sites: list[str], fingers) 
 
 def index_scene(model, fingers, tip_sites, finger_roots, palm_body: str, object_body: str,
                 root_body: str | None = None, coupling=None) -> SceneIndex:
-    """Resolve the ids the controller needs (works for the Shadow Hand and for test rigs)."""
+    """Resolve the ids the controller needs (works for the Shadow Hand and for test rigs).
+
+    coupling: (j0 (4,), j1 (4,) indices into JOINT_NAMES, ratio, slack_rad) of the J0-J1 tendons
+    (``shadow_hand.coupled_indices`` and conf/hand ``coupling.slack_rad``), None for a rig without."""
     import mujoco
 
     def subtree(body_id):
@@ -510,10 +516,10 @@ def index_scene(model, fingers, tip_sites, finger_roots, palm_body: str, object_
     finger_dof, finger_qpos, posture_act, posture_qpos, coupled = [], [], [], [], []
     j0_j1 = []
     if coupling is not None:
-        j0, j1, ratio = coupling
+        j0, j1, ratio, slack_rad = coupling
         j0_j1 = [(sh.JOINT_NAMES[a], sh.JOINT_NAMES[b]) for a, b in zip(j0, j1)]
     else:
-        ratio = 1.0
+        ratio, slack_rad = 1.0, 0.0
     for k, root in enumerate(finger_roots):
         bodies = subtree(model.body(root).id)
         joints = [j for j in range(model.njnt) if model.jnt_bodyid[j] in bodies
@@ -546,7 +552,8 @@ def index_scene(model, fingers, tip_sites, finger_roots, palm_body: str, object_
         ref_site=ref_site,
         imp_act=np.array([[model.actuator(f"grip_{f}_{a}").id for a in ("t1", "t2", "n")] for f in fingers]),
         finger_dof=finger_dof, finger_qpos=finger_qpos, posture_act=posture_act,
-        posture_qpos=posture_qpos, coupled=coupled, ratio=float(ratio), geom_finger=geom_finger,
+        posture_qpos=posture_qpos, coupled=coupled, ratio=float(ratio), slack_rad=float(slack_rad),
+        geom_finger=geom_finger,
         geom_object=geom_object, palm_body=model.body(palm_body).id, object_body=obj,
         object_qpos=object_qpos, root_mocap=root_mocap, approach_act=all_joint_acts)
 
@@ -1038,19 +1045,23 @@ def ik_step(model, data, index: SceneIndex, k: int, goal_w: np.ndarray, damping_
             jac=None) -> np.ndarray:
     """Damped least squares dq (finger k's dofs) moving its tip towards goal_w (world, m).
 
-    Coupled J0-J1 pairs move together (dJ0 = ratio dJ1), as the tendon holds them. jac: the tip
-    site's (3, nv) Jacobian (:func:`site_jacobian`), if already computed.
+    Coupled J0-J1 pairs move together as the tendon drags them: dJ0 = slope dJ1, the slope of
+    ``shadow_hand.coupled_j0`` at the current J1 (ratio, or 0 while J0 rests at its limit). jac:
+    the tip site's (3, nv) Jacobian (:func:`site_jacobian`), if already computed.
     """
     if jac is None:
         jac = site_jacobian(model, data, index.tip_site[k])
     j = jac[:, index.finger_dof[k]].copy()
+    qpos = data.qpos[index.finger_qpos[k]]
+    slope = {j0: sh.coupled_j0_slope(qpos[j1], index.ratio, index.slack_rad)
+             for j0, j1 in index.coupled[k].items()}
     for j0, j1 in index.coupled[k].items():
-        j[:, j1] += index.ratio * j[:, j0]
+        j[:, j1] += slope[j0] * j[:, j0]
         j[:, j0] = 0.0
     err = goal_w - data.site_xpos[index.tip_site[k]]
     dq = j.T @ np.linalg.solve(j @ j.T + damping_m ** 2 * np.eye(3), err)
     for j0, j1 in index.coupled[k].items():
-        dq[j0] = index.ratio * dq[j1]
+        dq[j0] = slope[j0] * dq[j1]
     return dq
 
 

@@ -71,7 +71,7 @@ STAGE = Stage(name="select", reads=("candidates", "forcemap", "asset"),
               config=("select", "task.action", "task.lambda", "hand", "grip.sim",
                       *(f"grip.approach.{k}" for k in APPROACH_PLANNER_KEYS),
                       "grip.contact.planned_tolerance_m", "grip.impedance.ik_damping_m"),
-              code_version=11,
+              code_version=12,
               writes=("rankings.csv", "selection.json"))
 
 FLOAT_FORMAT = "{:.6g}"  # rankings.csv: fixed formatting keeps the bytes deterministic
@@ -109,6 +109,7 @@ class ScoredContacts:
     force_n: np.ndarray       # (K, 5 + C) admissible force F* at each contact, newtons
     in_contact: np.ndarray    # (K, 5 + C) bool
     zones: list               # (K, 5 + C) zone labels (None off contact)
+    point_m: np.ndarray       # (K, 5 + C, 3) each contact's point on the map's mesh, m
 
 
 @dataclass(frozen=True)
@@ -166,7 +167,7 @@ def run(ctx: Context) -> dict:
     finger_zones = contact_zone_labels(contacts.point_m[..., 2], contacts.in_contact, zones)
     pressed = (pressed_contacts(surface, cand, float(cfg.contacts.squeeze_tolerance_m))
                if bool(cfg.contacts.include_squeeze) else None)
-    scored = scored_contacts(force_n, contacts.in_contact, finger_zones, pressed, zones)
+    scored = scored_contacts(force_n, contacts.in_contact, finger_zones, contacts.point_m, pressed, zones)
     f_min_n, f_var_n2, s_f = force_score(scored.force_n, scored.in_contact, float(cfg.alpha_per_n))
     weakest = weakest_contact(scored.force_n, scored.in_contact)
     zone = grasp_zones(scored.zones, weakest)
@@ -184,7 +185,7 @@ def run(ctx: Context) -> dict:
     delicate_ok = interaction_mode_keep(scored.force_n, scored.in_contact, lam, f_max_n,
                                         float(cfg.delicate_lambda))
     pick_of = lambda i: pick_record(i, cand, contacts, force_n, f_min_n, s_f, utility, finger_zones,
-                                    zone, weakest)
+                                    zone, weakest, scored.point_m)
     table = decide(cand["passed"], contacts.in_contact.sum(axis=1) >= int(cfg.contacts.min_count),
                    p_func, float(cfg.functional.tau), delicate_ok, utility, s_f, int(cfg.top_m),
                    approach_check(ctx, surface, pick_of) if bool(cfg.approach_check) else None)
@@ -343,7 +344,8 @@ def force_score(force_n: np.ndarray, in_contact: np.ndarray, alpha_per_n: float)
 def pressed_contacts(surface: Surface, cand: dict, tolerance_m: float) -> tuple | None:
     """The validation's squeeze contacts that pressed (candidates.npz squeeze_contact_*, MuJoCo's
     points on the collision model), each projected to its closest triangle of the map's mesh:
-    ((K, C) F* newtons, (K, C) bool pressed and within tolerance_m of the surface, (K, C) z m).
+    ((K, C) F* newtons, (K, C) bool pressed and within tolerance_m of the surface, (K, C, 3) the
+    points on the mesh, m).
     None for a candidates.npz without them. A grasp whose fingertips are on a rim may press the
     wall under it with its middle phalanges; its grip then presses there too (plastic cup: 0.32 N
     wall contacts 6 mm under a rim claw's pads, 2 violations in the grip stage)."""
@@ -354,19 +356,21 @@ def pressed_contacts(surface: Surface, cand: dict, tolerance_m: float) -> tuple 
     located = locate_contacts(surface.mesh, pos, tolerance_m, facing_m=pos - 1e-3 * inward)
     force = contact_forces(surface.faces, surface.force_n, located.triangle, located.barycentric)
     pressed = (np.asarray(cand["squeeze_contact_force_n"], float) > 0) & located.in_contact
-    return force, pressed, located.point_m[..., 2]
+    return force, pressed, located.point_m
 
 
 def scored_contacts(force_n: np.ndarray, in_contact: np.ndarray, finger_zones: list,
-                    pressed: tuple | None, zones: dict) -> ScoredContacts:
-    """The fingertip contacts (K, 5), followed by the squeeze's pressed ones (``pressed_contacts``)."""
+                    point_m: np.ndarray, pressed: tuple | None, zones: dict) -> ScoredContacts:
+    """The fingertip contacts (K, 5; their points point_m (K, 5, 3) m on the mesh), followed by
+    the squeeze's pressed ones (``pressed_contacts``)."""
     if pressed is None:
-        return ScoredContacts(force_n, in_contact, finger_zones)
-    force, touch, z_m = pressed
-    labels = contact_zone_labels(z_m, touch, zones)
+        return ScoredContacts(force_n, in_contact, finger_zones, point_m)
+    force, touch, points = pressed
+    labels = contact_zone_labels(points[..., 2], touch, zones)
     return ScoredContacts(np.concatenate([force_n, force], axis=1),
                           np.concatenate([in_contact, touch], axis=1),
-                          [a + b for a, b in zip(finger_zones, labels)])
+                          [a + b for a, b in zip(finger_zones, labels)],
+                          np.concatenate([point_m, points], axis=1))
 
 
 def contact_name(k: int) -> str | None:
@@ -727,13 +731,16 @@ def write_rankings(path, rows: list[dict]) -> None:
 
 
 def pick_record(i: int, cand, contacts, force_n, f_min_n, s_f, utility, finger_zones, zone,
-                weakest) -> dict:
-    """A pick of selection.json: the full grasp and its per-finger contacts."""
+                weakest, scored_point_m) -> dict:
+    """A pick of selection.json: the full grasp, its per-finger contacts and where its weakest
+    contact is (scored_point_m (K, 5 + C, 3) m: :class:`ScoredContacts` ``point_m``)."""
     touch = contacts.in_contact[i]
     tips = np.where(touch, force_n[i], np.nan)
     return {"index": i, "zone": zone[i], "f_min_n": _num(f_min_n[i]),
             "f_min_fingertips_n": _num(np.nanmin(tips)) if np.isfinite(tips).any() else None,
-            "weakest_contact": contact_name(int(weakest[i])), "S_F": _num(s_f[i]), "U": _num(utility[i]),
+            "weakest_contact": contact_name(int(weakest[i])),
+            "weakest_point_m": scored_point_m[i, weakest[i]].tolist() if weakest[i] >= 0 else None,
+            "S_F": _num(s_f[i]), "U": _num(utility[i]),
             "fingers": list(FINGERS),
             "contact_force_n": [_num(f) if t else None for f, t in zip(force_n[i], touch)],
             "contact_zones": finger_zones[i],

@@ -3,7 +3,7 @@
 Reads   a run folder's run.json (DESIGN §3) and, through its ``stages[].dir``:
         forcemap: forcemap.usda (``forcemap.read_vertex_forces``: points, faces, force; and the
         map's own ``displayColor``) · select: selection.json (baseline and ours: tip_pos_m,
-        contact_point_m, contact_force_n, t_m, r6d, theta_rad) · the run's ``.hydra/config.yaml``
+        contact_point_m, contact_force_n, weakest_point_m, t_m, r6d, theta_rad) · the run's ``.hydra/config.yaml``
         (the hand node, to pose the Shadow Hand's collision capsules by MuJoCo forward kinematics)
 Writes  ``view.html`` beside run.json: one self-contained page (no network, no CDN, every array
         inlined as base64) with a hand-written canvas-2D z-buffer rasterizer and mouse orbit
@@ -114,8 +114,8 @@ def grasp_view(pick: dict | None, hand_cfg) -> dict | None:
     """What the page draws of one pick: fingertips, contacts with their F*, the posed hand."""
     if not pick:
         return None
-    view = {k: pick.get(k) for k in ("index", "zone", "f_min_n", "weakest_contact", "fingers",
-                                     "tip_pos_m", "contact_point_m", "contact_force_n", "t_m")}
+    view = {k: pick.get(k) for k in ("index", "zone", "f_min_n", "weakest_contact", "weakest_point_m",
+                                     "fingers", "tip_pos_m", "contact_point_m", "contact_force_n", "t_m")}
     view["hand"] = None
     if hand_cfg is not None and all(pick.get(k) is not None for k in ("t_m", "r6d", "theta_rad")):
         view["hand"] = hand_segments(hand_cfg, pick["t_m"], pick["r6d"], pick["theta_rad"])
@@ -361,6 +361,8 @@ function overlays() {
     }
     (g.tip_pos_m || []).forEach((p, k) => dot(p, 5, color, (g.fingers || [])[k]));
     (g.contact_point_m || []).forEach(p => { if (p) dot(p, 3, "#fff"); });
+    // the weakest contact (a fingertip's, or a phalanx or palm contact of the validation's squeeze)
+    if (g.weakest_point_m) dot(g.weakest_point_m, 7, "rgba(0,0,0,0)", "weakest: " + g.weakest_contact);
   }
   ctx.globalAlpha = 1.0;
 }

@@ -112,7 +112,7 @@ def pick(obj: str, zone: str) -> dict:
     contact = [[float(r * np.cos(t)), float(r * np.sin(t)), z] for t in angles]
     tips = [[1.1 * x, 1.1 * y, z] for x, y, _ in contact]
     return {"index": 3, "zone": zone, "f_min_n": FORCES[obj][zone], "weakest_contact": "th",
-            "fingers": FINGERS, "contact_force_n": [FORCES[obj][zone]] * 5,
+            "weakest_point_m": contact[0], "fingers": FINGERS, "contact_force_n": [FORCES[obj][zone]] * 5,
             "contact_zones": [zone] * 5, "contact_point_m": contact, "tip_pos_m": tips,
             "t_m": [r + 0.09, 0.0, z], "r6d": [0.0, 0.0, -1.0, 0.0, 1.0, 0.0],
             "theta_rad": [0.0] * 24}

@@ -466,3 +466,42 @@ def test_contact_state_loads_each_surface_of_one_patch_with_its_own_force():
     assert state.ratio[0] < force.sum() / 3.3 - 1e-6       # the old, total-against-weakest charge
     weighted = (force[:, None] * data.contact.pos[rows]).sum(axis=0) / force.sum()
     assert np.allclose(state.point_w[0], weighted)
+
+
+def test_ik_step_moves_the_coupled_j0_as_the_tendon_drags_it():
+    """The IK's J0 follows shadow_hand.coupled_j0: still while J1 is inside the tendon's slack
+    (J0 resting at its limit), ratio x dJ1 beyond it. The tip then moves as the step's Jacobian
+    predicts under forward kinematics with J0 = coupled_j0(J1), towards the goal; with J0 dragged
+    at the ratio inside the slack the prediction would be off."""
+    rig = (RIG.replace('name="j1"', 'name="robot0:FFJ1"').replace('name="j2"', 'name="robot0:FFJ0"')
+              .replace('joint="j1"', 'joint="robot0:FFJ1"').replace('joint="j2"', 'joint="robot0:FFJ0"'))
+    spec = mujoco.MjSpec.from_string(rig)
+    grip.add_impedance_actuators(spec, "palm", ["tip"], ["f"])
+    model = spec.compile()
+    data = mujoco.MjData(model)
+    ratio, slack = 1.142, 0.1418
+    coupling = (np.array([sh.JOINT_NAMES.index("robot0:FFJ0")]), np.array([sh.JOINT_NAMES.index("robot0:FFJ1")]),
+                ratio, slack)
+    index = grip.index_scene(model, ["f"], ["tip"], ["prox"], "palm", "wall", coupling=coupling)
+    j1, j0 = model.joint("robot0:FFJ1").qposadr[0], model.joint("robot0:FFJ0").qposadr[0]
+    d1, d0 = model.joint("robot0:FFJ1").dofadr[0], model.joint("robot0:FFJ0").dofadr[0]
+    tip = model.site("tip").id
+    for j1_rad, slope in ((0.05, 0.0), (0.6, ratio)):
+        data.qpos[j1] = j1_rad
+        data.qpos[j0] = sh.coupled_j0(np.float64(j1_rad), ratio, slack)
+        mujoco.mj_forward(model, data)
+        before = data.site_xpos[tip].copy()
+        goal = before + np.array([0.0005, 0.0, -0.0005])
+        jac = grip.site_jacobian(model, data, tip)
+        dq = grip.ik_step(model, data, index, 0, goal, 1e-4)
+        assert dq[1] == pytest.approx(slope * dq[0])
+        predicted = (jac[:, d1] + slope * jac[:, d0]) * dq[0]
+        dragged = (jac[:, d1] + ratio * jac[:, d0]) * dq[0]
+        data.qpos[j1] = j1_rad + dq[0]
+        data.qpos[j0] = sh.coupled_j0(np.float64(j1_rad + dq[0]), ratio, slack)
+        mujoco.mj_forward(model, data)
+        moved = data.site_xpos[tip] - before
+        np.testing.assert_allclose(moved, predicted, atol=0.05 * np.linalg.norm(moved))
+        assert np.linalg.norm(data.site_xpos[tip] - goal) < np.linalg.norm(before - goal)
+        if slope == 0.0:
+            assert np.linalg.norm(dragged - moved) > 0.3 * np.linalg.norm(moved)

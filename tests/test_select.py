@@ -585,6 +585,8 @@ def test_a_squeeze_contact_on_the_wall_makes_a_rim_grasp_a_wall_grasp(tmp_path):
         assert pick["index"] == RIM_GRASP and pick["zone"] == "wall" and pick["weakest_contact"] == "squeeze3"
         assert pick["f_min_n"] == pytest.approx(F_WALL, rel=1e-6)
         assert pick["f_min_fingertips_n"] == pytest.approx(F_RIM, rel=1e-6)   # what grip's targets use
+    # where the viewer marks the weakest contact: the phalanx's point on the wall, not a fingertip
+    np.testing.assert_allclose(sel["ours"]["weakest_point_m"], [outer_radius(z_wall), 0.0, z_wall], atol=1e-3)
 
     ctx = make_ctx(tmp_path / "phalanx_gently", grasps, passed, lam=0.3)
     add_squeeze_contacts(tmp_path / "phalanx_gently", {RIM_GRASP: rim_presses + wall_phalanx})

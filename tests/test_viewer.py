@@ -73,6 +73,13 @@ def test_screenshot_shows_the_force_colours_and_both_grasps(page, tmp_path):
     assert share((0xFF, 0x8C, 0x00)) > 0.001           # baseline (orange)
 
 
+def test_page_data_marks_each_picks_weakest_contact(run_dir):
+    grasps = viewer.page_data(run_dir)["grasps"]
+    for name, zone in (("baseline", "wall"), ("ours", "rim")):
+        assert grasps[name]["weakest_contact"] == "th"
+        assert grasps[name]["weakest_point_m"] == rf.pick("plastic_cup", zone)["contact_point_m"][0]
+
+
 def test_a_broken_page_reports_its_error(run_dir, tmp_path):
     data = viewer.page_data(run_dir)
     data["faces_b64"] = "not base64!"
