@@ -28,9 +28,10 @@ Steps, for the K candidates (only validated ones can be picked):
 3. functional filter: P(c_F | o, a) >= tau_F (eq. 3) from a geometric task-affordance evaluator
    (``TaskAffordanceEvaluator``; a learned one can replace it);
 4. baseline utility U = 1 + sum_i 2^(N-i) prod_{c in level i} sigma(c) (GRaCE): level 1 stability
-   (Ferrari-Canny epsilon of the contacts that held the object in the validation's squeeze,
-   MuJoCo's own points and normals), reachability, collision margin; level 2 the functional
-   criterion;
+   (Ferrari-Canny epsilon of the contacts the grip stage will hold, ``utility.stability.contacts``:
+   a fingertip grasp's planned contacts, which the pads' impedance presses along their normals; an
+   enveloping grasp's contacts in the validation's squeeze, MuJoCo's own, whose closing the grip
+   replays), reachability, collision margin; level 2 the functional criterion;
 5. interaction-mode filter: for lambda <= select.delicate_lambda, discard grasps with any
    F_k < lambda F_max (F_max = the largest force of the map);
 6. approach check (``select.approach_check``): walking down U, each grasp that would be the
@@ -71,7 +72,7 @@ STAGE = Stage(name="select", reads=("candidates", "forcemap", "asset"),
               config=("select", "task.action", "task.lambda", "hand", "grip.sim",
                       *(f"grip.approach.{k}" for k in APPROACH_PLANNER_KEYS),
                       "grip.contact.planned_tolerance_m", "grip.impedance.ik_damping_m"),
-              code_version=12,
+              code_version=13,
               writes=("rankings.csv", "selection.json"))
 
 FLOAT_FORMAT = "{:.6g}"  # rankings.csv: fixed formatting keeps the bytes deterministic
@@ -152,6 +153,7 @@ def run(ctx: Context) -> dict:
     action, lam = str(ctx.cfg.task.action), check_lambda(ctx.cfg.task.get("lambda"))
     evaluator = GeometricTaskAffordance(cfg.functional)
     evaluator.check_action(action)
+    check_stability_contacts(cfg.utility.stability.contacts)
 
     cand = load_candidates(ctx.input("candidates", "candidates.npz"))
     surface = load_surface(ctx.input("forcemap", "forcemap.usda"))
@@ -214,7 +216,8 @@ def load_candidates(path) -> dict[str, np.ndarray]:
     planned contacts also planned_surface_m (K,S,3) m, their surface points (hand point - distance
     along the outward normal), and planned_finger (K,S) int, the finger holding each; with the
     validation's squeeze contacts also squeeze_contact_pos_m (K,C,3) m, squeeze_contact_normal
-    (K,C,3) unit into the object, squeeze_contact_force_n (K,C) N (0: no contact)."""
+    (K,C,3) unit into the object, squeeze_contact_force_n (K,C) N (0: no contact); with closing
+    targets wrap_target_rad (K,24) rad (NaN rows: not an enveloping grasp)."""
     with np.load(path) as data:
         missing = [k for k in CANDIDATE_KEYS if k not in data]
         if missing:
@@ -225,6 +228,8 @@ def load_candidates(path) -> dict[str, np.ndarray]:
             cand["planned_finger"] = np.asarray(data["contact_finger"], np.int64)
         if all(k in data for k in SQUEEZE_CONTACT_KEYS):
             cand.update({k: np.asarray(data[k], float) for k in SQUEEZE_CONTACT_KEYS})
+        if "wrap_target_rad" in data:
+            cand["wrap_target_rad"] = np.asarray(data["wrap_target_rad"], float)
     cand["passed"] = cand["passed"].astype(bool)
     cand["tip_pos_m"] = cand["tip_pos_m"].astype(float).reshape(-1, len(FINGERS), 3)
     return cand
@@ -519,11 +524,17 @@ def utility_criteria(cand: dict, contacts: Contacts, approach: np.ndarray, obj: 
     """The criteria of U: {"values": {name: (K,)}, "sigma": {criterion: (K,)},
     "levels": [[level-1 criteria], [level-2 criteria]]}.
 
-    stability     sigma(Ferrari-Canny epsilon, friction cone of the ranking) of the contacts that
-                  held the object at the end of the validation's squeeze (MuJoCo's points and
-                  normals, palm and phalanges included: squeeze_contact_*; none, e.g. never
-                  simulated: 0), or, for a candidates.npz without them, of the fingertip
-                  contacts; both are in the rankings (epsilon, epsilon_fingertips)
+    stability     sigma(Ferrari-Canny epsilon, friction cone of the ranking) of the contacts
+                  ``stability.contacts`` names: ``planned`` the fingertip/planned contacts with
+                  the map mesh's normals; ``squeeze`` those that held the object at the end of
+                  the validation's squeeze (MuJoCo's points and normals, palm and phalanges
+                  included: squeeze_contact_*; none, e.g. never simulated: 0); ``executed`` the
+                  squeeze's for an enveloping grasp (finite wrap_target_rad: the grip closes it
+                  with the joint servos as the validation did), the planned ones otherwise (the
+                  grip's pad impedance pushes those points along those normals). Without
+                  squeeze arrays in candidates.npz every grasp takes the planned contacts. All
+                  three are in the rankings (epsilon: the one used, epsilon_fingertips,
+                  epsilon_squeeze)
     reachability  sigma(approach from the table side or above) * sigma(wrist above the table)
     collision     sigma(clearance): the least of the fingertips' and wrist's height above the
                   table (less the finger radius) and minus the hand-object penetration
@@ -536,15 +547,18 @@ def utility_criteria(cand: dict, contacts: Contacts, approach: np.ndarray, obj: 
                          in zip(contacts.point_m, contacts.normal_out, contacts.in_contact)])
     if "squeeze_contact_force_n" in cand:
         held = cand["squeeze_contact_force_n"] > 0                                    # (K,C)
-        eps = np.array([closure(cand["squeeze_contact_pos_m"][i][held[i]],
-                                cand["squeeze_contact_normal"][i][held[i]]) for i in range(len(held))])
+        eps_squeeze = np.array([closure(cand["squeeze_contact_pos_m"][i][held[i]],
+                                        cand["squeeze_contact_normal"][i][held[i]])
+                                for i in range(len(held))])
+        eps = stability_epsilon(str(st.contacts), eps_tips, eps_squeeze, enveloping_grasps(cand))
     else:
-        held, eps = np.zeros((len(eps_tips), 0), bool), eps_tips
+        held, eps_squeeze, eps = np.zeros((len(eps_tips), 0), bool), np.full(len(eps_tips), np.nan), eps_tips
     root_z = cand["t_m"][:, 2]
     table_clearance = np.minimum(cand["tip_pos_m"][:, :, 2].min(axis=1)
                                  - float(co.fingertip_radius_m), root_z)
     clearance = np.minimum(table_clearance, -np.asarray(cand["penetration_m"], float))
-    values = {"epsilon": eps, "epsilon_fingertips": eps_tips, "squeeze_contacts": held.sum(axis=1),
+    values = {"epsilon": eps, "epsilon_fingertips": eps_tips, "epsilon_squeeze": eps_squeeze,
+              "squeeze_contacts": held.sum(axis=1),
               "approach_z": approach[:, 2], "root_z_m": root_z,
               "clearance_m": clearance, "p_functional": p_functional}
     reach = (logistic((float(re.max_approach_up) - approach[:, 2]) / float(re.approach_scale))
@@ -555,6 +569,36 @@ def utility_criteria(cand: dict, contacts: Contacts, approach: np.ndarray, obj: 
              "functional": p_functional}
     return {"values": values, "sigma": sigma,
             "levels": [["stability", "reachability", "collision"], ["functional"]]}
+
+
+STABILITY_CONTACTS = ("executed", "planned", "squeeze")
+
+
+def enveloping_grasps(cand: dict) -> np.ndarray:
+    """(K,) bool: the enveloping grasps, those with closing targets (candidates.npz
+    wrap_target_rad finite), which the grip stage closes with the joint servos."""
+    if "wrap_target_rad" not in cand:
+        return np.zeros(len(cand["passed"]), bool)
+    return np.isfinite(np.asarray(cand["wrap_target_rad"], float)).all(axis=1)
+
+
+def stability_epsilon(contacts: str, eps_planned: np.ndarray, eps_squeeze: np.ndarray,
+                      enveloping: np.ndarray) -> np.ndarray:
+    """(K,) the epsilon U's stability scores (``utility.stability.contacts``, see
+    :func:`utility_criteria`): planned, squeeze, or executed (squeeze where enveloping)."""
+    if contacts == "planned":
+        return eps_planned
+    if contacts == "squeeze":
+        return eps_squeeze
+    return np.where(enveloping, eps_squeeze, eps_planned)           # executed
+
+
+def check_stability_contacts(contacts) -> str:
+    """``select.utility.stability.contacts``, checked before anything runs."""
+    if str(contacts) not in STABILITY_CONTACTS:
+        raise UserError(f"select.utility.stability.contacts={contacts}: expected one of "
+                        f"{', '.join(STABILITY_CONTACTS)}")
+    return str(contacts)
 
 
 def grace_utility(criteria: dict) -> np.ndarray:

@@ -375,15 +375,22 @@ def test_unknown_action_is_a_user_error(tmp_path):
         select.run(ctx)
 
 
-def test_stability_is_scored_on_the_squeeze_contacts_where_the_validation_recorded_them(tmp_path):
+@pytest.mark.parametrize("contacts", ["squeeze", "executed", "planned"])
+def test_stability_is_scored_on_the_contacts_the_grip_will_hold(tmp_path, contacts):
     """Three copies of one wall grasp (its fingertip contacts in force closure). Without squeeze
-    arrays in candidates.npz, epsilon is the fingertips'. With them: the first's contacts all push
-    from one side (no closure: 0), the second's are a closing set (its epsilon, not the
-    fingertips'), the third had none pressing (0); zero-force padding is not a contact. U follows
-    the epsilon used. (Flipping every normal leaves epsilon unchanged with a symmetric cone, so
-    the sign into the object is tested in test_candidates, on what MuJoCo reports.)"""
+    arrays in candidates.npz, epsilon is the fingertips'. With them, epsilon_squeeze: the first's
+    contacts all push from one side (no closure: 0), the second's are a closing set (its epsilon,
+    not the fingertips'), the third had none pressing (0); zero-force padding is not a contact.
+    The second is an enveloping grasp (closing targets). stability.contacts picks the epsilon U
+    uses: squeeze for all, planned for all, or executed (squeeze for the enveloping one only). U
+    follows it. (Flipping every normal leaves epsilon unchanged with a symmetric cone, so the
+    sign into the object is tested in test_candidates, on what MuJoCo reports.)"""
     wall = side_grasp(0.045, (0.04, 0.045, 0.045, 0.05))
     ctx = make_ctx(tmp_path, [wall] * 3, passed=[True] * 3)
+    cfg = OmegaConf.to_container(ctx.cfg)
+    cfg["select"]["utility"]["stability"]["contacts"] = contacts
+    ctx = Context(stage=ctx.stage, cfg=OmegaConf.create(cfg), out=ctx.out, upstream=ctx.upstream,
+                  user_paths=ctx.user_paths)
     select.run(ctx)
     plain, _ = read_outputs(ctx)
     assert all(r["epsilon"] == r["epsilon_fingertips"] and float(r["epsilon"]) > 0 for r in plain)
@@ -402,23 +409,42 @@ def test_stability_is_scored_on_the_squeeze_contacts_where_the_validation_record
     ring = np.stack([outer_radius(zs) * np.cos(phis), outer_radius(zs) * np.sin(phis), zs], axis=1)
     pos[1], force[1] = ring, 1.0
     normal[1] = -np.stack([np.cos(phis), np.sin(phis), np.zeros(6)], axis=1)
+    closing = np.full((3, 24), np.nan)
+    closing[1] = 0.5
     np.savez(path, **arrays, squeeze_contact_pos_m=pos, squeeze_contact_normal=normal,
-             squeeze_contact_force_n=force)
+             squeeze_contact_force_n=force, wrap_target_rad=closing)
     select.run(ctx)
     rows, _ = read_outputs(ctx)
-    eps = [float(r["epsilon"]) for r in rows]
+    squeezed = [float(r["epsilon_squeeze"]) for r in rows]
     tips = [float(r["epsilon_fingertips"]) for r in rows]
     assert [int(r["squeeze_contacts"]) for r in rows] == [3, 6, 0]
     assert tips == [float(r["epsilon"]) for r in plain]
-    assert eps[0] == 0.0 and eps[2] == 0.0
+    assert squeezed[0] == 0.0 and squeezed[2] == 0.0
     obj = select.object_info(select.load_surface(tmp_path / "forcemap" / "forcemap.usda").mesh,
                              OmegaConf.load(CONF).functional.opening)
     st = OmegaConf.load(CONF).utility.stability
     expected = select.ferrari_canny_epsilon(ring, normal[1], obj.center_m, obj.torque_scale_m,
                                             st.friction, st.cone_edges)
-    assert expected > 0 and eps[1] == pytest.approx(expected, rel=1e-5)
+    assert expected > 0 and squeezed[1] == pytest.approx(expected, rel=1e-5)
+    assert expected != pytest.approx(tips[1], rel=1e-3)
+    used = {"squeeze": squeezed, "planned": tips, "executed": [tips[0], squeezed[1], tips[2]]}[contacts]
+    assert [float(r["epsilon"]) for r in rows] == pytest.approx(used, rel=1e-6)
     u = [float(r["U"]) for r in rows]
-    assert u[1] > max(u[0], u[2])
+    if contacts == "squeeze":
+        assert u[1] > max(u[0], u[2])
+    else:                                        # the fingertip grasps keep their planned epsilon
+        assert u[0] == pytest.approx(u[2]) and u[0] == pytest.approx(float(plain[0]["U"]))
+
+
+def test_an_unknown_stability_contact_set_is_refused_before_anything_is_written(tmp_path):
+    ctx = make_ctx(tmp_path, [side_grasp(0.045, (0.04, 0.045, 0.045, 0.05))], passed=[True])
+    cfg = OmegaConf.to_container(ctx.cfg)
+    cfg["select"]["utility"]["stability"]["contacts"] = "fingertips"
+    ctx = Context(stage=ctx.stage, cfg=OmegaConf.create(cfg), out=ctx.out, upstream=ctx.upstream,
+                  user_paths=ctx.user_paths)
+    with pytest.raises(UserError, match="select.utility.stability.contacts=fingertips: expected one of executed"):
+        select.run(ctx)
+    assert not any(ctx.out.iterdir())
 
 
 def test_the_approach_check_replaces_blocked_grasps_in_order_of_u():
