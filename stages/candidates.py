@@ -1299,6 +1299,13 @@ def squeeze_plan(problem: Problem, grasps: dict, vcfg) -> dict:
     return _wrap_squeeze(plan, grasps)
 
 
+def enveloping_rows(wrap_target_rad) -> np.ndarray:
+    """(...,) bool: which rows of closing targets wrap_target_rad (..., 24) rad (candidates.npz)
+    are an enveloping grasp's (:func:`seat_wraps`: every joint finite); NaN rows are fingertip
+    grasps. The one test of it for the validation, select and grip."""
+    return np.isfinite(np.asarray(wrap_target_rad, dtype=np.float64)).all(axis=-1)
+
+
 def _wrap_squeeze(plan: dict, grasps: dict) -> dict:
     """Enveloping grasps (rows with ``wrap_target_rad``, :func:`seat_wraps`) squeeze as they were
     seated: from their seated joints toward the closing targets, servos at what their force
@@ -1306,7 +1313,7 @@ def _wrap_squeeze(plan: dict, grasps: dict) -> dict:
     target = grasps.get("wrap_target_rad")
     if target is None:
         return plan
-    wrap = ~np.isnan(np.asarray(target, dtype=np.float64)).any(axis=1)
+    wrap = enveloping_rows(target)
     if wrap.any():
         plan["start"][wrap] = np.asarray(grasps["theta_rad"], dtype=np.float64)[wrap]
         plan["reach"][wrap] = np.asarray(target, dtype=np.float64)[wrap]

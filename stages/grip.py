@@ -68,11 +68,12 @@ from pathlib import Path
 import numpy as np
 
 from . import shadow_hand as sh
+from .candidates import enveloping_rows
 from .errors import UserError
 from .workflow import Context, Stage
 
 STAGE = Stage(name="grip", reads=("select", "candidates", "forcemap", "asset"),
-              config=("grip", "hand", "task.lambda"), code_version=18, writes=("grip.mcap", "grip.json", "grip.png"))
+              config=("grip", "hand", "task.lambda"), code_version=19, writes=("grip.mcap", "grip.json", "grip.png"))
 
 CONDITIONS = ("adaptive", "nominal", "under", "over")
 GRASPS = ("ours", "baseline")
@@ -288,7 +289,7 @@ def planned_slots(npz_path: Path, pick: dict) -> dict | None:
                  else None)
         wrap = (np.asarray(npz["wrap_target_rad"][i], np.float64) if "wrap_target_rad" in npz.files
                 else np.full(24, np.nan))
-        return {"squeeze_theta_rad": reach, "wrap_target_rad": wrap if np.isfinite(wrap).all() else None,
+        return {"squeeze_theta_rad": reach, "wrap_target_rad": wrap if enveloping_rows(wrap) else None,
                 "pos_m": np.asarray(npz["contact_pos_m"][i], np.float64).reshape(-1, 3),
                 "normal_out": np.asarray(npz["contact_normal"][i], np.float64).reshape(-1, 3),
                 "distance_m": np.asarray(npz["contact_distance_m"][i], np.float64).reshape(-1),
@@ -697,10 +698,15 @@ def pre_contact_posture(model, data, index: SceneIndex, grasp: Grasp, cfg) -> np
 
 
 def _apply_dq(theta, qadr, index: SceneIndex, k: int, dq: np.ndarray) -> np.ndarray:
+    """theta (24,) plus finger k's step dq, each coupled J0 then put where the tendon leaves it
+    (``shadow_hand.coupled_j0`` of its J1), not integrated with a slope that flips at the knee."""
     theta = theta.copy()
     where = {int(a): i for i, a in enumerate(qadr)}
     for q, d in zip(index.finger_qpos[k], dq):
         theta[where[int(q)]] += d
+    for j0, j1 in index.coupled[k].items():
+        j1_rad = np.float64(theta[where[int(index.finger_qpos[k][j1])]])
+        theta[where[int(index.finger_qpos[k][j0])]] = sh.coupled_j0(j1_rad, index.ratio, index.slack_rad)
     return theta
 
 

@@ -2,14 +2,16 @@
 
 Reads   candidates: candidates.npz (t_m, r6d, theta_rad, tip_pos_m, penetration_m, passed; the
                     planned contacts contact_pos_m, contact_distance_m, contact_normal,
-                    contact_finger and the squeeze contacts squeeze_contact_* where present)
+                    contact_finger, the squeeze contacts squeeze_contact_* and the enveloping
+                    grasps' closing targets wrap_target_rad where present)
         forcemap:   forcemap.usda (through ``forcemap.read_vertex_forces``: the one source of
                     admissible force), zones.json (zone z extents, only to name zones)
         asset:      collision.xml, physics.json (the grip scene of the approach check)
 Writes  rankings.csv   every candidate, every score, the reason it was discarded
         selection.json {"ok", "error", "baseline": pick, "ours": pick, "f_max_n", "lambda",
                        "action", "top_m", "counts", "best_rank_by_zone", "best_rank_by_fingertip_zone"}; a pick carries the full grasp (t_m, r6d,
-                       theta_rad, tip_pos_m) so the grip stage needs nothing else
+                       theta_rad, tip_pos_m) so the grip stage needs nothing else, and its
+                       weakest contact (weakest_contact, weakest_point_m) for the viewer
 Config  select.* · task.action · task.lambda · hand · grip.sim, grip.approach.<the planner's keys:
         APPROACH_PLANNER_KEYS>, grip.contact.planned_tolerance_m, grip.impedance.ik_damping_m (the
         approach check runs the grip stage's planner)
@@ -29,9 +31,10 @@ Steps, for the K candidates (only validated ones can be picked):
    (``TaskAffordanceEvaluator``; a learned one can replace it);
 4. baseline utility U = 1 + sum_i 2^(N-i) prod_{c in level i} sigma(c) (GRaCE): level 1 stability
    (Ferrari-Canny epsilon of the contacts the grip stage will hold, ``utility.stability.contacts``:
-   a fingertip grasp's planned contacts, which the pads' impedance presses along their normals; an
-   enveloping grasp's contacts in the validation's squeeze, MuJoCo's own, whose closing the grip
-   replays), reachability, collision margin; level 2 the functional criterion;
+   a fingertip grasp's planned contacts of the fingers that hold one, which the pads' impedance
+   presses along their normals; an enveloping grasp's contacts in the validation's squeeze,
+   MuJoCo's own, whose closing the grip replays), reachability, collision margin; level 2 the
+   functional criterion;
 5. interaction-mode filter: for lambda <= select.delicate_lambda, discard grasps with any
    F_k < lambda F_max (F_max = the largest force of the map);
 6. approach check (``select.approach_check``): walking down U, each grasp that would be the
@@ -57,7 +60,7 @@ from typing import Protocol
 
 import numpy as np
 
-from .candidates import SQUEEZE_CONTACT_KEYS, planned_surface_points
+from .candidates import SQUEEZE_CONTACT_KEYS, enveloping_rows, planned_surface_points
 from .errors import UserError
 from .shadow_hand import FINGERS, rotation_from_r6d
 from .task import check_lambda
@@ -72,7 +75,7 @@ STAGE = Stage(name="select", reads=("candidates", "forcemap", "asset"),
               config=("select", "task.action", "task.lambda", "hand", "grip.sim",
                       *(f"grip.approach.{k}" for k in APPROACH_PLANNER_KEYS),
                       "grip.contact.planned_tolerance_m", "grip.impedance.ik_damping_m"),
-              code_version=13,
+              code_version=14,
               writes=("rankings.csv", "selection.json"))
 
 FLOAT_FORMAT = "{:.6g}"  # rankings.csv: fixed formatting keeps the bytes deterministic
@@ -525,16 +528,21 @@ def utility_criteria(cand: dict, contacts: Contacts, approach: np.ndarray, obj: 
     "levels": [[level-1 criteria], [level-2 criteria]]}.
 
     stability     sigma(Ferrari-Canny epsilon, friction cone of the ranking) of the contacts
-                  ``stability.contacts`` names: ``planned`` the fingertip/planned contacts with
-                  the map mesh's normals; ``squeeze`` those that held the object at the end of
+                  ``stability.contacts`` names: ``planned`` the planned contacts of the fingers
+                  that hold one (:func:`planned_fingers`, the fingers the grip presses; every
+                  fingertip within tolerance without plan arrays), with the map mesh's normals;
+                  ``squeeze`` those that held the object at the end of
                   the validation's squeeze (MuJoCo's points and normals, palm and phalanges
                   included: squeeze_contact_*; none, e.g. never simulated: 0); ``executed`` the
                   squeeze's for an enveloping grasp (finite wrap_target_rad: the grip closes it
                   with the joint servos as the validation did), the planned ones otherwise (the
                   grip's pad impedance pushes those points along those normals). Without
-                  squeeze arrays in candidates.npz every grasp takes the planned contacts. All
-                  three are in the rankings (epsilon: the one used, epsilon_fingertips,
-                  epsilon_squeeze)
+                  squeeze arrays in candidates.npz every grasp takes the planned contacts. The
+                  two families are on different scales (squeeze epsilon ~2x on the cups): with
+                  the defaults a set is all enveloping (goblet) or all fingertip grasps (cups),
+                  so they are never ranked against each other. The rankings have epsilon (the
+                  one used), epsilon_planned, epsilon_squeeze and epsilon_fingertips (every
+                  fingertip contact within tolerance, gripped or not)
     reachability  sigma(approach from the table side or above) * sigma(wrist above the table)
     collision     sigma(clearance): the least of the fingertips' and wrist's height above the
                   table (less the finger radius) and minus the hand-object penetration
@@ -545,19 +553,23 @@ def utility_criteria(cand: dict, contacts: Contacts, approach: np.ndarray, obj: 
         points, normals_in, obj.center_m, obj.torque_scale_m, float(st.friction), int(st.cone_edges))
     eps_tips = np.array([closure(points[touch], -normals[touch]) for points, normals, touch
                          in zip(contacts.point_m, contacts.normal_out, contacts.in_contact)])
+    gripped = contacts.in_contact & planned_fingers(cand)
+    eps_planned = np.array([closure(points[touch], -normals[touch]) for points, normals, touch
+                            in zip(contacts.point_m, contacts.normal_out, gripped)])
     if "squeeze_contact_force_n" in cand:
         held = cand["squeeze_contact_force_n"] > 0                                    # (K,C)
         eps_squeeze = np.array([closure(cand["squeeze_contact_pos_m"][i][held[i]],
                                         cand["squeeze_contact_normal"][i][held[i]])
                                 for i in range(len(held))])
-        eps = stability_epsilon(str(st.contacts), eps_tips, eps_squeeze, enveloping_grasps(cand))
+        eps = stability_epsilon(str(st.contacts), eps_planned, eps_squeeze, enveloping_grasps(cand))
     else:
-        held, eps_squeeze, eps = np.zeros((len(eps_tips), 0), bool), np.full(len(eps_tips), np.nan), eps_tips
+        held, eps_squeeze, eps = np.zeros((len(eps_tips), 0), bool), np.full(len(eps_tips), np.nan), eps_planned
     root_z = cand["t_m"][:, 2]
     table_clearance = np.minimum(cand["tip_pos_m"][:, :, 2].min(axis=1)
                                  - float(co.fingertip_radius_m), root_z)
     clearance = np.minimum(table_clearance, -np.asarray(cand["penetration_m"], float))
-    values = {"epsilon": eps, "epsilon_fingertips": eps_tips, "epsilon_squeeze": eps_squeeze,
+    values = {"epsilon": eps, "epsilon_fingertips": eps_tips, "epsilon_planned": eps_planned,
+              "epsilon_squeeze": eps_squeeze,
               "squeeze_contacts": held.sum(axis=1),
               "approach_z": approach[:, 2], "root_z_m": root_z,
               "clearance_m": clearance, "p_functional": p_functional}
@@ -574,12 +586,24 @@ def utility_criteria(cand: dict, contacts: Contacts, approach: np.ndarray, obj: 
 STABILITY_CONTACTS = ("executed", "planned", "squeeze")
 
 
+def planned_fingers(cand: dict) -> np.ndarray:
+    """(K,5) bool: the fingers holding a planned contact (candidates.npz contact_finger), the ones
+    the grip stage presses (grip.Grasp.from_plan); every finger without the plan arrays (the grip
+    then holds the pick's fingertips within tolerance)."""
+    k = len(cand["tip_pos_m"])
+    if "planned_finger" not in cand:
+        return np.ones((k, len(FINGERS)), bool)
+    finger = np.asarray(cand["planned_finger"])
+    return np.stack([(finger == f).any(axis=1) for f in range(len(FINGERS))], axis=1)
+
+
 def enveloping_grasps(cand: dict) -> np.ndarray:
-    """(K,) bool: the enveloping grasps, those with closing targets (candidates.npz
-    wrap_target_rad finite), which the grip stage closes with the joint servos."""
-    if "wrap_target_rad" not in cand:
+    """(K,) bool: the grasps the grip stage closes with the joint servos: enveloping ones
+    (``candidates.enveloping_rows`` of wrap_target_rad) with planned contacts (grip.planned_slots;
+    without them the grip holds any pick with pad impedance at its fingertips)."""
+    if "wrap_target_rad" not in cand or "planned_finger" not in cand:
         return np.zeros(len(cand["passed"]), bool)
-    return np.isfinite(np.asarray(cand["wrap_target_rad"], float)).all(axis=1)
+    return enveloping_rows(cand["wrap_target_rad"]) & (np.asarray(cand["planned_finger"]) >= 0).any(axis=1)
 
 
 def stability_epsilon(contacts: str, eps_planned: np.ndarray, eps_squeeze: np.ndarray,
@@ -590,11 +614,13 @@ def stability_epsilon(contacts: str, eps_planned: np.ndarray, eps_squeeze: np.nd
         return eps_planned
     if contacts == "squeeze":
         return eps_squeeze
-    return np.where(enveloping, eps_squeeze, eps_planned)           # executed
+    if contacts == "executed":
+        return np.where(enveloping, eps_squeeze, eps_planned)
+    raise ValueError(f"stability contacts {contacts!r}: expected one of {', '.join(STABILITY_CONTACTS)}")
 
 
 def check_stability_contacts(contacts) -> str:
-    """``select.utility.stability.contacts``, checked before anything runs."""
+    """``select.utility.stability.contacts``, checked before the stage reads or writes anything."""
     if str(contacts) not in STABILITY_CONTACTS:
         raise UserError(f"select.utility.stability.contacts={contacts}: expected one of "
                         f"{', '.join(STABILITY_CONTACTS)}")

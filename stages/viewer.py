@@ -350,6 +350,15 @@ function dot(p, r, color, label) {
   ctx.beginPath(); ctx.arc(q[0], q[1], r, 0, 2 * Math.PI); ctx.fill(); ctx.stroke();
   if (label) { ctx.fillStyle = "#000"; ctx.fillText(label, q[0] + r + 2, q[1] - r); }
 }
+function ring(p, r, color, label, side) {
+  const q = new Float32Array(3); project(p[0], p[1], p[2], q, 0);
+  ctx.globalAlpha = hidden(q) ? 0.35 : 1.0;
+  ctx.strokeStyle = "#fff"; ctx.lineWidth = 5;   // a white halo: visible on the map and the hand
+  ctx.beginPath(); ctx.arc(q[0], q[1], r, 0, 2 * Math.PI); ctx.stroke();
+  ctx.strokeStyle = color; ctx.lineWidth = 2;
+  ctx.beginPath(); ctx.arc(q[0], q[1], r, 0, 2 * Math.PI); ctx.stroke();
+  ctx.fillStyle = color; ctx.fillText(label, q[0] - r, side > 0 ? q[1] + r + 11 : q[1] - r - 4);
+}
 function overlays() {
   for (const name of ["baseline", "ours"]) {
     const g = D.grasps[name];
@@ -362,7 +371,8 @@ function overlays() {
     (g.tip_pos_m || []).forEach((p, k) => dot(p, 5, color, (g.fingers || [])[k]));
     (g.contact_point_m || []).forEach(p => { if (p) dot(p, 3, "#fff"); });
     // the weakest contact (a fingertip's, or a phalanx or palm contact of the validation's squeeze)
-    if (g.weakest_point_m) dot(g.weakest_point_m, 7, "rgba(0,0,0,0)", "weakest: " + g.weakest_contact);
+    if (g.weakest_point_m)   // the two picks' labels on either side, should they share the point
+      ring(g.weakest_point_m, 9, "#000", name + " weakest: " + g.weakest_contact, name === "ours" ? 1 : -1);
   }
   ctx.globalAlpha = 1.0;
 }

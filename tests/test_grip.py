@@ -474,7 +474,10 @@ def test_ik_step_moves_the_coupled_j0_as_the_tendon_drags_it():
     predicts under forward kinematics with J0 = coupled_j0(J1), towards the goal; with J0 dragged
     at the ratio inside the slack the prediction would be off."""
     rig = (RIG.replace('name="j1"', 'name="robot0:FFJ1"').replace('name="j2"', 'name="robot0:FFJ0"')
-              .replace('joint="j1"', 'joint="robot0:FFJ1"').replace('joint="j2"', 'joint="robot0:FFJ0"'))
+              .replace('joint="j1"', 'joint="robot0:FFJ1"').replace('joint="j2"', 'joint="robot0:FFJ0"')
+              # a free body first, so that qpos and dof addresses differ as in the hand's scene
+              .replace('<worldbody>', '<worldbody><body name="loose" pos="0.3 0 0.1"><freejoint/>'
+                                      '<geom type="sphere" size="0.01" contype="0" conaffinity="0"/></body>'))
     spec = mujoco.MjSpec.from_string(rig)
     grip.add_impedance_actuators(spec, "palm", ["tip"], ["f"])
     model = spec.compile()
@@ -486,7 +489,9 @@ def test_ik_step_moves_the_coupled_j0_as_the_tendon_drags_it():
     j1, j0 = model.joint("robot0:FFJ1").qposadr[0], model.joint("robot0:FFJ0").qposadr[0]
     d1, d0 = model.joint("robot0:FFJ1").dofadr[0], model.joint("robot0:FFJ0").dofadr[0]
     tip = model.site("tip").id
-    for j1_rad, slope in ((0.05, 0.0), (0.6, ratio)):
+    # inside the slack; just past its knee (where J0 = coupled_j0(J1) is still inside ratio * J0 <
+    # slack: the slope is J1's); well beyond
+    for j1_rad, slope in ((0.05, 0.0), (0.2, ratio), (0.6, ratio)):
         data.qpos[j1] = j1_rad
         data.qpos[j0] = sh.coupled_j0(np.float64(j1_rad), ratio, slack)
         mujoco.mj_forward(model, data)

@@ -411,14 +411,27 @@ def test_stability_is_scored_on_the_contacts_the_grip_will_hold(tmp_path, contac
     normal[1] = -np.stack([np.cos(phis), np.sin(phis), np.zeros(6)], axis=1)
     closing = np.full((3, 24), np.nan)
     closing[1] = 0.5
+    # the plan: every finger holds its tip's contact, but the first grasp's little finger none (its
+    # slot went to the ring finger): the grip would not press it, though its tip touches the wall
+    tip = arrays["tip_pos_m"]
+    phi = np.arctan2(tip[..., 1], tip[..., 0])
+    plan_finger = np.array([[0, 1, 2, 3, 3], [0, 1, 2, 3, 4], [0, 1, 2, 3, 4]])
+    plan_pos = np.take_along_axis(tip, plan_finger[..., None], axis=1)
+    plan_normal = np.take_along_axis(np.stack([np.cos(phi), np.sin(phi), np.zeros_like(phi)], axis=-1),
+                                     plan_finger[..., None], axis=1)
+    arrays.update(contact_pos_m=plan_pos, contact_normal=plan_normal, contact_finger=plan_finger,
+                  contact_distance_m=np.full((3, 5), TIP_OFFSET))
     np.savez(path, **arrays, squeeze_contact_pos_m=pos, squeeze_contact_normal=normal,
              squeeze_contact_force_n=force, wrap_target_rad=closing)
     select.run(ctx)
     rows, _ = read_outputs(ctx)
     squeezed = [float(r["epsilon_squeeze"]) for r in rows]
-    tips = [float(r["epsilon_fingertips"]) for r in rows]
+    every_tip = [float(r["epsilon_fingertips"]) for r in rows]
+    tips = [float(r["epsilon_planned"]) for r in rows]
     assert [int(r["squeeze_contacts"]) for r in rows] == [3, 6, 0]
-    assert tips == [float(r["epsilon"]) for r in plain]
+    assert every_tip[0] > 0 and every_tip[1] == pytest.approx(every_tip[2])
+    assert tips[1:] == pytest.approx(every_tip[1:], rel=1e-6)  # every finger holds a planned contact
+    assert tips[0] < every_tip[0] - 1e-4                     # without the little finger the grip presses
     assert squeezed[0] == 0.0 and squeezed[2] == 0.0
     obj = select.object_info(select.load_surface(tmp_path / "forcemap" / "forcemap.usda").mesh,
                              OmegaConf.load(CONF).functional.opening)
@@ -430,10 +443,27 @@ def test_stability_is_scored_on_the_contacts_the_grip_will_hold(tmp_path, contac
     used = {"squeeze": squeezed, "planned": tips, "executed": [tips[0], squeezed[1], tips[2]]}[contacts]
     assert [float(r["epsilon"]) for r in rows] == pytest.approx(used, rel=1e-6)
     u = [float(r["U"]) for r in rows]
-    if contacts == "squeeze":
-        assert u[1] > max(u[0], u[2])
-    else:                                        # the fingertip grasps keep their planned epsilon
-        assert u[0] == pytest.approx(u[2]) and u[0] == pytest.approx(float(plain[0]["U"]))
+    for a, b in ((0, 1), (0, 2), (1, 2)):         # the same grasp but for epsilon: U follows it
+        assert (u[a] > u[b]) == (used[a] > used[b])
+
+
+def test_the_planned_epsilon_takes_the_fingers_the_grip_presses_and_wraps_need_a_plan():
+    """planned_fingers: the fingers holding a planned contact (every finger without plan arrays);
+    enveloping_grasps: rows of wholly finite closing targets, with a plan (the grip closes those
+    with its servos; a partly NaN row, or no plan arrays, is a fingertip grasp)."""
+    tips = np.zeros((3, 5, 3))
+    assert select.planned_fingers({"tip_pos_m": tips}).all()
+    cand = {"tip_pos_m": tips, "passed": np.ones(3, bool),
+            "planned_finger": np.array([[0, 1, 2, 2], [0, 1, 2, 3], [0, 4, -1, -1]])}
+    np.testing.assert_array_equal(select.planned_fingers(cand), [[1, 1, 1, 0, 0], [1, 1, 1, 1, 0], [1, 0, 0, 0, 1]])
+    closing = np.full((3, 24), 0.4)
+    closing[1, 5] = np.nan
+    cand["wrap_target_rad"] = closing
+    np.testing.assert_array_equal(select.enveloping_grasps(cand), [True, False, True])
+    assert not select.enveloping_grasps({k: v for k, v in cand.items() if k != "planned_finger"}).any()
+    assert not select.enveloping_grasps({k: v for k, v in cand.items() if k != "wrap_target_rad"}).any()
+    with pytest.raises(ValueError, match="stability contacts 'tips'"):
+        select.stability_epsilon("tips", np.zeros(3), np.zeros(3), np.zeros(3, bool))
 
 
 def test_an_unknown_stability_contact_set_is_refused_before_anything_is_written(tmp_path):

@@ -52,17 +52,19 @@ utility:
   # Level 1 = stability, reachability, collision margin; level 2 = the functional criterion P(c_F).
   stability:
     # Ferrari-Canny epsilon of the contacts the grip stage will hold (select.utility_criteria):
-    #   executed  an enveloping grasp's (candidates.npz wrap_target_rad) contacts at the end of the
-    #             validation's squeeze (squeeze_contact_*: MuJoCo's points and normals, palm and
-    #             phalanges included), whose closing the grip replays with the joint servos; a
-    #             fingertip grasp's planned contacts, which the grip's pad impedance presses along
-    #             their normals
+    #   executed  an enveloping grasp's (candidates.npz wrap_target_rad, with planned contacts)
+    #             contacts at the end of the validation's squeeze (squeeze_contact_*: MuJoCo's
+    #             points and normals, palm and phalanges included), whose closing the grip replays
+    #             with the joint servos; a fingertip grasp's planned contacts of the fingers that
+    #             hold one, which the grip's pad impedance presses along their normals
     #   squeeze   every grasp's squeeze contacts; planned: every grasp's planned contacts
-    # Measured (tests/benchmarks/bench_stability_vs_grip.py: the nominal grip on each of the 118
-    # approachable validated grasps of the cups at candidates.seed 0-2): 'held' correlates with the
-    # planned contacts' epsilon (median of the 6 runs +0.25) and not with the squeeze's (+0.00);
-    # the top M = 5 by U held 87% of the time with executed, 63% with squeeze (means of 6 runs;
-    # never worse in a run). The goblet's grasps are all enveloping: executed = squeeze there
+    # The cups' grasps are all fingertip grasps (executed = planned), the goblet's all enveloping
+    # (executed = squeeze); the two epsilons differ in scale (squeeze ~2x), so a set mixing both
+    # kinds would favour the enveloping ones. Measured (tests/benchmarks/bench_stability_vs_grip.py:
+    # the nominal grip on each of the 118 approachable validated grasps of the cups at
+    # candidates.seed 0-2): 'held' correlates with the planned epsilon (median of the 6 runs +0.24)
+    # and not with the squeeze's (+0.00); the top M = 5 by U held 87% of the time with planned,
+    # 63% with squeeze (means; never worse in a run), the baseline 5 of 6 against 4 of 6
     contacts: executed
     friction: 0.5           # nominal friction coefficient of the ranking's cone (a planner prior)
     cone_edges: 8           # friction-cone edges per contact in the grasp wrench space

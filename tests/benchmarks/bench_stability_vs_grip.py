@@ -6,11 +6,15 @@ grip.simulate, grip.summarize) under the force-map-blind nominal controller, the
 Table II. Prints per run:
 
 * how many grasps the grip could approach and how many it held (and their violations);
-* the correlation of "held" with each epsilon of rankings.csv: the planned contacts'
-  (epsilon_fingertips) and the validation's squeeze contacts' (epsilon_squeeze);
-* for each choice of ``select.utility.stability.contacts`` (executed, planned, squeeze), U recomputed
-  from rankings.csv's sigmas with that epsilon, and the share of the top M by U (of the grasps the
-  grip can approach, as select's approach check keeps them) that held, and whether the top one held.
+* the correlation of "held" with each epsilon of rankings.csv: the planned contacts' of the fingers
+  the grip presses (epsilon_planned) and the validation's squeeze contacts' (epsilon_squeeze);
+* for each choice of ``select.utility.stability.contacts`` (executed, planned, squeeze): U
+  recomputed from rankings.csv's sigmas with that epsilon (checked against select's U for the
+  configured choice), select's own ``decide`` on it with the grip's feasibility as the approach
+  check, and how much of the top M held, and whether the baseline and ours held.
+
+On the cups every grasp is a fingertip grasp, so there executed = planned; on the goblet every
+one is enveloping, so there executed = squeeze.
 
     python tests/benchmarks/bench_stability_vs_grip.py [--objects paper_cup,plastic_cup]
         [--seeds 0,1,2] [--top-m 5]
@@ -48,29 +52,38 @@ def grip_outcomes(record: dict, cfg) -> dict[int, dict]:
     nominal controller (the grip stage's episode, its files not written)."""
     from stages import grip as G
     from stages import select as S
+    from stages.errors import UserError
     from stages.workflow import Context
 
     dirs = {s["name"]: Path(s["dir"]) for s in record["stages"]}
-    selection = json.loads((dirs["select"] / "selection.json").read_text())
     physics = json.loads((dirs["asset"] / "physics.json").read_text())
     cand = S.load_candidates(dirs["candidates"] / "candidates.npz")
     lam = G.check_config(cfg.grip, cfg.task)
-    ctx = Context(stage=G.STAGE, cfg=cfg, out=Path(tempfile.mkdtemp()), user_paths={},
-                  upstream={k: dirs[k] for k in ("perceive", "asset", "forcemap", "candidates", "select")})
-    template = dict(selection["ours"] or selection["baseline"])
     out = {}
-    for i in np.flatnonzero(cand["passed"]):
-        pick = dict(template, index=int(i), t_m=cand["t_m"][i].tolist(), r6d=cand["r6d"][i].tolist(),
-                    theta_rad=cand["theta_rad"][i].tolist(), tip_pos_m=cand["tip_pos_m"][i].tolist())
-        episode = G.prepare_episode(ctx, dict(selection, ours=pick, baseline=pick, ok=True), physics, lam)
-        if isinstance(episode, str):                      # the grip could not run it (no approach)
-            out[int(i)] = {"feasible": False, "held": False, "violations": None}
-            continue
-        trace = G.simulate(episode.model, episode.data, episode.index, episode.grasp, episode.approach,
-                           episode.targets, episode.forcemap, cfg.grip)
-        summary = G.summarize(trace, episode.grasp, episode.targets, episode.f_hold, lam, cfg.grip)
-        out[int(i)] = {"feasible": True, "held": bool(summary["held"]), "violations": int(summary["violations"])}
+    with tempfile.TemporaryDirectory() as scratch:
+        ctx = Context(stage=G.STAGE, cfg=cfg, out=Path(scratch), user_paths={},
+                      upstream={k: dirs[k] for k in ("perceive", "asset", "forcemap", "candidates", "select")})
+        for i in np.flatnonzero(cand["passed"]):
+            out[int(i)] = grip_one(ctx, G, UserError, cand, int(i), physics, lam, cfg)
     return out
+
+
+def grip_one(ctx, G, UserError, cand, i: int, physics: dict, lam: float, cfg) -> dict:
+    """One candidate through the grip stage's episode; infeasible where the stage would refuse it
+    (no approach, or ``UserError``, which select's approach check also counts as blocked)."""
+    # the pick's grasp only: its planned contacts come from candidates.npz by its index
+    pick = {"index": i, "t_m": cand["t_m"][i].tolist(), "r6d": cand["r6d"][i].tolist(),
+            "theta_rad": cand["theta_rad"][i].tolist(), "tip_pos_m": cand["tip_pos_m"][i].tolist()}
+    try:
+        episode = G.prepare_episode(ctx, {"ok": True, "ours": pick, "baseline": pick}, physics, lam)
+    except UserError:
+        return {"feasible": False, "held": False, "violations": None}
+    if isinstance(episode, str):                          # the grip could not run it (no approach)
+        return {"feasible": False, "held": False, "violations": None}
+    trace = G.simulate(episode.model, episode.data, episode.index, episode.grasp, episode.approach,
+                       episode.targets, episode.forcemap, cfg.grip)
+    summary = G.summarize(trace, episode.grasp, episode.targets, episode.f_hold, lam, cfg.grip)
+    return {"feasible": True, "held": bool(summary["held"]), "violations": int(summary["violations"])}
 
 
 def utility_with(rows, eps: np.ndarray, cfg) -> np.ndarray:
@@ -83,6 +96,52 @@ def utility_with(rows, eps: np.ndarray, cfg) -> np.ndarray:
              "collision": rows["sigma_collision"].to_numpy(float),
              "functional": rows["sigma_functional"].to_numpy(float)}
     return S.grace_utility({"sigma": sigma, "levels": [["stability", "reachability", "collision"], ["functional"]]})
+
+
+def compare_choices(obj: str, seed: int, rows, enveloping: np.ndarray, cfg, top_m: int) -> list[dict]:
+    """Print one run's line and, per stability choice, the pool and picks select.decide forms
+    with U recomputed from that epsilon (the grip's feasibility as the approach check). Returns
+    the pooled records."""
+    from stages import select as S
+
+    sel = cfg.select
+    passed = rows["passed"].astype(bool).to_numpy()
+    has_contacts = (rows["n_contacts"] >= int(sel.contacts.min_count)).to_numpy()
+    delicate_ok = ~rows["discard_reason"].fillna("").str.startswith("interaction mode").to_numpy()
+    feasible, held = rows["feasible"].to_numpy(bool), rows["held"].to_numpy(bool)
+    functional = (rows["p_functional"] >= float(sel.functional.tau)).to_numpy()
+    eligible = passed & has_contacts & functional & feasible
+    if not eligible.any():
+        print(f"{obj:12s} seed {seed}: no eligible grasp")
+        return []
+    used = utility_with(rows, rows["epsilon"].to_numpy(float), cfg)
+    if not np.allclose(used, rows["U"].to_numpy(float), rtol=1e-4):
+        raise SystemExit(f"{obj} seed {seed}: U recomputed from rankings.csv differs from select's")
+    run = rows[eligible]
+    ok = run["held"].astype(float)
+    corr = {k: float(np.corrcoef(run[k], ok)[0, 1]) if ok.std() > 0 and run[k].std() > 0 else float("nan")
+            for k in ("epsilon_planned", "epsilon_squeeze")}
+    print(f"{obj:12s} seed {seed}: approachable {int(eligible.sum()):2d}, held {int(ok.sum()):2d} ({ok.mean():.0%}), "
+          f"with violations {int((run['violations'] > 0).sum())}; corr(held, eps planned) "
+          f"{corr['epsilon_planned']:+.2f}, (held, eps squeeze) {corr['epsilon_squeeze']:+.2f}")
+    out = [{"choice": "corr_planned", "top_held": corr["epsilon_planned"]},
+           {"choice": "corr_squeeze", "top_held": corr["epsilon_squeeze"]}]
+    blocked = lambda i: None if feasible[i] else "no approach"
+    for choice in S.STABILITY_CONTACTS:
+        eps = S.stability_epsilon(choice, rows["epsilon_planned"].to_numpy(float),
+                                  rows["epsilon_squeeze"].to_numpy(float), enveloping)
+        table = S.decide(passed, has_contacts, rows["p_functional"].to_numpy(float), float(sel.functional.tau),
+                         delicate_ok, utility_with(rows, eps, cfg), rows["S_F"].fillna(-np.inf).to_numpy(float),
+                         top_m, blocked)
+        pool, base, ours = table["pool"], table["baseline"], table["ours"]
+        share = float(held[pool].mean()) if pool else float("nan")
+        describe = lambda i: "none" if i is None else f"#{int(rows['index'][i])} {rows['zone'][i]} held {bool(held[i])}"
+        print(f"    {choice:8s} top {top_m} held {share:.0%}; baseline {describe(base)}; ours {describe(ours)}")
+        out.append({"choice": choice, "top_held": share,
+                    "baseline_held": None if base is None else bool(held[base]),
+                    "ours_held": None if ours is None else bool(held[ours]),
+                    "ours_rim_or_stem": None if ours is None else rows["zone"][ours] in ("rim", "stem")})
+    return out
 
 
 def main() -> None:
@@ -114,36 +173,14 @@ def main() -> None:
             rows["feasible"] = [outcome.get(int(i), {}).get("feasible", False) for i in rows["index"]]
             rows["held"] = [outcome.get(int(i), {}).get("held", False) for i in rows["index"]]
             rows["violations"] = [outcome.get(int(i), {}).get("violations") or 0 for i in rows["index"]]
-            enveloping = S.enveloping_grasps(cand)[rows["index"].to_numpy()]
-            eligible = (rows["passed"].astype(bool) & rows["feasible"]
-                        & (rows["p_functional"] >= float(cfg.select.functional.tau))).to_numpy()
-            run = rows[eligible]
-            held = run["held"].astype(float)
-            corr = {k: float(np.corrcoef(run[k], held)[0, 1]) if held.std() > 0 else float("nan")
-                    for k in ("epsilon_fingertips", "epsilon_squeeze")}
-            line = (f"{obj:12s} seed {seed}: approachable {int(eligible.sum()):2d}, held {int(held.sum()):2d} "
-                    f"({held.mean():.0%}), with violations {int((run['violations'] > 0).sum())}; "
-                    f"corr(held, eps planned) {corr['epsilon_fingertips']:+.2f}, (held, eps squeeze) "
-                    f"{corr['epsilon_squeeze']:+.2f}")
-            print(line)
-            for choice in S.STABILITY_CONTACTS:
-                eps = S.stability_epsilon(choice, rows["epsilon_fingertips"].to_numpy(float),
-                                          rows["epsilon_squeeze"].to_numpy(float), enveloping)
-                u = np.where(eligible, utility_with(rows, eps, cfg), -np.inf)
-                top = np.argsort(-u, kind="stable")[: args.top_m]
-                top = top[np.isfinite(u[top])]
-                share = rows["held"].to_numpy(bool)[top].mean()
-                best = rows.iloc[top[0]]
-                print(f"    {choice:8s} top {args.top_m} held {share:.0%}; top 1 #{int(best['index'])} "
-                      f"{best['zone']} held {bool(best['held'])}")
-                pooled.append({"choice": choice, "top_held": share, "top1_held": bool(best["held"])})
-            pooled.append({"choice": "corr_planned", "top_held": corr["epsilon_fingertips"]})
-            pooled.append({"choice": "corr_squeeze", "top_held": corr["epsilon_squeeze"]})
+            pooled += compare_choices(obj, seed, rows, S.enveloping_grasps(cand)[rows["index"].to_numpy()],
+                                      cfg, args.top_m)
     table = pd.DataFrame(pooled)
     print("\nover runs (corr_*: the correlation of held with that epsilon in place of the share):")
     print(table.groupby("choice").agg(runs=("top_held", "size"), top_m_held_median=("top_held", "median"),
                                       top_m_held_mean=("top_held", "mean"),
-                                      top1_held=("top1_held", "mean")).to_string())
+                                      baseline_held=("baseline_held", "mean"), ours_held=("ours_held", "mean"),
+                                      ours_rim_or_stem=("ours_rim_or_stem", "mean")).to_string())
 
 
 if __name__ == "__main__":
