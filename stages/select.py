@@ -534,9 +534,11 @@ def utility_criteria(cand: dict, contacts: Contacts, approach: np.ndarray, obj: 
                   ``squeeze`` those that held the object at the end of
                   the validation's squeeze (MuJoCo's points and normals, palm and phalanges
                   included: squeeze_contact_*; none, e.g. never simulated: 0); ``executed`` the
-                  squeeze's for an enveloping grasp (finite wrap_target_rad: the grip closes it
-                  with the joint servos as the validation did), the planned ones otherwise (the
-                  grip's pad impedance pushes those points along those normals). Without
+                  squeeze's for an enveloping grasp (finite wrap_target_rad with planned
+                  contacts, :func:`enveloping_grasps`: the grip closes it with the joint servos as
+                  the validation did), the planned ones otherwise (the grip's pad impedance pushes
+                  those points along those normals; a finger holding several slots is scored at
+                  its first, while the grip presses the mean of those on its distal link). Without
                   squeeze arrays in candidates.npz every grasp takes the planned contacts. The
                   two families are on different scales (squeeze epsilon ~2x on the cups): with
                   the defaults a set is all enveloping (goblet) or all fingertip grasps (cups),

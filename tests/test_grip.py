@@ -510,3 +510,18 @@ def test_ik_step_moves_the_coupled_j0_as_the_tendon_drags_it():
         assert np.linalg.norm(data.site_xpos[tip] - goal) < np.linalg.norm(before - goal)
         if slope == 0.0:
             assert np.linalg.norm(dragged - moved) > 0.3 * np.linalg.norm(moved)
+
+    # the pre-contact IK's step (theta in JOINT_NAMES order): J0 lands where the tendon leaves it,
+    # also for a step that crosses the knee (slope 0 at its start, so dq[J0] alone would stay 0)
+    names = list(sh.JOINT_NAMES)
+    qadr = np.full(len(names), -1)
+    qadr[names.index("robot0:FFJ1")], qadr[names.index("robot0:FFJ0")] = j1, j0
+    for j1_rad, step in ((0.05, 0.2), (0.6, 0.1), (0.2, -0.15)):
+        theta = np.zeros(len(names))
+        theta[names.index("robot0:FFJ1")] = j1_rad
+        theta[names.index("robot0:FFJ0")] = sh.coupled_j0(np.float64(j1_rad), ratio, slack)
+        dq = np.array([step, sh.coupled_j0_slope(j1_rad, ratio, slack) * step])   # (FFJ1, FFJ0), prox first
+        after = grip._apply_dq(theta, qadr, index, 0, dq)
+        assert after[names.index("robot0:FFJ1")] == pytest.approx(j1_rad + step)
+        assert after[names.index("robot0:FFJ0")] == pytest.approx(
+            sh.coupled_j0(np.float64(j1_rad + step), ratio, slack))

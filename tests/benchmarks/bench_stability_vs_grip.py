@@ -9,9 +9,10 @@ Table II. Prints per run:
 * the correlation of "held" with each epsilon of rankings.csv: the planned contacts' of the fingers
   the grip presses (epsilon_planned) and the validation's squeeze contacts' (epsilon_squeeze);
 * for each choice of ``select.utility.stability.contacts`` (executed, planned, squeeze): U
-  recomputed from rankings.csv's sigmas with that epsilon (checked against select's U for the
-  configured choice), select's own ``decide`` on it with the grip's feasibility as the approach
-  check, and how much of the top M held, and whether the baseline and ours held.
+  recomputed from rankings.csv's sigmas with that epsilon, select's own ``decide`` on it with the
+  grip's feasibility as the approach check, how much of the top M held, and whether the baseline
+  and ours held. For the configured choice the script first reproduces select's epsilon, U,
+  baseline, ours and pool from rankings.csv, and stops if it cannot.
 
 On the cups every grasp is a fingertip grasp, so there executed = planned; on the goblet every
 one is enveloping, so there executed = squeeze.
@@ -98,6 +99,29 @@ def utility_with(rows, eps: np.ndarray, cfg) -> np.ndarray:
     return S.grace_utility({"sigma": sigma, "levels": [["stability", "reachability", "collision"], ["functional"]]})
 
 
+def check_against_select(obj, seed, rows, enveloping, cfg, top_m, passed, has_contacts, delicate_ok) -> None:
+    """Stop unless this script reproduces select's own epsilon, U and picks from rankings.csv (its
+    configured stability choice, its approach check's discards)."""
+    from stages import select as S
+
+    sel = cfg.select
+    eps = S.stability_epsilon(str(sel.utility.stability.contacts), rows["epsilon_planned"].to_numpy(float),
+                              rows["epsilon_squeeze"].to_numpy(float), enveloping)
+    u = utility_with(rows, eps, cfg)
+    reasons = rows["discard_reason"].fillna("")
+    refused = reasons.str.startswith("no approach") | reasons.str.startswith("grip cannot run it")
+    table = S.decide(passed, has_contacts, rows["p_functional"].to_numpy(float), float(sel.functional.tau),
+                     delicate_ok, u, rows["S_F"].fillna(-np.inf).to_numpy(float), top_m,
+                     lambda i: reasons[i] if refused[i] else None)
+    flag = lambda column: set(np.flatnonzero(rows[column].astype(str).str.lower() == "true"))
+    same = (np.allclose(eps, rows["epsilon"].to_numpy(float), rtol=1e-4, atol=1e-9, equal_nan=True)
+            and np.allclose(u, rows["U"].to_numpy(float), rtol=1e-4)
+            and {table["baseline"]} - {None} == flag("baseline") and {table["ours"]} - {None} == flag("ours")
+            and set(table["pool"]) == flag("in_pool"))
+    if not same:
+        raise SystemExit(f"{obj} seed {seed}: epsilon, U or the picks recomputed from rankings.csv differ from select's")
+
+
 def compare_choices(obj: str, seed: int, rows, enveloping: np.ndarray, cfg, top_m: int) -> list[dict]:
     """Print one run's line and, per stability choice, the pool and picks select.decide forms
     with U recomputed from that epsilon (the grip's feasibility as the approach check). Returns
@@ -114,9 +138,7 @@ def compare_choices(obj: str, seed: int, rows, enveloping: np.ndarray, cfg, top_
     if not eligible.any():
         print(f"{obj:12s} seed {seed}: no eligible grasp")
         return []
-    used = utility_with(rows, rows["epsilon"].to_numpy(float), cfg)
-    if not np.allclose(used, rows["U"].to_numpy(float), rtol=1e-4):
-        raise SystemExit(f"{obj} seed {seed}: U recomputed from rankings.csv differs from select's")
+    check_against_select(obj, seed, rows, enveloping, cfg, top_m, passed, has_contacts, delicate_ok)
     run = rows[eligible]
     ok = run["held"].astype(float)
     corr = {k: float(np.corrcoef(run[k], ok)[0, 1]) if ok.std() > 0 and run[k].std() > 0 else float("nan")
@@ -175,6 +197,9 @@ def main() -> None:
             rows["violations"] = [outcome.get(int(i), {}).get("violations") or 0 for i in rows["index"]]
             pooled += compare_choices(obj, seed, rows, S.enveloping_grasps(cand)[rows["index"].to_numpy()],
                                       cfg, args.top_m)
+    if not pooled:
+        print("no run had an eligible grasp")
+        return
     table = pd.DataFrame(pooled)
     print("\nover runs (corr_*: the correlation of held with that epsilon in place of the share):")
     print(table.groupby("choice").agg(runs=("top_held", "size"), top_m_held_median=("top_held", "median"),
