@@ -556,8 +556,10 @@ def utility_criteria(cand: dict, contacts: Contacts, approach: np.ndarray, obj: 
     eps_tips = np.array([closure(points[touch], -normals[touch]) for points, normals, touch
                          in zip(contacts.point_m, contacts.normal_out, contacts.in_contact)])
     gripped = contacts.in_contact & planned_fingers(cand)
-    eps_planned = np.array([closure(points[touch], -normals[touch]) for points, normals, touch
-                            in zip(contacts.point_m, contacts.normal_out, gripped)])
+    # only a grasp with a touching fingertip the grip does not press has another planned epsilon
+    eps_planned = np.array([closure(points[touch], -normals[touch]) if (touch != every).any() else e
+                            for points, normals, touch, every, e
+                            in zip(contacts.point_m, contacts.normal_out, gripped, contacts.in_contact, eps_tips)])
     if "squeeze_contact_force_n" in cand:
         held = cand["squeeze_contact_force_n"] > 0                                    # (K,C)
         eps_squeeze = np.array([closure(cand["squeeze_contact_pos_m"][i][held[i]],
@@ -582,10 +584,12 @@ def utility_criteria(cand: dict, contacts: Contacts, approach: np.ndarray, obj: 
              "collision": logistic((clearance - float(co.offset_m)) / float(co.scale_m)),
              "functional": p_functional}
     return {"values": values, "sigma": sigma,
-            "levels": [["stability", "reachability", "collision"], ["functional"]]}
+            "levels": [list(level) for level in UTILITY_LEVELS]}
 
 
 STABILITY_CONTACTS = ("executed", "planned", "squeeze")
+#: U's prioritised levels (GRaCE): level 1 first, each criterion a key of utility_criteria's sigmas.
+UTILITY_LEVELS = (("stability", "reachability", "collision"), ("functional",))
 
 
 def planned_fingers(cand: dict) -> np.ndarray:

@@ -96,7 +96,7 @@ def utility_with(rows, eps: np.ndarray, cfg) -> np.ndarray:
              "reachability": rows["sigma_reachability"].to_numpy(float),
              "collision": rows["sigma_collision"].to_numpy(float),
              "functional": rows["sigma_functional"].to_numpy(float)}
-    return S.grace_utility({"sigma": sigma, "levels": [["stability", "reachability", "collision"], ["functional"]]})
+    return S.grace_utility({"sigma": sigma, "levels": S.UTILITY_LEVELS})
 
 
 def check_against_select(obj, seed, rows, enveloping, cfg, top_m, passed, has_contacts, delicate_ok) -> None:
