@@ -2,10 +2,11 @@
 
 Reads   select:   selection.json (the pick named by ``grip.grasp``: index, t_m, r6d, theta_rad,
                   tip_pos_m, contact_point_m, contact_force_n)
-        candidates: candidates.npz (the pick's planned contacts: contact_pos_m, contact_normal,
-                  contact_distance_m, contact_finger -- the contacts the validation squeezed)
-        forcemap: forcemap.usda (through ``forcemap.read_vertex_forces``: F* by nearest vertex at
-                  every contact), zones.json (``f_max_n``)
+        candidates: candidates.npz (the pick's planned contacts: their hand points contact_pos_m
+                  and fingers contact_finger -- the contacts the validation squeezed)
+        forcemap: forcemap.usda (through ``forcemap.read_vertex_forces``: where each planned pad
+                  touches the mesh and its normal there, F* by nearest vertex at every contact),
+                  zones.json (``f_max_n``)
         asset:    collision.xml (the object as a free body), physics.json (mass, friction)
 Writes  grip.mcap  every control step: per-finger force, admissible bound and ratio (JSON schema
                    ``graspsense.GripFingers``), fingertip and object poses (Foxglove PosesInFrame,
@@ -73,7 +74,7 @@ from .errors import UserError
 from .workflow import Context, Stage
 
 STAGE = Stage(name="grip", reads=("select", "candidates", "forcemap", "asset"),
-              config=("grip", "hand", "task.lambda"), code_version=19, writes=("grip.mcap", "grip.json", "grip.png"))
+              config=("grip", "hand", "task.lambda"), code_version=20, writes=("grip.mcap", "grip.json", "grip.png"))
 
 CONDITIONS = ("adaptive", "nominal", "under", "over")
 GRASPS = ("ours", "baseline")
@@ -151,7 +152,7 @@ def plan_pick(collision_xml: Path, physics: dict, hand_cfg, cfg, forcemap: "Forc
     those, so a new key read here goes there too, and a change of what this returns bumps
     select's code_version as well as this stage's."""
     slots = planned_slots(npz_path, pick)
-    points = control_points(collision_xml, physics, hand_cfg, cfg, pick, slots)
+    points = control_points(collision_xml, physics, hand_cfg, cfg, pick, slots, forcemap)
     model, data, index = build_scene(collision_xml, physics, hand_cfg, cfg, points)
     grasp = Grasp.from_plan(pick, slots, points, forcemap, cfg)
     return model, data, index, grasp, plan_approach(model, index, grasp, hand_cfg, cfg)
@@ -182,6 +183,7 @@ class ForceMap:
     faces: np.ndarray
     force_n: np.ndarray
     tree: object = field(repr=False, default=None)
+    mesh: object = field(repr=False, default=None)
 
     @classmethod
     def from_usda(cls, path: Path) -> "ForceMap":
@@ -201,6 +203,20 @@ class ForceMap:
         """(N, 3) object-frame points -> (N,) F* at the nearest vertex, newtons."""
         _, idx = self.tree.query(np.asarray(points_obj_m, np.float64).reshape(-1, 3))
         return self.force_n[idx]
+
+    def touch(self, points_obj_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(N, 3) object-frame points near the surface (pads) -> ((N, 3) their closest surface
+        points, (N, 3) the unit outward normals there), as select locates a planned contact
+        (``select.locate_contacts`` on the map's mesh)."""
+        import trimesh
+
+        from .select import locate_contacts
+
+        if self.mesh is None:
+            self.mesh = trimesh.Trimesh(self.points_m, self.faces, process=False)
+        points = np.asarray(points_obj_m, np.float64).reshape(1, -1, 3)
+        located = locate_contacts(self.mesh, points, math.inf)
+        return located.point_m[0], located.normal_out[0]
 
     def f_max(self, zones: dict) -> float:
         """F_max: zones.json's f_max_n, else the largest force of the map."""
@@ -251,7 +267,7 @@ class Grasp:
     def from_plan(cls, pick: dict, slots: dict | None, points: dict, forcemap: "ForceMap", cfg) -> "Grasp":
         """The grasp with the validation's planned contacts (candidates.npz): every finger that holds
         a planned contact grips, its control point the planned hand point (``control_points``),
-        its normal the planned surface normal (inward), its F* the map's at the surface point.
+        its normal the map's (inward) where that point touches it, its F* the map's there.
         Without planned contacts (no index), the pick's fingertips within tolerance (``from_pick``)."""
         if slots is None or not points:
             return cls.from_pick(pick, cfg)
@@ -274,13 +290,12 @@ class Grasp:
 
 def planned_slots(npz_path: Path, pick: dict) -> dict | None:
     """The pick's planned contacts from candidates.npz (object frame): pos_m (S, 3) hand points,
-    normal_out (S, 3) unit outward surface normals, distance_m (S,) hand point to surface (m),
     finger (S,) finger index; None when the pick has no candidate index or the file lacks them."""
     index = pick.get("index")
     if index is None:
         return None
     with np.load(npz_path) as npz:
-        keys = ("contact_pos_m", "contact_normal", "contact_distance_m", "contact_finger")
+        keys = ("contact_pos_m", "contact_finger")
         if not all(k in npz.files for k in keys):
             return None
         i = int(index)
@@ -291,19 +306,23 @@ def planned_slots(npz_path: Path, pick: dict) -> dict | None:
                 else np.full(24, np.nan))
         return {"squeeze_theta_rad": reach, "wrap_target_rad": wrap if enveloping_rows(wrap) else None,
                 "pos_m": np.asarray(npz["contact_pos_m"][i], np.float64).reshape(-1, 3),
-                "normal_out": np.asarray(npz["contact_normal"][i], np.float64).reshape(-1, 3),
-                "distance_m": np.asarray(npz["contact_distance_m"][i], np.float64).reshape(-1),
                 "finger": (finger[i] if finger.ndim == 2 else finger).astype(int).reshape(-1)}
 
 
-def control_points(collision_xml: Path, physics: dict, hand_cfg, cfg, pick: dict, slots: dict | None) -> dict:
+def control_points(collision_xml: Path, physics: dict, hand_cfg, cfg, pick: dict, slots: dict | None,
+                   forcemap: "ForceMap") -> dict:
     """Per finger with planned contacts, the point of the hand that closes on the object.
 
     The hand is placed at the grasp (t, r, theta) in a scratch scene; each planned contact is
     attributed to the link of its finger whose collision geom is nearest; per finger the most distal
-    such link keeps its contacts (their mean hand point and mean normal). Returns
-    {finger index: {"body": name, "local_m" (3,) in the body frame, "hand_m" (3,), "surface_m" (3,)
-    = hand point - distance * normal (object frame), "normal_out" (3,) unit}}; {} without slots.
+    such link keeps its contacts (their mean hand point). Where that point touches the object is
+    its closest point on the force map's mesh, with the mesh's normal there (``ForceMap.touch``,
+    select's location of the same contact), not the plan's own surface point and normal: the
+    optimiser's normals are smoothed over 3 mm, 16 deg off a 1 mm rim bead's in the median and
+    55 deg at the 90th percentile, and a pad pressed that far off the normal slides on the bead
+    (friction cone 14 deg on PET). Returns {finger index: {"body": name, "local_m" (3,) in the
+    body frame, "hand_m" (3,), "surface_m" (3,), "normal_out" (3,) unit, object frame}}; {}
+    without slots.
     """
     import mujoco
 
@@ -327,11 +346,10 @@ def control_points(collision_xml: Path, physics: dict, hand_cfg, cfg, pick: dict
         distal = int(owner.max())
         keep = mine[owner == distal]
         hand = slots["pos_m"][keep].mean(axis=0)
-        normal = _unit(slots["normal_out"][keep].mean(axis=0))
-        dist = float(slots["distance_m"][keep].mean())
+        surface, normal = forcemap.touch(hand)
         rot, pos = data.xmat[distal].reshape(3, 3), data.xpos[distal]
         points[k] = {"body": model.body(distal).name, "local_m": (hand - pos) @ rot, "hand_m": hand,
-                     "surface_m": hand - dist * normal, "normal_out": normal}
+                     "surface_m": surface[0], "normal_out": normal[0]}
     return points
 
 

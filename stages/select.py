@@ -1,8 +1,7 @@
 """Grasp selection: functional filter, baseline utility, force-map-aware re-ranking (§III-D.3-4).
 
 Reads   candidates: candidates.npz (t_m, r6d, theta_rad, tip_pos_m, penetration_m, passed; the
-                    planned contacts contact_pos_m, contact_distance_m, contact_normal,
-                    contact_finger, the squeeze contacts squeeze_contact_* and the enveloping
+                    planned contacts' hand points contact_pos_m and fingers contact_finger, the squeeze contacts squeeze_contact_* and the enveloping
                     grasps' closing targets wrap_target_rad where present)
         forcemap:   forcemap.usda (through ``forcemap.read_vertex_forces``: the one source of
                     admissible force), zones.json (zone z extents, only to name zones)
@@ -17,10 +16,11 @@ Config  select.* · task.action · task.lambda · hand · grip.sim, grip.approac
         approach check runs the grip stage's planner)
 
 Steps, for the K candidates (only validated ones can be picked):
-1. contacts: per finger, the surface point of the contact the validation squeezed with it (the
-   candidate's planned contacts, candidates.npz) or, for a finger without one, its fingertip site
-   when within ``select.contacts.tolerance_m`` of the surface; each projected to its closest
-   triangle; F_k by barycentric interpolation of the vertex forces (paper eq. 5);
+1. contacts: per finger, the surface point closest to the pad point the validation squeezed with
+   it (the candidate's planned contact, candidates.npz contact_pos_m) or, for a finger without
+   one, to its fingertip site when within ``select.contacts.tolerance_m`` of the surface: its
+   closest triangle, the normal that triangle's (outward on a closed mesh); F_k by barycentric
+   interpolation of the vertex forces (paper eq. 5);
    With ``select.contacts.include_squeeze`` the contacts also include those that pressed in the
    validation's squeeze (MuJoCo's points, palm and phalanges included: a rim grasp's middle
    phalanges on the wall below), each located on the map the same way within
@@ -60,7 +60,7 @@ from typing import Protocol
 
 import numpy as np
 
-from .candidates import SQUEEZE_CONTACT_KEYS, enveloping_rows, planned_surface_points
+from .candidates import SQUEEZE_CONTACT_KEYS, enveloping_rows
 from .errors import UserError
 from .shadow_hand import FINGERS, rotation_from_r6d
 from .task import check_lambda
@@ -75,7 +75,7 @@ STAGE = Stage(name="select", reads=("candidates", "forcemap", "asset"),
               config=("select", "task.action", "task.lambda", "hand", "grip.sim",
                       *(f"grip.approach.{k}" for k in APPROACH_PLANNER_KEYS),
                       "grip.contact.planned_tolerance_m", "grip.impedance.ik_damping_m"),
-              code_version=14,
+              code_version=15,
               writes=("rankings.csv", "selection.json"))
 
 FLOAT_FORMAT = "{:.6g}"  # rankings.csv: fixed formatting keeps the bytes deterministic
@@ -164,9 +164,8 @@ def run(ctx: Context) -> dict:
     obj = object_info(surface.mesh, cfg.functional.opening)
     f_max_n = float(surface.force_n.max())
 
-    query = contact_query_points(cand["tip_pos_m"], cand.get("planned_surface_m"), cand.get("planned_finger"))
-    contacts = locate_contacts(surface.mesh, query, float(cfg.contacts.tolerance_m),
-                               facing_m=cand["tip_pos_m"])
+    query = contact_query_points(cand["tip_pos_m"], cand.get("planned_hand_m"), cand.get("planned_finger"))
+    contacts = locate_contacts(surface.mesh, query, float(cfg.contacts.tolerance_m))
     force_n = contact_forces(surface.faces, surface.force_n, contacts.triangle,
                              contacts.barycentric)
     finger_zones = contact_zone_labels(contacts.point_m[..., 2], contacts.in_contact, zones)
@@ -210,14 +209,14 @@ def run(ctx: Context) -> dict:
 
 # -- inputs --------------------------------------------------------------------------------
 CANDIDATE_KEYS = ("t_m", "r6d", "theta_rad", "tip_pos_m", "penetration_m", "passed")
-PLAN_KEYS = ("contact_pos_m", "contact_distance_m", "contact_normal", "contact_finger")
+PLAN_KEYS = ("contact_pos_m", "contact_finger")
 
 
 def load_candidates(path) -> dict[str, np.ndarray]:
     """The arrays of candidates.npz this stage uses: t_m (K,3), r6d (K,6), theta_rad (K,24),
     tip_pos_m (K,5,3) metres in FINGERS order, penetration_m (K,), passed (K,) bool; with the
-    planned contacts also planned_surface_m (K,S,3) m, their surface points (hand point - distance
-    along the outward normal), and planned_finger (K,S) int, the finger holding each; with the
+    planned contacts also planned_hand_m (K,S,3) m, their points on the hand (contact_pos_m), and
+    planned_finger (K,S) int, the finger holding each; with the
     validation's squeeze contacts also squeeze_contact_pos_m (K,C,3) m, squeeze_contact_normal
     (K,C,3) unit into the object, squeeze_contact_force_n (K,C) N (0: no contact); with closing
     targets wrap_target_rad (K,24) rad (NaN rows: not an enveloping grasp)."""
@@ -227,7 +226,7 @@ def load_candidates(path) -> dict[str, np.ndarray]:
             raise ValueError(f"{path}: candidates.npz lacks {', '.join(missing)}")
         cand = {k: np.asarray(data[k]) for k in CANDIDATE_KEYS}
         if all(k in data for k in PLAN_KEYS) and np.asarray(data["contact_finger"]).ndim == 2:
-            cand["planned_surface_m"] = planned_surface_points(data)
+            cand["planned_hand_m"] = np.asarray(data["contact_pos_m"], float)
             cand["planned_finger"] = np.asarray(data["contact_finger"], np.int64)
         if all(k in data for k in SQUEEZE_CONTACT_KEYS):
             cand.update({k: np.asarray(data[k], float) for k in SQUEEZE_CONTACT_KEYS})
@@ -238,20 +237,25 @@ def load_candidates(path) -> dict[str, np.ndarray]:
     return cand
 
 
-def contact_query_points(tip_pos_m: np.ndarray, planned_surface_m: np.ndarray | None = None,
+def contact_query_points(tip_pos_m: np.ndarray, planned_hand_m: np.ndarray | None = None,
                          planned_finger: np.ndarray | None = None) -> np.ndarray:
-    """(K,5,3) m: where each finger's contact is looked for. A finger holding a planned contact
-    (the contacts the validation squeezed; its first one if it holds several) is located at that
-    contact's surface point: its pad, which the tip site sits 5-9 mm behind -- on a cup's 3 mm
-    rim bead the tip site's nearest surface point is often the wall under it. Every other finger
-    at its tip site (tip_pos_m (K,5,3)), a contact when within the tolerance."""
+    """(K,5,3) m: the points whose closest surface point is each finger's contact. A finger holding
+    a planned contact (the contacts the validation squeezed; its first one if it holds several)
+    is looked for from that contact's point on its pad (planned_hand_m (K,S,3)), which the tip
+    site sits 5-9 mm behind -- on a cup's 3 mm rim bead the tip site's nearest surface point is
+    often the wall under it. The pad point rather than the plan's surface point (the pad point
+    moved its distance along the optimiser's normal): that normal is smoothed over 3 mm
+    (candidates.object.normal_smoothing_m), 16 deg off a 1 mm bead's own in the median and 55 deg
+    at the 90th percentile (plastic cup), which put surface points under the bead that the pad
+    touches at its equator. Every other finger at its tip site (tip_pos_m (K,5,3)), a contact
+    when within the tolerance."""
     query = np.array(tip_pos_m, float, copy=True)
-    if planned_surface_m is None or planned_finger is None:
+    if planned_hand_m is None or planned_finger is None:
         return query
     for s in reversed(range(planned_finger.shape[1])):   # the first slot of a finger wins
         finger = planned_finger[:, s]
         ok = (finger >= 0) & (finger < query.shape[1])
-        query[np.flatnonzero(ok), finger[ok]] = planned_surface_m[ok, s]
+        query[np.flatnonzero(ok), finger[ok]] = planned_hand_m[ok, s]
     return query
 
 
@@ -297,13 +301,13 @@ def object_info(mesh, opening_cfg) -> ObjectInfo:
 # -- 1. contacts and the admissible force there ----------------------------------------------
 def locate_contacts(mesh, tip_pos_m: np.ndarray, tolerance_m: float,
                     facing_m: np.ndarray | None = None) -> Contacts:
-    """Project every fingertip (K, 5, 3) onto the surface; those within tolerance_m are contacts.
+    """Project every query point (K, 5, 3) onto the surface; those within tolerance_m are contacts.
 
-    The normal is the closest triangle's, turned toward facing_m (K, 5, 3), the side of the
-    surface the finger is on (default: the query points themselves; robust to winding). A query
-    point that is a planned contact lies on the surface, so its own side is undefined -- on a
-    0.35 mm wall the closest triangle is as often the inner face as the outer one -- and the
-    fingertip sites behind the pads (``tip_pos_m`` of candidates.npz) say which side it is.
+    The normal is the closest triangle's. On a closed, consistently wound mesh (trimesh's
+    ``is_volume``: the asset's meshes) that triangle's winding points out of the material, which
+    holds for a query point inside the material too (a seated palm 1-2 mm into a goblet). On an
+    open mesh it is turned toward facing_m (K, 5, 3), the side of the surface the finger is on
+    (default: the query points themselves, right for a pad or fingertip site off the surface).
     """
     import trimesh
 
@@ -317,9 +321,10 @@ def locate_contacts(mesh, tip_pos_m: np.ndarray, tolerance_m: float,
     bary = np.clip(trimesh.triangles.points_to_barycentric(corners, closest), 0.0, None)
     bary /= bary.sum(axis=1, keepdims=True)
     normal = np.asarray(mesh.face_normals[tri], float)
-    side = tips if facing_m is None else np.asarray(facing_m, float).reshape(-1, 3)
-    flip = np.einsum("ij,ij->i", normal, side - closest) < 0.0
-    normal[flip] *= -1.0
+    if not mesh.is_volume:
+        side = tips if facing_m is None else np.asarray(facing_m, float).reshape(-1, 3)
+        flip = np.einsum("ij,ij->i", normal, side - closest) < 0.0
+        normal[flip] *= -1.0
     shape = (k, n)
     return Contacts(point_m=closest.reshape(k, n, 3), distance_m=distance.reshape(shape),
                     triangle=np.asarray(tri).reshape(shape), barycentric=bary.reshape(k, n, 3),

@@ -525,3 +525,48 @@ def test_ik_step_moves_the_coupled_j0_as_the_tendon_drags_it():
         assert after[names.index("robot0:FFJ1")] == pytest.approx(j1_rad + step)
         assert after[names.index("robot0:FFJ0")] == pytest.approx(
             sh.coupled_j0(np.float64(j1_rad + step), ratio, slack))
+
+
+def test_force_map_touch_is_the_closest_surface_point_and_its_outward_normal():
+    """A pad 2 mm above a box's top face touches it straight below, normal +z; one 0.5 mm inside
+    it (a pad pressed in) touches the same face, still +z (a closed mesh's winding)."""
+    import trimesh
+
+    box = trimesh.creation.box(extents=(0.04, 0.04, 0.02))
+    fmap = grip.ForceMap.from_arrays(box.vertices, box.faces, np.ones(len(box.vertices)))
+    surface, normal = fmap.touch(np.array([[0.004, -0.003, 0.012], [0.004, -0.003, 0.0095]]))
+    np.testing.assert_allclose(surface, [[0.004, -0.003, 0.01]] * 2, atol=1e-12)
+    np.testing.assert_allclose(normal, [[0.0, 0.0, 1.0]] * 2, atol=1e-12)
+
+
+def test_control_points_touch_the_map_where_the_pads_are_not_along_the_plans_normal(tmp_path):
+    """Each finger's control point is its planned hand point; where it touches is the map mesh's
+    closest point to it with the mesh's outward normal there -- whatever normal and distance the
+    plan stored (here a normal pointing sideways and 4 mm, which would put the surface point
+    4 mm sideways of the pad)."""
+    import trimesh
+
+    from candidates_fixtures import write_cup_collision, write_cup_mesh
+
+    write_cup_collision(tmp_path)
+    write_cup_mesh(tmp_path)
+    physics = json.loads((tmp_path / "physics.json").read_text())
+    mesh = trimesh.load(tmp_path / "object.glb", force="mesh")
+    fmap = grip.ForceMap.from_arrays(mesh.vertices, mesh.faces, np.ones(len(mesh.vertices)))
+    hand_cfg = OmegaConf.load(REPO / "conf" / "hand" / "shadow.yaml")
+    model = sh.compile_scene(sh.grasp_scene_spec(tmp_path / "collision.xml", physics, hand_cfg, CFG.sim))
+    data = mujoco.MjData(model)
+    down = sh.r6d_from_rotation(np.array([[1.0, 0, 0], [0, -1.0, 0], [0, 0, -1.0]]))
+    pick = {"t_m": [0.0, 0.0, 0.2], "r6d": list(down), "theta_rad": [0.0] * 24}
+    sh.set_grasp(model, data, pick["t_m"], pick["r6d"], pick["theta_rad"])
+    tips = np.array([data.site_xpos[model.site(sh.TIP_SITES[f]).id] for f in sh.FINGERS[:4]])
+    slots = {"pos_m": tips, "finger": np.arange(4), "normal_out": np.tile([1.0, 0.0, 0.0], (4, 1)),
+             "distance_m": np.full(4, 0.004)}
+    points = grip.control_points(tmp_path / "collision.xml", physics, hand_cfg, CFG, pick, slots, fmap)
+    closest, _, tri = trimesh.proximity.closest_point(mesh, tips)
+    assert sorted(points) == [0, 1, 2, 3]
+    for k, point in points.items():
+        np.testing.assert_allclose(point["hand_m"], tips[k], atol=1e-9)
+        np.testing.assert_allclose(point["surface_m"], closest[k], atol=1e-9)
+        np.testing.assert_allclose(point["normal_out"], mesh.face_normals[tri[k]], atol=1e-9)
+        assert point["normal_out"] @ (tips[k] - closest[k]) > 0      # out of the cup, toward the pad

@@ -166,11 +166,10 @@ def test_barycentric_lookup_matches_hand_computation():
     assert not far.in_contact[0, 0]
 
 
-def test_contact_normal_faces_the_finger_side_of_a_planned_contact():
-    """A planned contact lies on the surface, so it cannot say which side of a thin wall the finger
-    is on: the normal is turned toward the fingertip site behind the pad. Here the wall's triangle
-    is wound inward; left to the query point itself it keeps that winding, and epsilon would
-    count the finger pulling on the wall."""
+def test_contact_normal_of_an_open_mesh_faces_the_finger_side():
+    """An open mesh's winding says nothing about which side is material: the normal is turned toward
+    facing_m (default the query point itself). Here the wall's triangle is wound inward and the
+    finger is on the +x side."""
     import trimesh
 
     mesh = trimesh.Trimesh(np.array([[0.0, -0.01, 0.0], [0.0, 0.01, 0.0], [0.0, 0.0, 0.02]]),
@@ -182,12 +181,30 @@ def test_contact_normal_faces_the_finger_side_of_a_planned_contact():
     np.testing.assert_allclose(faced.normal_out[0, 0], [1.0, 0.0, 0.0], atol=1e-12)
     unfaced = select.locate_contacts(mesh, on_wall, tolerance_m=0.012)
     np.testing.assert_allclose(unfaced.normal_out[0, 0], [-1.0, 0.0, 0.0], atol=1e-12)
+    off_wall = select.locate_contacts(mesh, site, tolerance_m=0.012)
+    np.testing.assert_allclose(off_wall.normal_out[0, 0], [1.0, 0.0, 0.0], atol=1e-12)
+
+
+def test_contact_normal_of_a_closed_mesh_points_out_of_the_material():
+    """On a closed, consistently wound mesh the closest face's winding is the outward normal,
+    whichever side of it the query point lies: a point 0.5 mm inside a box's top face (a seated
+    palm) gets +z, as does one 2 mm above it, never the -z that facing the point would give."""
+    import trimesh
+
+    box = trimesh.creation.box(extents=(0.04, 0.04, 0.02))
+    assert box.is_volume
+    queries = np.array([[[0.003, 0.002, 0.0095], [0.003, 0.002, 0.012]]])
+    contacts = select.locate_contacts(box, queries, tolerance_m=0.012)
+    np.testing.assert_allclose(contacts.normal_out[0], [[0.0, 0.0, 1.0]] * 2, atol=1e-12)
+    np.testing.assert_allclose(contacts.point_m[0, :, 2], [0.01, 0.01], atol=1e-12)
 
 
 def test_planned_contacts_locate_the_fingers_that_hold_them(tmp_path):
-    """A finger holding a planned contact is located at that contact's surface point, not at its
-    tip site (which here sits 9 mm out, its nearest surface point on the wall under the rim band);
-    fingers without one keep their tip sites, contacts only within the tolerance."""
+    """A finger holding a planned contact is located at the surface point closest to its planned pad
+    point, not at its tip site (which here sits 9 mm out, its nearest surface point on the wall
+    under the rim band), nor the pad point moved along the plan's own normal (here tilted 60 deg,
+    as the optimiser's smoothed normal can be on a 1 mm bead); fingers without one keep their tip sites,
+    contacts only within the tolerance."""
     import trimesh
 
     vertices, faces = cup_mesh()
@@ -195,20 +212,25 @@ def test_planned_contacts_locate_the_fingers_that_hold_them(tmp_path):
     force = band_forces(vertices)
     z_rim, z_wall = H - 0.002, H - BAND - 0.01           # in the rim band / on the wall under it
     rim_point = np.array([outer_radius(z_rim), 0.0, z_rim])
-    normal = np.array([1.0, 0.0, 0.0])
+    normal = np.array([H, 0.0, R0 - R1]) / np.hypot(H, R1 - R0)   # the tapered wall's outward normal
     tips = np.full((1, 5, 3), 1.0)                       # far from the cup ...
     tips[0, 0] = [outer_radius(z_wall) + 0.009, 0.0, z_wall]   # ... but the thumb's site: wall
     r_rf = outer_radius(z_wall) + 0.005
     tips[0, 3] = [r_rf * np.cos(0.5), r_rf * np.sin(0.5), z_wall]   # rf near the wall, no plan
+    pad = rim_point + 0.003 * normal
+    tilted = np.array([np.cos(np.radians(60.0)), 0.0, np.sin(np.radians(60.0))])
     np.savez(tmp_path / "candidates.npz", t_m=np.zeros((1, 3)), r6d=np.zeros((1, 6)),
              theta_rad=np.zeros((1, 24)), tip_pos_m=tips, penetration_m=np.zeros(1),
-             passed=np.ones(1, bool), contact_pos_m=(rim_point + 0.003 * normal)[None, None],
-             contact_distance_m=np.full((1, 1), 0.003), contact_normal=normal[None, None],
+             passed=np.ones(1, bool), contact_pos_m=pad[None, None],
+             contact_distance_m=np.full((1, 1), 0.003), contact_normal=tilted[None, None],
              contact_finger=np.zeros((1, 1), np.int64))
     cand = select.load_candidates(tmp_path / "candidates.npz")
-    np.testing.assert_allclose(cand["planned_surface_m"][0, 0], rim_point, atol=1e-12)
-    query = select.contact_query_points(cand["tip_pos_m"], cand["planned_surface_m"], cand["planned_finger"])
+    np.testing.assert_allclose(cand["planned_hand_m"][0, 0], pad, atol=1e-12)
+    query = select.contact_query_points(cand["tip_pos_m"], cand["planned_hand_m"], cand["planned_finger"])
     contacts = select.locate_contacts(mesh, query, tolerance_m=0.012)
+    np.testing.assert_allclose(contacts.point_m[0, 0], rim_point, atol=2e-4)
+    along_plan = pad - 0.003 * tilted
+    assert np.linalg.norm(contacts.point_m[0, 0] - along_plan) > 0.002
     f = select.contact_forces(faces, force, contacts.triangle, contacts.barycentric)
     assert contacts.in_contact[0].tolist() == [True, False, False, True, False]
     assert f[0, 0] == pytest.approx(F_RIM) and f[0, 3] == pytest.approx(F_WALL)

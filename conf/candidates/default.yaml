@@ -119,7 +119,7 @@ init:
   # seeds 1 and 2: 0.1-0.2 N at z 80-84 mm; they hold in the grip), so select calls them wall
   # grasps (select.contacts.include_squeeze). With U's stability on the planned contacts
   # (select.utility.stability.contacts: executed, which is planned on the cups) the best rim-only
-  # grasp ranks 1st (paper cup) and 16th (plastic cup) by U; with squeeze, 14th and 10th
+  # grasp ranks 5th (paper cup: ours) and 17th (plastic cup) by U
   claw_fraction: 1.0
   claw_bead_offset_m: [-0.0003, 0.0003]  # the pads' height about the equator of the rim bead the asset fitted (physics.json rim_bead)
   claw_depth_m: [0.0012, 0.0018]   # without a fitted bead: the pads this far under the top

@@ -16,9 +16,11 @@ delicate_lambda: 0.5        # "small lambda" (DESIGN §6): lambda <= this turns 
 alpha_per_n: 1.0e-6
 
 contacts:
-  # A fingertip touches the object when its tip site lies within this distance of the surface. The
-  # Shadow Hand tip sites sit 5-7 mm inside the finger capsules (thumb 7-9 mm): 9.2 mm thumb radius
-  # plus ~3 mm for contacts on the pad a little behind the site.
+  # A finger touches the object when its query point lies within this distance of the surface: the
+  # pad point of its planned contact (candidates.npz contact_pos_m, 0.2-4.7 mm off the mesh, 5th-95th
+  # percentile, cups at seed 0), or without one its tip site. The Shadow Hand tip sites sit 5-7 mm
+  # inside the finger capsules (thumb 7-9 mm): 9.2 mm thumb radius plus ~3 mm for contacts on the
+  # pad a little behind the site.
   tolerance_m: 0.012
   min_count: 1              # fewer fingertips on the surface than this: discarded
   # S_F, the zone and the lambda filter also take the contacts that pressed in the validation's
@@ -62,9 +64,10 @@ utility:
     # (executed = squeeze); the two epsilons differ in scale (squeeze ~2x), so a set mixing both
     # kinds would favour the enveloping ones. Measured (tests/benchmarks/bench_stability_vs_grip.py:
     # the nominal grip on each of the 118 approachable validated grasps of the cups at
-    # candidates.seed 0-2): 'held' correlates with the planned epsilon (median of the 6 runs +0.24)
-    # and not with the squeeze's (+0.00); the top M = 5 by U held 87% of the time with planned,
-    # 63% with squeeze (means; never worse in a run), the baseline 5 of 6 against 4 of 6
+    # candidates.seed 0-2; contacts located from the planned pad points, the grip pressing along the
+    # map's normals): 'held' correlates with the planned epsilon (median of the 6 runs +0.20) and
+    # hardly with the squeeze's (+0.04); the top M = 5 by U held 80% of the time with planned (median
+    # 90%), 70% with squeeze; ours is a rim grasp in 3 of the 6 runs (every paper-cup seed), 0 with squeeze
     contacts: executed
     friction: 0.5           # nominal friction coefficient of the ranking's cone (a planner prior)
     cone_edges: 8           # friction-cone edges per contact in the grasp wrench space
