@@ -187,7 +187,8 @@ def build_problem(mesh, info: dict, collision_xml: Path, physics: dict, hand_cfg
     # distances and penetrations against what MuJoCo collides (the inward-grown ring walls)
     cloud = ge.collision_cloud(model_hold, sh.OBJECT_BODY, int(cfg.object.n_points),
                                int(cfg.object.n_pen_points), int(cfg.seed),
-                               float(cfg.object.seam_m), mesh=mesh, device=device)
+                               float(cfg.object.seam_m), mesh=mesh, device=device,
+                               capsule_density=float(cfg.object.capsule_density))
     fingers = kin.contacts["finger"].cpu().numpy()
     slot_fingers = [[str(f) for f in slot] for slot in cfg.contacts.slots]
     for slot in slot_fingers:

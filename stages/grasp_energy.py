@@ -29,13 +29,19 @@ class ObjectCloud:
 
 
 def collision_cloud(model, body_name: str, n_points: int, n_pen_points: int, seed: int,
-                    seam_m: float, mesh=None, dtype=None, device="cpu") -> ObjectCloud:
+                    seam_m: float, mesh=None, dtype=None, device="cpu",
+                    capsule_density: float = 1.0) -> ObjectCloud:
     """Surface samples of what MuJoCo collides: the object body's geoms (boxes, cylinders,
     capsules, convex meshes), object frame = the body's frame at qpos0 of ``model``.
 
     The asset stage grows thin walls inward (a ring of >= 2 mm boxes), so the optimiser must see
     those boxes, not the 0.4 mm mesh wall, for its distances and penetrations to be MuJoCo's.
-    Points are spread over the geoms' faces in proportion to their area (seeded); points inside
+    Points are spread over the geoms' faces in proportion to their area (seeded), n_points of them
+    at that density, capsules (a rolled rim bead's torus) ``capsule_density`` times denser on top:
+    at the area's ~1.5 mm spacing a 1 mm bead's nearest sample to a pad on its equator lay
+    0.8-2 mm away on its underside, and its normal, turned to face the pad, 50-120 deg off the
+    bead's own (plastic cup: nearest-sample normals 20 deg off in the median, 120 deg at the 90th
+    percentile, at 8x 6 and 28 deg). Points inside
     another geom of the body, or whose face looks into another geom within ``seam_m`` (ring
     overlaps, the faces between stacked bands, which tilted bands leave a hair apart), are
     dropped, so only the outer surface of the union remains. Normals are the geom
@@ -56,8 +62,11 @@ def collision_cloud(model, body_name: str, n_points: int, n_pen_points: int, see
     shapes = [_geom_faces(model, data, g, frame_pos, frame_rot) for g in geoms]
     areas = np.array([sum(area for _, area in faces) for faces in shapes])
     rng = np.random.default_rng(seed)
+    capsule = np.array([model.geom_type[g] == mujoco.mjtGeom.mjGEOM_CAPSULE for g in geoms])
+    weights = areas * np.where(capsule, float(capsule_density), 1.0)
+    total = int(round(n_points * weights.sum() / areas.sum()))
     # oversample: overlaps remove a share of the points
-    counts = rng.multinomial(int(2 * n_points), areas / areas.sum())
+    counts = rng.multinomial(int(2 * total), weights / weights.sum())
     points, normals = [], []
     for faces, count in zip(shapes, counts):
         face_area = np.array([area for _, area in faces])
@@ -73,7 +82,7 @@ def collision_cloud(model, body_name: str, n_points: int, n_pen_points: int, see
     # every geom (a face between stacked bands or ring neighbours looks into the next geom)
     outside = (sdf(points) > -1e-6).all(axis=1) & (sdf(points + seam_m * normals) > 0).all(axis=1)
     points, normals = points[outside], normals[outside]
-    keep = rng.permutation(len(points))[:n_points]
+    keep = rng.permutation(len(points))[:total]
     points, normals = points[keep], normals[keep]
     if mesh is not None:
         _, _, faces = mesh.nearest.on_surface(points)

@@ -222,6 +222,32 @@ def test_collision_cloud_spreads_a_capsule_by_area_side_and_caps():
     assert on_caps == pytest.approx(4 * np.pi * r * r / (4 * np.pi * r * r + 4 * np.pi * r * h), abs=0.03)
 
 
+def test_collision_cloud_samples_capsules_denser_by_capsule_density():
+    """A box (2 x 2 x 1 cm) and a capsule beside it: at capsule_density 1 each has samples in
+    proportion to its area, n_points in all; at 8 the box keeps its count and the capsule has 8x
+    its own, n_points grown by the capsule's extra."""
+    import mujoco
+
+    from stages import grasp_energy as ge
+
+    r, h = 0.0015, 0.004
+    model = mujoco.MjModel.from_xml_string(
+        '<mujoco><worldbody><body name="object"><freejoint/><geom type="box" size="0.01 0.01 0.005"/>'
+        f'<geom type="capsule" size="{r} {h}" pos="0.03 0 0"/></body></worldbody></mujoco>')
+    box_area = 8 * (0.01 * 0.01 + 0.01 * 0.005 + 0.01 * 0.005)
+    capsule_area = 4 * np.pi * r * r + 4 * np.pi * r * h
+    counts = {}
+    for density in (1.0, 8.0):
+        pts = ge.collision_cloud(model, "object", 3000, 10, 0, 1e-4, capsule_density=density).points.numpy()
+        on_capsule = int((pts[:, 0] > 0.02).sum())
+        counts[density] = (len(pts) - on_capsule, on_capsule)
+    share = capsule_area / (box_area + capsule_area)
+    assert sum(counts[1.0]) == 3000
+    assert counts[1.0][1] == pytest.approx(3000 * share, rel=0.15)
+    assert counts[8.0][0] == pytest.approx(counts[1.0][0], rel=0.05)
+    assert counts[8.0][1] == pytest.approx(8 * counts[1.0][1], rel=0.15)
+
+
 def test_optimisation_lowers_the_energy_and_respects_limits_and_coupling(problem):
     from stages import candidates as C
 

@@ -8,6 +8,15 @@ torch_threads: 1            # batch 50 is too small to gain from threads on 2 sh
 
 object:
   n_points: 6000            # surface samples for distances and normals (~1.5 mm apart on a cup)
+  # capsules (a rolled rim's bead: the asset's ring of capsules, 1-1.5 mm radius) are sampled this
+  # many times denser on top of n_points. At 1 a 1 mm bead's nearest sample to a pad on its
+  # equator lies 0.8-2 mm away on its underside, and the pad's distance and normal come from it
+  # (plastic cup: nearest-sample normals 20 deg off the bead's in the median, 120 deg at the 90th
+  # percentile; at 8, 6 and 28 deg). Measured at 8 (K = 50, +30% optimiser time): validated plastic
+  # cup 26 (rim 8), paper cup 23 (rim 11); the stability benchmark (cups, seeds 0-2) got no better:
+  # the top 5 by U held 70% of the time (80% at 1), 'held' no longer correlated with the planned
+  # epsilon (median -0.13; +0.20 at 1), ours a rim grasp in 3 of 6 runs as at 1 (other runs)
+  capsule_density: 1.0
   n_pen_points: 3000        # probed against the hand's geoms: ~2 mm apart, a 8 mm fingertip capsule
                             # sinks s^2 / 8r = 0.07 mm between them; half the cost of all 6000
                             # (measured on paper_cup: 24/50 passed in 31 s of optimisation, 6000: 20/50 in 48 s)
