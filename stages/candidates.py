@@ -184,6 +184,9 @@ def build_problem(mesh, info: dict, collision_xml: Path, physics: dict, hand_cfg
     model_hold = validation_model(collision_xml, physics, hand_cfg, cfg.validation)
     kin = sh.HandKinematics(model_hold, hand_cfg, device=device)
     scale = fc_torque_length(cfg.energy, mesh)
+    if not float(cfg.object.capsule_density) > 0.0:
+        raise UserError(f"candidates.object.capsule_density={cfg.object.capsule_density}: expected a "
+                        "positive number (capsules sampled that many times as densely as the rest)")
     # distances and penetrations against what MuJoCo collides (the inward-grown ring walls)
     cloud = ge.collision_cloud(model_hold, sh.OBJECT_BODY, int(cfg.object.n_points),
                                int(cfg.object.n_pen_points), int(cfg.seed),

@@ -41,7 +41,8 @@ def collision_cloud(model, body_name: str, n_points: int, n_pen_points: int, see
     at the area's ~1.5 mm spacing a 1 mm bead's nearest sample to a pad on its equator lay
     0.8-2 mm away on its underside, and its normal, turned to face the pad, 50-120 deg off the
     bead's own (plastic cup: nearest-sample normals 20 deg off in the median, 120 deg at the 90th
-    percentile, at 8x 6 and 28 deg). Points inside
+    percentile, at 8x 6 and 28 deg); the penetration probes (``n_pen_points``, drawn from all the
+    samples) crowd onto the capsules alike. Points inside
     another geom of the body, or whose face looks into another geom within ``seam_m`` (ring
     overlaps, the faces between stacked bands, which tilted bands leave a hair apart), are
     dropped, so only the outer surface of the union remains. Normals are the geom

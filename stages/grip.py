@@ -74,7 +74,7 @@ from .errors import UserError
 from .workflow import Context, Stage
 
 STAGE = Stage(name="grip", reads=("select", "candidates", "forcemap", "asset"),
-              config=("grip", "hand", "task.lambda"), code_version=20, writes=("grip.mcap", "grip.json", "grip.png"))
+              config=("grip", "hand", "task.lambda"), code_version=21, writes=("grip.mcap", "grip.json", "grip.png"))
 
 CONDITIONS = ("adaptive", "nominal", "under", "over")
 GRASPS = ("ours", "baseline")
@@ -193,29 +193,31 @@ class ForceMap:
         return cls.from_arrays(points, faces, force)
 
     @classmethod
-    def from_arrays(cls, points_m, faces, force_n) -> "ForceMap":
+    def from_arrays(cls, points_m, faces, force_n, mesh=None) -> "ForceMap":
+        """mesh: the trimesh of points_m and faces where the caller has it (select's surface);
+        built on first use by :meth:`touch` otherwise."""
         from scipy.spatial import cKDTree
 
         points = np.asarray(points_m, np.float64)
-        return cls(points, np.asarray(faces, np.int64), np.asarray(force_n, np.float64), cKDTree(points))
+        return cls(points, np.asarray(faces, np.int64), np.asarray(force_n, np.float64), cKDTree(points), mesh)
 
     def bound(self, points_obj_m: np.ndarray) -> np.ndarray:
         """(N, 3) object-frame points -> (N,) F* at the nearest vertex, newtons."""
         _, idx = self.tree.query(np.asarray(points_obj_m, np.float64).reshape(-1, 3))
         return self.force_n[idx]
 
-    def touch(self, points_obj_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(N, 3) object-frame points near the surface (pads) -> ((N, 3) their closest surface
-        points, (N, 3) the unit outward normals there), as select locates a planned contact
-        (``select.locate_contacts`` on the map's mesh)."""
+    def touch(self, points_obj_m: np.ndarray, facing_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(N, 3) object-frame points near the surface (pads) and (N, 3) the fingertip sites on the
+        fingers' side -> ((N, 3) their closest surface points, (N, 3) the unit outward normals
+        there), as select locates a planned contact (``select.locate_contacts`` on the map's mesh)."""
         import trimesh
 
         from .select import locate_contacts
 
         if self.mesh is None:
             self.mesh = trimesh.Trimesh(self.points_m, self.faces, process=False)
-        points = np.asarray(points_obj_m, np.float64).reshape(1, -1, 3)
-        located = locate_contacts(self.mesh, points, math.inf)
+        shape = lambda a: np.asarray(a, np.float64).reshape(1, -1, 3)
+        located = locate_contacts(self.mesh, shape(points_obj_m), math.inf, facing_m=shape(facing_m))
         return located.point_m[0], located.normal_out[0]
 
     def f_max(self, zones: dict) -> float:
@@ -228,8 +230,9 @@ class ForceMap:
 class Grasp:
     """The grasp to execute, object frame: pose (4, 4), theta (24,), planned tips and contacts.
 
-    tip_m (5, 3) planned tip sites, contact_m (5, 3) planned contact points (nan off contact),
-    normal_in (5, 3) unit, tip -> contact (into the object), grip (5,) bool fingers that grip,
+    tip_m (5, 3) planned tip sites (a planned grasp: its pad points), contact_m (5, 3) planned
+    contact points (nan off contact), normal_in (5, 3) unit into the object (a planned grasp: the
+    map's inward normal at the contact; else tip -> contact), grip (5,) bool fingers that grip,
     planned_bound_n (5,) F* there as select found it (nan off contact).
     """
 
@@ -333,6 +336,7 @@ def control_points(collision_xml: Path, physics: dict, hand_cfg, cfg, pick: dict
     sh.set_grasp(model, data, pick["t_m"], pick["r6d"], pick["theta_rad"])
     mujoco.mj_kinematics(model, data)
     points = {}
+    tips = np.asarray(pick["tip_pos_m"], np.float64).reshape(len(sh.FINGERS), 3)
     for k, finger in enumerate(sh.FINGERS):
         mine = np.flatnonzero(slots["finger"] == k)
         if len(mine) == 0:
@@ -346,10 +350,13 @@ def control_points(collision_xml: Path, physics: dict, hand_cfg, cfg, pick: dict
         distal = int(owner.max())
         keep = mine[owner == distal]
         hand = slots["pos_m"][keep].mean(axis=0)
-        surface, normal = forcemap.touch(hand)
         rot, pos = data.xmat[distal].reshape(3, 3), data.xpos[distal]
-        points[k] = {"body": model.body(distal).name, "local_m": (hand - pos) @ rot, "hand_m": hand,
-                     "surface_m": surface[0], "normal_out": normal[0]}
+        points[k] = {"body": model.body(distal).name, "local_m": (hand - pos) @ rot, "hand_m": hand}
+    if points:
+        fingers = sorted(points)
+        surface, normal = forcemap.touch(np.array([points[k]["hand_m"] for k in fingers]), tips[fingers])
+        for k, s_m, n in zip(fingers, surface, normal):
+            points[k].update(surface_m=s_m, normal_out=n)
     return points
 
 
@@ -700,7 +707,7 @@ def pre_contact_posture(model, data, index: SceneIndex, grasp: Grasp, cfg) -> np
     import mujoco
 
     theta = grasp.theta.copy()
-    if grasp.planned:  # the validated posture: its contacts lie contact_distance_m short of the surface
+    if grasp.planned:  # the validated posture: its pads lie their planned distance short of the surface
         return theta
     qadr = sh.joint_qpos_addresses(model)
     limits = sh.joint_limits(model)

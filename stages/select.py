@@ -1,8 +1,9 @@
 """Grasp selection: functional filter, baseline utility, force-map-aware re-ranking (§III-D.3-4).
 
 Reads   candidates: candidates.npz (t_m, r6d, theta_rad, tip_pos_m, penetration_m, passed; the
-                    planned contacts' hand points contact_pos_m and fingers contact_finger, the squeeze contacts squeeze_contact_* and the enveloping
-                    grasps' closing targets wrap_target_rad where present)
+                    planned contacts' hand points contact_pos_m and fingers contact_finger,
+                    the squeeze contacts squeeze_contact_* and the enveloping grasps' closing
+                    targets wrap_target_rad where present)
         forcemap:   forcemap.usda (through ``forcemap.read_vertex_forces``: the one source of
                     admissible force), zones.json (zone z extents, only to name zones)
         asset:      collision.xml, physics.json (the grip scene of the approach check)
@@ -17,10 +18,11 @@ Config  select.* · task.action · task.lambda · hand · grip.sim, grip.approac
 
 Steps, for the K candidates (only validated ones can be picked):
 1. contacts: per finger, the surface point closest to the pad point the validation squeezed with
-   it (the candidate's planned contact, candidates.npz contact_pos_m) or, for a finger without
-   one, to its fingertip site when within ``select.contacts.tolerance_m`` of the surface: its
-   closest triangle, the normal that triangle's (outward on a closed mesh); F_k by barycentric
-   interpolation of the vertex forces (paper eq. 5);
+   it (the candidate's planned contact, candidates.npz contact_pos_m: a contact however far, the
+   grip presses it) or, for a finger without one, to its fingertip site when within
+   ``select.contacts.tolerance_m`` of the surface: its closest triangle, the normal that
+   triangle's (outward on a closed mesh); F_k by barycentric interpolation of the vertex forces
+   (paper eq. 5);
    With ``select.contacts.include_squeeze`` the contacts also include those that pressed in the
    validation's squeeze (MuJoCo's points, palm and phalanges included: a rim grasp's middle
    phalanges on the wall below), each located on the map the same way within
@@ -55,7 +57,7 @@ from __future__ import annotations
 
 import csv
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Protocol
 
 import numpy as np
@@ -75,7 +77,7 @@ STAGE = Stage(name="select", reads=("candidates", "forcemap", "asset"),
               config=("select", "task.action", "task.lambda", "hand", "grip.sim",
                       *(f"grip.approach.{k}" for k in APPROACH_PLANNER_KEYS),
                       "grip.contact.planned_tolerance_m", "grip.impedance.ik_damping_m"),
-              code_version=15,
+              code_version=16,
               writes=("rankings.csv", "selection.json"))
 
 FLOAT_FORMAT = "{:.6g}"  # rankings.csv: fixed formatting keeps the bytes deterministic
@@ -96,11 +98,11 @@ class Surface:
 class Contacts:
     """Fingertip contacts of K grasps, five fingers each (FINGERS order)."""
 
-    point_m: np.ndarray       # (K, 5, 3) closest surface point to each fingertip
-    distance_m: np.ndarray    # (K, 5) fingertip site to surface
+    point_m: np.ndarray       # (K, 5, 3) closest surface point to each query (pad point or tip site)
+    distance_m: np.ndarray    # (K, 5) query point to surface
     triangle: np.ndarray      # (K, 5) int, index of the closest triangle
     barycentric: np.ndarray   # (K, 5, 3) of point_m in that triangle
-    normal_out: np.ndarray    # (K, 5, 3) unit surface normal at point_m, toward the finger's side
+    normal_out: np.ndarray    # (K, 5, 3) unit surface normal at point_m, out of the material
     in_contact: np.ndarray    # (K, 5) bool
 
 
@@ -165,7 +167,8 @@ def run(ctx: Context) -> dict:
     f_max_n = float(surface.force_n.max())
 
     query = contact_query_points(cand["tip_pos_m"], cand.get("planned_hand_m"), cand.get("planned_finger"))
-    contacts = locate_contacts(surface.mesh, query, float(cfg.contacts.tolerance_m))
+    located = locate_contacts(surface.mesh, query, float(cfg.contacts.tolerance_m), facing_m=cand["tip_pos_m"])
+    contacts = planned_in_contact(located, cand)
     force_n = contact_forces(surface.faces, surface.force_n, contacts.triangle,
                              contacts.barycentric)
     finger_zones = contact_zone_labels(contacts.point_m[..., 2], contacts.in_contact, zones)
@@ -259,6 +262,15 @@ def contact_query_points(tip_pos_m: np.ndarray, planned_hand_m: np.ndarray | Non
     return query
 
 
+def planned_in_contact(contacts: Contacts, cand: dict) -> Contacts:
+    """The contacts with every finger that holds a planned contact in contact, however far its pad
+    point lies from the map's mesh (up to 26 mm on the goblet's seated wraps): the grip stage
+    presses each of them (grip.Grasp.from_plan), so its F* and its place in epsilon count."""
+    if "planned_finger" not in cand:
+        return contacts
+    return replace(contacts, in_contact=contacts.in_contact | planned_fingers(cand))
+
+
 def load_surface(usda_path) -> Surface:
     """The mesh and its vertex force primvar, read through forcemap.read_vertex_forces."""
     import trimesh
@@ -303,11 +315,15 @@ def locate_contacts(mesh, tip_pos_m: np.ndarray, tolerance_m: float,
                     facing_m: np.ndarray | None = None) -> Contacts:
     """Project every query point (K, 5, 3) onto the surface; those within tolerance_m are contacts.
 
-    The normal is the closest triangle's. On a closed, consistently wound mesh (trimesh's
-    ``is_volume``: the asset's meshes) that triangle's winding points out of the material, which
-    holds for a query point inside the material too (a seated palm 1-2 mm into a goblet). On an
-    open mesh it is turned toward facing_m (K, 5, 3), the side of the surface the finger is on
-    (default: the query points themselves, right for a pad or fingertip site off the surface).
+    The normal is the closest triangle's, out of the material, with facing_m (K, 5, 3) the side of
+    the surface the finger is on (its fingertip sites; default the query points themselves):
+
+    * on a closed, consistently wound mesh (trimesh's ``is_volume``: the asset's meshes) the
+      triangle's winding points out of the material, which holds for a query point inside the
+      material too (40 of the goblet's 120 planned pads lie 1-2 mm inside its glass); only where
+      both the query and facing_m lie behind the triangle is it turned round: a pad pressed past
+      the middle of a 0.4 mm wall, whose closest triangle is the wall's other face;
+    * on an open mesh it is turned toward facing_m.
     """
     import trimesh
 
@@ -321,10 +337,11 @@ def locate_contacts(mesh, tip_pos_m: np.ndarray, tolerance_m: float,
     bary = np.clip(trimesh.triangles.points_to_barycentric(corners, closest), 0.0, None)
     bary /= bary.sum(axis=1, keepdims=True)
     normal = np.asarray(mesh.face_normals[tri], float)
-    if not mesh.is_volume:
-        side = tips if facing_m is None else np.asarray(facing_m, float).reshape(-1, 3)
-        flip = np.einsum("ij,ij->i", normal, side - closest) < 0.0
-        normal[flip] *= -1.0
+    side = tips if facing_m is None else np.asarray(facing_m, float).reshape(-1, 3)
+    flip = np.einsum("ij,ij->i", normal, side - closest) < 0.0
+    if mesh.is_volume:
+        flip &= np.einsum("ij,ij->i", normal, tips - closest) < 0.0
+    normal[flip] *= -1.0
     shape = (k, n)
     return Contacts(point_m=closest.reshape(k, n, 3), distance_m=distance.reshape(shape),
                     triangle=np.asarray(tri).reshape(shape), barycentric=bary.reshape(k, n, 3),
@@ -712,7 +729,7 @@ def approach_check(ctx: Context, surface: Surface, pick_of):
     from . import grip
 
     physics = json.loads(ctx.input("asset", "physics.json").read_text())
-    forcemap = grip.ForceMap.from_arrays(surface.points_m, surface.faces, surface.force_n)
+    forcemap = grip.ForceMap.from_arrays(surface.points_m, surface.faces, surface.force_n, mesh=surface.mesh)
     collision_xml, npz = ctx.input("asset", "collision.xml"), ctx.input("candidates", "candidates.npz")
     limit_m = float(ctx.cfg.grip.approach.max_penetration_m)
 

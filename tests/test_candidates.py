@@ -248,6 +248,20 @@ def test_collision_cloud_samples_capsules_denser_by_capsule_density():
     assert counts[8.0][1] == pytest.approx(8 * counts[1.0][1], rel=0.15)
 
 
+def test_a_capsule_density_that_is_not_positive_is_refused_in_one_line(cup):
+    import trimesh
+
+    from stages import candidates as C
+    from stages.errors import UserError
+
+    cfg = _cfg(**{"object.capsule_density": 0})
+    mesh = trimesh.load(cup / "object.glb", force="mesh")
+    info = json.loads((cup / "object.json").read_text())
+    physics = json.loads((cup / "physics.json").read_text())
+    with pytest.raises(UserError, match=r"candidates.object.capsule_density=0: expected a positive number"):
+        C.build_problem(mesh, info, cup / "collision.xml", physics, cfg.hand, cfg.candidates)
+
+
 def test_optimisation_lowers_the_energy_and_respects_limits_and_coupling(problem):
     from stages import candidates as C
 

@@ -534,19 +534,21 @@ def test_force_map_touch_is_the_closest_surface_point_and_its_outward_normal():
 
     box = trimesh.creation.box(extents=(0.04, 0.04, 0.02))
     fmap = grip.ForceMap.from_arrays(box.vertices, box.faces, np.ones(len(box.vertices)))
-    surface, normal = fmap.touch(np.array([[0.004, -0.003, 0.012], [0.004, -0.003, 0.0095]]))
+    pads = np.array([[0.004, -0.003, 0.012], [0.004, -0.003, 0.0095]])
+    surface, normal = fmap.touch(pads, pads + [0.0, 0.0, 0.005])     # fingertip sites above
     np.testing.assert_allclose(surface, [[0.004, -0.003, 0.01]] * 2, atol=1e-12)
     np.testing.assert_allclose(normal, [[0.0, 0.0, 1.0]] * 2, atol=1e-12)
 
 
 def test_control_points_touch_the_map_where_the_pads_are_not_along_the_plans_normal(tmp_path):
-    """Each finger's control point is its planned hand point; where it touches is the map mesh's
-    closest point to it with the mesh's outward normal there -- whatever normal and distance the
-    plan stored (here a normal pointing sideways and 4 mm, which would put the surface point
-    4 mm sideways of the pad)."""
-    import trimesh
+    """Each finger's control point is its planned pad point; where it touches is the map mesh's
+    closest point to it with the cup wall's outward normal there, whatever normal and distance the
+    plan stored (here sideways and 4 mm). Pads 2 mm outside the tapered wall touch it straight in;
+    one pressed 0.3 mm into the 0.4 mm wall touches its inner face, the normal still toward its
+    finger (the fingertip sites outside)."""
+    from candidates_fixtures import CUP, write_cup_collision, write_cup_mesh
 
-    from candidates_fixtures import write_cup_collision, write_cup_mesh
+    import trimesh
 
     write_cup_collision(tmp_path)
     write_cup_mesh(tmp_path)
@@ -554,19 +556,27 @@ def test_control_points_touch_the_map_where_the_pads_are_not_along_the_plans_nor
     mesh = trimesh.load(tmp_path / "object.glb", force="mesh")
     fmap = grip.ForceMap.from_arrays(mesh.vertices, mesh.faces, np.ones(len(mesh.vertices)))
     hand_cfg = OmegaConf.load(REPO / "conf" / "hand" / "shadow.yaml")
-    model = sh.compile_scene(sh.grasp_scene_spec(tmp_path / "collision.xml", physics, hand_cfg, CFG.sim))
-    data = mujoco.MjData(model)
+    r0, r1, h, wall = CUP["bottom_radius_m"], CUP["top_radius_m"], CUP["height_m"], CUP["wall_m"]
+    taper = np.arctan2(r1 - r0, h)
+    z = 0.05
+    azimuth = np.radians([0.0, 90.0, 180.0, 270.0])            # on the revolved mesh's vertex lines
+    out = np.stack([np.cos(azimuth) * np.cos(taper), np.sin(azimuth) * np.cos(taper),
+                    np.full(4, -np.sin(taper))], axis=1)         # the cone's outward normals
+    outer = np.stack([(r0 + (r1 - r0) * z / h) * np.cos(azimuth), (r0 + (r1 - r0) * z / h) * np.sin(azimuth),
+                      np.full(4, z)], axis=1)
+    pads = outer + 0.002 * out
+    pads[3] = outer[3] - 0.0003 * out[3]                         # the ring finger's pad inside the wall
+    expected = outer.copy()
+    expected[3] = outer[3] - wall * np.cos(taper) * out[3]      # the wall's inner face
+    sites = pads + 0.008 * out
     down = sh.r6d_from_rotation(np.array([[1.0, 0, 0], [0, -1.0, 0], [0, 0, -1.0]]))
-    pick = {"t_m": [0.0, 0.0, 0.2], "r6d": list(down), "theta_rad": [0.0] * 24}
-    sh.set_grasp(model, data, pick["t_m"], pick["r6d"], pick["theta_rad"])
-    tips = np.array([data.site_xpos[model.site(sh.TIP_SITES[f]).id] for f in sh.FINGERS[:4]])
-    slots = {"pos_m": tips, "finger": np.arange(4), "normal_out": np.tile([1.0, 0.0, 0.0], (4, 1)),
-             "distance_m": np.full(4, 0.004)}
+    pick = {"t_m": [0.0, 0.0, 0.2], "r6d": list(down), "theta_rad": [0.0] * 24,
+            "tip_pos_m": np.vstack([sites, [[0.0, 0.0, 0.3]]]).tolist()}
+    slots = {"pos_m": pads, "finger": np.arange(4),
+             "normal_out": np.tile([0.0, 1.0, 0.0], (4, 1)), "distance_m": np.full(4, 0.004)}   # ignored
     points = grip.control_points(tmp_path / "collision.xml", physics, hand_cfg, CFG, pick, slots, fmap)
-    closest, _, tri = trimesh.proximity.closest_point(mesh, tips)
     assert sorted(points) == [0, 1, 2, 3]
     for k, point in points.items():
-        np.testing.assert_allclose(point["hand_m"], tips[k], atol=1e-9)
-        np.testing.assert_allclose(point["surface_m"], closest[k], atol=1e-9)
-        np.testing.assert_allclose(point["normal_out"], mesh.face_normals[tri[k]], atol=1e-9)
-        assert point["normal_out"] @ (tips[k] - closest[k]) > 0      # out of the cup, toward the pad
+        np.testing.assert_allclose(point["hand_m"], pads[k], atol=1e-12)
+        np.testing.assert_allclose(point["surface_m"], expected[k], atol=5e-5)   # inner face: its own taper
+        np.testing.assert_allclose(point["normal_out"], out[k], atol=0.06)   # 64 facets: within 2.8 deg

@@ -179,24 +179,42 @@ def test_contact_normal_of_an_open_mesh_faces_the_finger_side():
     site = on_wall + [0.006, 0.0, 0.0]                          # the finger is on the +x side
     faced = select.locate_contacts(mesh, on_wall, tolerance_m=0.012, facing_m=site)
     np.testing.assert_allclose(faced.normal_out[0, 0], [1.0, 0.0, 0.0], atol=1e-12)
-    unfaced = select.locate_contacts(mesh, on_wall, tolerance_m=0.012)
-    np.testing.assert_allclose(unfaced.normal_out[0, 0], [-1.0, 0.0, 0.0], atol=1e-12)
+    behind = select.locate_contacts(mesh, on_wall - [1e-6, 0.0, 0.0], tolerance_m=0.012)
+    np.testing.assert_allclose(behind.normal_out[0, 0], [-1.0, 0.0, 0.0], atol=1e-12)   # its own side
     off_wall = select.locate_contacts(mesh, site, tolerance_m=0.012)
     np.testing.assert_allclose(off_wall.normal_out[0, 0], [1.0, 0.0, 0.0], atol=1e-12)
 
 
 def test_contact_normal_of_a_closed_mesh_points_out_of_the_material():
-    """On a closed, consistently wound mesh the closest face's winding is the outward normal,
-    whichever side of it the query point lies: a point 0.5 mm inside a box's top face (a seated
-    palm) gets +z, as does one 2 mm above it, never the -z that facing the point would give."""
+    """On a closed, consistently wound mesh the closest face's winding is the outward normal: a pad
+    0.5 mm inside a box's top face (a wrap seated into the glass) whose fingertip site is above it
+    gets +z, as does a pad 2 mm above it whose site is below the face's plane (a fingertip curled
+    over a rim), never the -z that facing either point alone would give."""
     import trimesh
 
     box = trimesh.creation.box(extents=(0.04, 0.04, 0.02))
     assert box.is_volume
-    queries = np.array([[[0.003, 0.002, 0.0095], [0.003, 0.002, 0.012]]])
-    contacts = select.locate_contacts(box, queries, tolerance_m=0.012)
+    pads = np.array([[[0.003, 0.002, 0.0095], [0.003, 0.002, 0.012]]])
+    sites = np.array([[[0.003, 0.002, 0.016], [0.003, 0.009, 0.008]]])
+    contacts = select.locate_contacts(box, pads, tolerance_m=0.012, facing_m=sites)
     np.testing.assert_allclose(contacts.normal_out[0], [[0.0, 0.0, 1.0]] * 2, atol=1e-12)
     np.testing.assert_allclose(contacts.point_m[0, :, 2], [0.01, 0.01], atol=1e-12)
+
+
+def test_contact_normal_of_a_pad_past_the_middle_of_a_thin_closed_wall_faces_its_finger():
+    """A closed 0.4 mm slab (x from 0 to 0.4 mm): a pad pressed 0.3 mm in from its outer face (x = 0)
+    is closest to the inner face, whose winding points +x, away from the finger; with the pad and
+    the fingertip site both behind that face the normal is turned round to the finger's side, -x."""
+    import trimesh
+
+    slab = trimesh.creation.box(extents=(0.0004, 0.03, 0.03))
+    slab.apply_translation([0.0002, 0.0, 0.0])
+    assert slab.is_volume
+    pad = np.array([[[0.0003, 0.001, 0.002]]])
+    site = np.array([[[-0.006, 0.001, 0.002]]])
+    contacts = select.locate_contacts(slab, pad, tolerance_m=0.012, facing_m=site)
+    np.testing.assert_allclose(contacts.point_m[0, 0], [0.0004, 0.001, 0.002], atol=1e-12)
+    np.testing.assert_allclose(contacts.normal_out[0, 0], [-1.0, 0.0, 0.0], atol=1e-12)
 
 
 def test_planned_contacts_locate_the_fingers_that_hold_them(tmp_path):
@@ -237,6 +255,21 @@ def test_planned_contacts_locate_the_fingers_that_hold_them(tmp_path):
     by_site = select.locate_contacts(mesh, cand["tip_pos_m"], tolerance_m=0.012)
     by_site_f = select.contact_forces(faces, force, by_site.triangle, by_site.barycentric)
     assert by_site.in_contact[0, 0] and by_site_f[0, 0] == pytest.approx(F_WALL)   # what the site says
+
+
+def test_every_finger_holding_a_planned_contact_is_a_contact_however_far_its_pad():
+    """The grip stage presses every finger that holds a planned contact, so select counts each one
+    (here the middle finger's pad 20 mm off the mesh) and no finger without one; without plan
+    arrays the tolerance alone decides."""
+    shape = (1, 5)
+    contacts = select.Contacts(point_m=np.zeros(shape + (3,)), distance_m=np.array([[0.001, 0.02, 0.02, 0.02, 0.02]]),
+                               triangle=np.zeros(shape, np.int64), barycentric=np.zeros(shape + (3,)),
+                               normal_out=np.zeros(shape + (3,)),
+                               in_contact=np.array([[True, False, False, False, False]]))
+    cand = {"tip_pos_m": np.zeros(shape + (3,)), "planned_finger": np.array([[0, 2]])}
+    assert select.planned_in_contact(contacts, cand).in_contact.tolist() == [[True, False, True, False, False]]
+    unplanned = {"tip_pos_m": np.zeros(shape + (3,))}
+    assert select.planned_in_contact(contacts, unplanned).in_contact.tolist() == [[True, False, False, False, False]]
 
 
 def test_force_score_is_min_minus_alpha_variance_over_contacts():

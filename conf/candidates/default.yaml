@@ -15,7 +15,8 @@ object:
   # percentile; at 8, 6 and 28 deg). Measured at 8 (K = 50, +30% optimiser time): validated plastic
   # cup 26 (rim 8), paper cup 23 (rim 11); the stability benchmark (cups, seeds 0-2) got no better:
   # the top 5 by U held 70% of the time (80% at 1), 'held' no longer correlated with the planned
-  # epsilon (median -0.13; +0.20 at 1), ours a rim grasp in 3 of 6 runs as at 1 (other runs)
+  # epsilon (median -0.13; +0.20 at 1), ours a rim grasp in 3 of the 6 runs as at 1, but not the same
+  # runs (paper cup seeds 1 and 2, plastic cup seed 0; at 1 the three paper-cup seeds)
   capsule_density: 1.0
   n_pen_points: 3000        # probed against the hand's geoms: ~2 mm apart, a 8 mm fingertip capsule
                             # sinks s^2 / 8r = 0.07 mm between them; half the cost of all 6000

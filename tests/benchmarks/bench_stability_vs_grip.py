@@ -11,7 +11,7 @@ Table II. Prints per run:
 * for each choice of ``select.utility.stability.contacts`` (executed, planned, squeeze): U
   recomputed from rankings.csv's sigmas with that epsilon, select's own ``decide`` on it with the
   grip's feasibility as the approach check, how much of the top M held, and whether the baseline
-  and ours held. For the configured choice the script first reproduces select's epsilon, U,
+  and ours held (and with how many force-bound violations: Table II wants none for ours). For the configured choice the script first reproduces select's epsilon, U,
   baseline, ours and pool from rankings.csv, and stops if it cannot.
 
 On the cups every grasp is a fingertip grasp, so there executed = planned; on the goblet every
@@ -133,6 +133,7 @@ def compare_choices(obj: str, seed: int, rows, enveloping: np.ndarray, cfg, top_
     has_contacts = (rows["n_contacts"] >= int(sel.contacts.min_count)).to_numpy()
     delicate_ok = ~rows["discard_reason"].fillna("").str.startswith("interaction mode").to_numpy()
     feasible, held = rows["feasible"].to_numpy(bool), rows["held"].to_numpy(bool)
+    violations = rows["violations"].to_numpy(int)
     functional = (rows["p_functional"] >= float(sel.functional.tau)).to_numpy()
     eligible = passed & has_contacts & functional & feasible
     if not eligible.any():
@@ -157,11 +158,13 @@ def compare_choices(obj: str, seed: int, rows, enveloping: np.ndarray, cfg, top_
                          top_m, blocked)
         pool, base, ours = table["pool"], table["baseline"], table["ours"]
         share = float(held[pool].mean()) if pool else float("nan")
-        describe = lambda i: "none" if i is None else f"#{int(rows['index'][i])} {rows['zone'][i]} held {bool(held[i])}"
+        describe = lambda i: ("none" if i is None else
+                              f"#{int(rows['index'][i])} {rows['zone'][i]} held {bool(held[i])} violations {violations[i]}")
         print(f"    {choice:8s} top {top_m} held {share:.0%}; baseline {describe(base)}; ours {describe(ours)}")
         out.append({"choice": choice, "top_held": share,
                     "baseline_held": None if base is None else bool(held[base]),
                     "ours_held": None if ours is None else bool(held[ours]),
+                    "ours_no_violation": None if ours is None else bool(violations[ours] == 0),
                     "ours_rim_or_stem": None if ours is None else rows["zone"][ours] in ("rim", "stem")})
     return out
 
@@ -205,6 +208,7 @@ def main() -> None:
     print(table.groupby("choice").agg(runs=("top_held", "size"), top_m_held_median=("top_held", "median"),
                                       top_m_held_mean=("top_held", "mean"),
                                       baseline_held=("baseline_held", "mean"), ours_held=("ours_held", "mean"),
+                                      ours_no_violation=("ours_no_violation", "mean"),
                                       ours_rim_or_stem=("ours_rim_or_stem", "mean")).to_string())
 
 
