@@ -336,7 +336,6 @@ def control_points(collision_xml: Path, physics: dict, hand_cfg, cfg, pick: dict
     sh.set_grasp(model, data, pick["t_m"], pick["r6d"], pick["theta_rad"])
     mujoco.mj_kinematics(model, data)
     points = {}
-    tips = np.asarray(pick["tip_pos_m"], np.float64).reshape(len(sh.FINGERS), 3)
     for k, finger in enumerate(sh.FINGERS):
         mine = np.flatnonzero(slots["finger"] == k)
         if len(mine) == 0:
@@ -354,6 +353,7 @@ def control_points(collision_xml: Path, physics: dict, hand_cfg, cfg, pick: dict
         points[k] = {"body": model.body(distal).name, "local_m": (hand - pos) @ rot, "hand_m": hand}
     if points:
         fingers = sorted(points)
+        tips = np.asarray(pick["tip_pos_m"], np.float64).reshape(len(sh.FINGERS), 3)
         surface, normal = forcemap.touch(np.array([points[k]["hand_m"] for k in fingers]), tips[fingers])
         for k, s_m, n in zip(fingers, surface, normal):
             points[k].update(surface_m=s_m, normal_out=n)
