@@ -82,7 +82,8 @@ def exit_on_bad_overrides(argv: list[str], conf_dir: Path) -> None:
 
 # -- 2. one job -----------------------------------------------------------------------------------
 def run_job(cfg: DictConfig) -> dict | None:
-    """Hydra's task function: resolve, run, record. Bad input → one line on stderr, exit 2.
+    """Hydra's task function: resolve, run, record. Bad input → one line on stderr, exit 2 (with
+    ``debug=true`` its traceback first).
 
     In a multirun a failing job does not stop the sweep: its error goes into its run.json and one
     line naming its overrides is printed, the other jobs finish, and stages.multirun.SweepFailures
@@ -94,7 +95,11 @@ def run_job(cfg: DictConfig) -> dict | None:
     except Exception as err:  # noqa: BLE001 - a multirun records every kind of failure
         if _is_multirun():
             return _record_failure(cfg, err)
-        if isinstance(err, UserError) and not cfg.get("debug"):
+        if isinstance(err, UserError):
+            if cfg.get("debug"):
+                import traceback
+
+                traceback.print_exception(err, file=sys.stderr)
             print(f"error: {err}", file=sys.stderr)
             sys.exit(2)
         raise

@@ -12,7 +12,8 @@ Writes  grip.mcap  every control step: per-finger force, admissible bound and ra
                    ``graspsense.GripFingers``), fingertip and object poses (Foxglove PosesInFrame,
                    PoseInFrame, FrameTransforms); log time = simulated time
         grip.json  the summary of DESIGN §3 (peak forces, bounds, margin, violations, held,
-                   success, f_hold with its inputs, feasible, saturated) with every setting used
+                   success, f_hold with its inputs, feasible, saturated; each finger's first touch
+                   and the ramp's and lift's start, s) with every setting used
         grip.png   fingertip force vectors coloured by f/F* (paper Fig. 4) and the force traces
 Config  grip.* · hand.* · task.lambda
 
@@ -71,13 +72,19 @@ import numpy as np
 from . import shadow_hand as sh
 from .candidates import enveloping_rows
 from .errors import UserError
+from .task import check_lambda
 from .workflow import Context, Stage
 
 STAGE = Stage(name="grip", reads=("select", "candidates", "forcemap", "asset"),
-              config=("grip", "hand", "task.lambda"), code_version=21, writes=("grip.mcap", "grip.json", "grip.png"))
+              config=("grip", "hand", "task.lambda"), code_version=22, writes=("grip.mcap", "grip.json", "grip.png"))
 
 CONDITIONS = ("adaptive", "nominal", "under", "over")
 GRASPS = ("ours", "baseline")
+#: ``grip.sim.integrator`` names -> MuJoCo's mjtIntegrator members.
+INTEGRATORS = {"implicitfast": "mjINT_IMPLICITFAST", "implicit": "mjINT_IMPLICIT", "euler": "mjINT_EULER",
+               "rk4": "mjINT_RK4"}
+#: ``grip.approach.directions`` names (:func:`approach_axes`).
+APPROACH_DIRECTIONS = ("contacts", "radial", "down")
 GRAVITY_M_S2 = 9.81
 #: Peak acceleration of a minimum-jerk move of length h in time T is MINJERK_PEAK_ACCEL * h / T^2.
 MINJERK_PEAK_ACCEL = 10.0 / math.sqrt(3.0)
@@ -95,7 +102,7 @@ def run(ctx: Context) -> dict:
         return write_unavailable(ctx.out, cfg, lam, episode)
     trace = simulate(episode.model, episode.data, episode.index, episode.grasp, episode.approach,
                      episode.targets, episode.forcemap, cfg)
-    summary = summarize(trace, episode.grasp, episode.targets, episode.f_hold, lam, cfg)
+    summary = summarize(trace, cfg)
     write_mcap(ctx.out / "grip.mcap", trace)
     draw_picture(ctx.out / "grip.png", trace, episode.forcemap, summary, cfg)
     record = grip_record(summary, episode.approach, episode.targets, episode.f_hold, physics, selection, lam,
@@ -123,14 +130,18 @@ class Episode:
     f_hold: dict
 
 
-def prepare_episode(ctx: Context, selection: dict, physics: dict, lam: float) -> "Episode | str":
-    """Scene, grasp, approach plan and targets of the pick; the reason (str) when there is no pick."""
+def prepare_episode(ctx: Context, selection: dict, physics: dict, lam: float,
+                    forcemap: "ForceMap | None" = None) -> "Episode | str":
+    """Scene, grasp, approach plan and targets of the pick; the reason (str) when there is no pick.
+    forcemap: the run's map where the caller has it already (a benchmark gripping many picks of
+    one run), read from forcemap.usda otherwise."""
     cfg, hand_cfg = ctx.cfg.grip, ctx.cfg.hand
     pick = selection.get(str(cfg.grasp))
     if pick is None:
         return selection.get("error") or f"selection.json has no {cfg.grasp!r} pick"
     zones = json.loads(ctx.input("forcemap", "zones.json").read_text())
-    forcemap = ForceMap.from_usda(ctx.input("forcemap", "forcemap.usda"))
+    if forcemap is None:
+        forcemap = ForceMap.from_usda(ctx.input("forcemap", "forcemap.usda"))
     model, data, index, grasp, approach = plan_pick(ctx.input("asset", "collision.xml"), physics, hand_cfg,
                                                     cfg, forcemap, ctx.input("candidates", "candidates.npz"), pick)
     blocked = approach_blocked(approach, float(cfg.approach.max_penetration_m))
@@ -159,15 +170,27 @@ def plan_pick(collision_xml: Path, physics: dict, hand_cfg, cfg, forcemap: "Forc
 
 
 def check_config(cfg, task) -> float:
-    """lambda from the task; UserError for a condition or grasp the stage does not know."""
-    if str(cfg.condition) not in CONDITIONS:
-        raise UserError(f"grip.condition={cfg.condition}: expected one of {', '.join(CONDITIONS)}")
-    if str(cfg.grasp) not in GRASPS:
-        raise UserError(f"grip.grasp={cfg.grasp}: expected one of {', '.join(GRASPS)}")
-    lam = task.get("lambda") if task is not None else None
-    if lam is None or not 0.0 <= float(lam) <= 1.0:
-        raise UserError(f"task.lambda={lam}: expected a number in [0, 1]")
-    return float(lam)
+    """lambda from the task; UserError for a condition, grasp or planner setting the stage does not
+    know (:func:`check_planner_config`)."""
+    sh.check_choice("grip.condition", cfg.condition, CONDITIONS)
+    sh.check_choice("grip.grasp", cfg.grasp, GRASPS)
+    check_planner_config(cfg)
+    return check_lambda(task.get("lambda") if task is not None else None)
+
+
+def check_planner_config(cfg) -> None:
+    """UserError for a setting of the scene and approach planner (:func:`plan_pick`) that no pick
+    could run with. select calls it before its approach check, which counts a UserError raised
+    while planning one pick as that pick's refusal, so a bad setting is reported here instead."""
+    sh.check_choice("grip.sim.integrator", cfg.sim.integrator, INTEGRATORS)
+    sh.check_choice("grip.sim.cone", cfg.sim.cone, sh.CONES)
+    directions = list(cfg.approach.directions)
+    if not directions or any(str(d) not in APPROACH_DIRECTIONS for d in directions):
+        raise UserError(f"grip.approach.directions={directions}: expected a non-empty list of "
+                        f"{', '.join(APPROACH_DIRECTIONS)}")
+    for key in ("retreat_m", "open_fractions"):
+        if not list(cfg.approach[key]):
+            raise UserError(f"grip.approach.{key}=[]: expected at least one value")
 
 
 # -- inputs --------------------------------------------------------------------------------------
@@ -233,7 +256,9 @@ class Grasp:
     tip_m (5, 3) planned tip sites (a planned grasp: its pad points), contact_m (5, 3) planned
     contact points (nan off contact), normal_in (5, 3) unit into the object (a planned grasp: the
     map's inward normal at the contact; else tip -> contact), grip (5,) bool fingers that grip,
-    planned_bound_n (5,) F* there as select found it (nan off contact).
+    planned_bound_n (5,) F* there (nan off contact): a planned grasp's by the map's nearest vertex
+    (ForceMap.bound, the lookup of every contact in the episode), a pick without a plan's as
+    select found it (barycentric).
     """
 
     pose: np.ndarray
@@ -442,9 +467,8 @@ def build_scene(collision_xml: Path, physics: dict, hand_cfg, cfg, points: dict 
             control_sites.append(f"grip_pt_{finger}")
         else:
             control_sites.append(sh.TIP_SITES[finger])
-    spec.option.integrator = {"implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
-                              "implicit": mujoco.mjtIntegrator.mjINT_IMPLICIT,
-                              "euler": mujoco.mjtIntegrator.mjINT_EULER}[str(cfg.sim.integrator)]
+    spec.option.integrator = getattr(mujoco.mjtIntegrator,
+                                     INTEGRATORS[sh.check_choice("grip.sim.integrator", cfg.sim.integrator, INTEGRATORS)])
     hand_bodies = _subtree_names(spec.body(str(hand_cfg.base.root_body)))
     sh.weld_root_to_mocap(spec, cfg.sim.root_weld_solref)
     compensate_gravity(spec, hand_bodies)
@@ -618,11 +642,16 @@ class Approach:
 
 
 def plan_approach(model, index: SceneIndex, grasp: Grasp, hand_cfg, cfg) -> Approach:
-    """Straight-line-with-retreat: the first (opening, retreat) whose straight line is collision-free.
+    """Straight-line-with-retreat: the first (axis, opening, retreat) whose straight line is
+    collision-free, else the one that passes least deep (``approach_blocked`` judges it).
 
-    The palm approach axis a is the direction from the palm centre to the mean planned tip of the
-    grip fingers; s_0 retracts the hand root by d along -a with the fingers opened by a fraction of
-    the way to flat; s_T has the grip fingers ``approach.clearance_m`` short of their contacts.
+    Tried in this order: each axis of ``approach.directions`` (:func:`approach_axes`), then each
+    finger opening -- for a planned grasp first ``backoff_fractions`` times its squeeze motion
+    backwards, then ``open_fractions`` of the way to flat fingers -- then each ``retreat_m``: s_0
+    retracts the hand root by that along -axis with the fingers opened. s_T is the pre-contact
+    posture (:func:`pre_contact_posture`: a planned grasp's validated one; without a plan the grip
+    fingers ``approach.clearance_m`` short of their contacts). ``approach.samples`` configurations
+    of each line are checked with MuJoCo's collision against the object and the table.
     """
     import mujoco
 
@@ -679,10 +708,7 @@ def approach_axes(palm_m: np.ndarray, grasp: Grasp, directions) -> list[np.ndarr
     made = {"contacts": lambda: _unit(grasp.tip_m[grasp.grip].mean(axis=0) - palm_m),
             "radial": lambda: _unit(np.array([-palm_m[0], -palm_m[1], 0.0])),
             "down": lambda: np.array([0.0, 0.0, -1.0])}
-    unknown = [d for d in directions if d not in made]
-    if unknown:
-        raise UserError(f"grip.approach.directions={list(directions)}: expected names from {sorted(made)}")
-    return [made[d]() for d in directions]
+    return [made[str(d)]() for d in directions]   # names checked by check_planner_config
 
 
 def place(model, data, index: SceneIndex, pose: np.ndarray, theta: np.ndarray, forward: bool = False) -> None:
@@ -851,7 +877,9 @@ class Targets:
     """Per finger (5,): normal-force target F_tar (N), the finger's force limit (N), whether the
     hand's limits lowered its target below the condition's (saturated: a blind target clipped to
     its own limit; an adaptive one scaled down with the others because some finger reached its
-    limit), K_k relative to K_base; plus the condition's description."""
+    limit), K_k / K_base of those targets (the controller's k = gamma F_tar / delta_max, so
+    F_tar / F_max adaptive, F_tar / nominal_force_n blind; the adaptive k follows the run-time
+    target from then on); plus the condition's description."""
 
     condition: str
     target_n: np.ndarray
@@ -905,11 +933,13 @@ def grip_targets(condition: str, lam: float, grasp: Grasp, f_max_n: float, limit
 
     nominal: every grip finger targets ``targets.nominal_force_n`` through K_base; under / over
     scale K_base by ``under_factor`` / ``over_factor`` (the force follows k = gamma F_tar / delta_max);
-    adaptive: K_k = K_base F*_k / F_max lambda with K_base = gamma F_max / delta_max, i.e.
-    F_tar = adaptive_fraction lambda F*_k (updated at run time from the critical contact's F*).
-    No target exceeds ``force_limit_fraction`` of the finger's own limit: a blind target above it
-    is clipped, the adaptive ones are scaled down together so that they still balance; either way
-    the finger is saturated.
+    adaptive (K_base = gamma F_max / delta_max): F_tar,k = c w_k, w_k the balance weights of the
+    free object (:func:`balance_weights`), c such that the most loaded contact relative to its F*
+    gets ``adaptive_fraction`` lambda F* (:func:`balanced_targets`; updated at run time from the
+    critical contact's F*): the paper's K_k = K_base lambda F*_k / F_max where the weights are
+    equal. No target exceeds ``force_limit_fraction`` of the finger's own limit: a blind target
+    above it is clipped, the adaptive ones are scaled down together so that they still balance;
+    either way the finger is saturated.
     """
     t = cfg.targets
     gamma, delta = float(cfg.impedance.gamma), float(cfg.impedance.delta_max_m)
@@ -917,7 +947,6 @@ def grip_targets(condition: str, lam: float, grasp: Grasp, f_max_n: float, limit
     usable = usable_forces(limit_n, t)
     if condition == "adaptive":
         k_base = gamma * f_max_n / delta
-        factor = np.where(grasp.grip, bound / f_max_n * lam, 0.0)
         # the object is free: the grip fingers' normal forces balance (net force and torque 0), so a
         # finger opposing several others carries their sum -- targets follow the balance weights w_k,
         # scaled so that the most loaded contact relative to its F* gets fraction * lambda * F*
@@ -933,12 +962,12 @@ def grip_targets(condition: str, lam: float, grasp: Grasp, f_max_n: float, limit
         weights = None  # the blind conditions ignore the contacts' balance
         k_base = gamma * float(t.nominal_force_n) / delta
         blind = blind_factor(condition, cfg)
-        factor = np.where(grasp.grip, blind, 0.0)
         wanted = np.where(grasp.grip, blind * float(t.nominal_force_n), np.nan)
         saturated = grasp.grip & np.isfinite(usable) & (wanted > usable)
         target = np.where(saturated, usable, wanted)
         reachable = np.where(grasp.grip, np.minimum(lam * bound, np.where(np.isfinite(usable), usable, np.inf)),
                              np.inf)
+    factor = np.where(grasp.grip, gamma * np.nan_to_num(target) / delta / k_base, 0.0)   # k_k / K_base
     worst = float(np.nanmin(reachable[grasp.grip]))
     feasible = worst >= f_hold["f_hold_n"]
     reason = None if feasible else (
@@ -995,13 +1024,14 @@ def rebalanced(targets: Targets, state: ContactState, grasp: Grasp, balanced: np
     and forces balanced for the plan then do not balance (the fingers fight through the free
     object: the critical finger stops short of its target, or is pushed past it by the others).
     Redone whenever the touching grip fingers ``balanced`` (F,) bool were last balanced over grow
-    to a larger set of at least three (or every grip finger): two fingers, often both on one side
+    to a larger set of at least ``targets.rebalance_min_fingers`` (or every grip finger): two fingers,
+    often both on one side
     while the others are still closing, say nothing about the balance; a grip finger not touching
     keeps seeking its contact with the smallest weight. The blind conditions are never rebalanced."""
     import dataclasses
 
     touching = grasp.grip & state.in_contact
-    enough = touching.sum() >= min(3, int(grasp.grip.sum()))
+    enough = touching.sum() >= min(int(cfg.targets.rebalance_min_fingers), int(grasp.grip.sum()))
     grown = enough and (touching >= balanced).all() and (touching > balanced).any()
     if not targets.adaptive or not bool(cfg.targets.rebalance_on_contact) or not grown:
         return targets, balanced
@@ -1283,13 +1313,12 @@ class Trace:
     object_in_palm: list = field(default_factory=list)
     fingers: tuple = sh.FINGERS
     control_dt_s: float = 0.0
-    window_ticks: int = 1
     touch_s: list = field(default_factory=list)   # (F,) first touch of each grip finger (nan: never)
     ramp_s: float | None = None                   # when the force ramp to F_tar began
     lift_s: float | None = None                   # when the lift began
 
     def arrays(self) -> "Trace":
-        out = Trace(fingers=self.fingers, control_dt_s=self.control_dt_s, window_ticks=self.window_ticks,
+        out = Trace(fingers=self.fingers, control_dt_s=self.control_dt_s,
                     touch_s=list(self.touch_s), ramp_s=self.ramp_s, lift_s=self.lift_s)
         for name in ("t_s", "phase", "force_n", "raw_force_n", "bound_n", "ratio", "target_n",
                      "stiffness_n_per_m", "in_contact", "normal_w", "tip_pos", "tip_quat",
@@ -1408,7 +1437,7 @@ def simulate(model, data, index: SceneIndex, grasp: Grasp, approach: Approach, t
     n_f = len(index.fingers)
     window = max(1, int(round(float(cfg.violation_window_s) / control_dt)))
     avg_force, avg_ratio = WindowAverage(window, n_f), WindowAverage(window, n_f)
-    trace = Trace(fingers=index.fingers, control_dt_s=control_dt, window_ticks=window)
+    trace = Trace(fingers=index.fingers, control_dt_s=control_dt)
     grip_fingers = np.flatnonzero(grasp.grip)
     sensor_adr = touch_sensor_addresses(model, index.fingers)
     min_force = float(cfg.contact.min_force_n)
@@ -1537,13 +1566,6 @@ def squeeze_paths(model, index: SceneIndex, grasp: Grasp, approach: Approach) ->
     return paths
 
 
-def data_pose(data, body: int) -> np.ndarray:
-    pose = np.eye(4)
-    pose[:3, :3] = data.xmat[body].reshape(3, 3)
-    pose[:3, 3] = data.xpos[body]
-    return pose
-
-
 def _rotate(pose: np.ndarray, v: np.ndarray) -> np.ndarray:
     return pose[:3, :3] @ v
 
@@ -1577,8 +1599,9 @@ def record_tick(trace: Trace, data, index: SceneIndex, t: float, phase: int, sta
 
 # -- 6. bookkeeping ------------------------------------------------------------------------------
 
-def summarize(trace: Trace, grasp: Grasp, targets: Targets, f_hold: dict, lam: float, cfg) -> dict:
-    """Peaks, bounds, margin, violations, held and success from the trace (DESIGN §3)."""
+def summarize(trace: Trace, cfg) -> dict:
+    """Peaks, bounds, margin, violations, held and success from the trace (DESIGN §3), and when
+    each grip finger first touched and the force ramp and the lift began (s, simulated)."""
     touching = trace.in_contact.any(axis=1)
     first = int(np.argmax(touching)) if touching.any() else len(trace.t_s)
     live = np.arange(len(trace.t_s)) >= first
@@ -1606,7 +1629,10 @@ def summarize(trace: Trace, grasp: Grasp, targets: Targets, f_hold: dict, lam: f
             "success": bool(held and not violated.any()), "slip_m": slip, "object_rise_m": rise,
             "ticks": len(trace.t_s), "sim_seconds": float(trace.t_s[-1] + trace.control_dt_s),
             "final_target_n": np.asarray(trace.target_n[-1], float) if len(trace.target_n) else
-            np.full(len(trace.fingers), np.nan)}
+            np.full(len(trace.fingers), np.nan),
+            "finger_first_touch_s": np.asarray(trace.touch_s, float) if len(trace.touch_s) else
+            np.full(len(trace.fingers), np.nan),
+            "ramp_s": trace.ramp_s, "lift_s": trace.lift_s}
 
 
 def _num(x):
@@ -1643,6 +1669,8 @@ def grip_record(summary: dict, approach: Approach, targets: Targets, f_hold: dic
         "feasible_reason": targets.feasible_reason, "saturated": bool(targets.saturated.any()),
         "slip_m": summary["slip_m"], "object_rise_m": summary["object_rise_m"],
         "first_contact_s": summary["first_contact_s"], "control_ticks": summary["ticks"],
+        "finger_first_touch_s": vec(summary["finger_first_touch_s"]),   # null: never touched
+        "phase_start_s": {"ramp": summary["ramp_s"], "lift": summary["lift_s"]},
         "sim_seconds": summary["sim_seconds"],
         "approach": {"planner": approach.planner, "retreat_m": approach.retreat_m,
                      "open_fraction": approach.open_fraction, "collision_free": approach.collision_free,

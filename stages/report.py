@@ -608,7 +608,10 @@ def print_table(frame, notes: list[str], title: str) -> None:
                            "display.float_format", lambda v: f"{v:.3g}"):
         print(frame.drop(columns=[c for c in frame.columns if c.startswith("dir.")]).to_string(index=False)
               if len(frame) else "(no rows)")
-    print("Differences from the paper:" if notes else "No difference from the paper beyond 10%.")
+    if notes:
+        print("Differences from the paper:")
+    elif len(frame):
+        print("No difference from the paper beyond 10%.")
     for note in notes:
         print(f"- {note}")
     print()

@@ -159,6 +159,11 @@ def run(ctx: Context) -> dict:
     evaluator = GeometricTaskAffordance(cfg.functional)
     evaluator.check_action(action)
     check_stability_contacts(cfg.utility.stability.contacts)
+    check_min_count(cfg.contacts.min_count)
+    if bool(cfg.approach_check):
+        from .grip import check_planner_config
+
+        check_planner_config(ctx.cfg.grip)
 
     cand = load_candidates(ctx.input("candidates", "candidates.npz"))
     surface = load_surface(ctx.input("forcemap", "forcemap.usda"))
@@ -647,6 +652,17 @@ def stability_epsilon(contacts: str, eps_planned: np.ndarray, eps_squeeze: np.nd
     raise ValueError(f"stability contacts {contacts!r}: expected one of {', '.join(STABILITY_CONTACTS)}")
 
 
+def check_min_count(min_count) -> int:
+    """``select.contacts.min_count``, at least 1: a grasp with no contact has no F* to score."""
+    try:
+        count = int(min_count)
+    except (TypeError, ValueError):
+        count = 0
+    if count < 1 or count != float(min_count):
+        raise UserError(f"select.contacts.min_count={min_count}: expected a whole number >= 1")
+    return count
+
+
 def check_stability_contacts(contacts) -> str:
     """``select.utility.stability.contacts``, checked before the stage reads or writes anything."""
     if str(contacts) not in STABILITY_CONTACTS:
@@ -708,7 +724,8 @@ def decide(passed, has_contacts, p_functional, tau, delicate_ok, utility, s_f, t
     for i in by_u:
         if delicate_ok[i] and i not in pool and int(i) not in approach:
             stage[i] = "top_m"
-    ours = int(max(pool, key=lambda i: (s_f[i], -i))) if pool else None
+    # a NaN S_F (no contact to score) ranks last rather than wherever max meets it
+    ours = int(max(pool, key=lambda i: (np.nan_to_num(s_f[i], nan=-np.inf), -i))) if pool else None
     rank_u = np.full(k, -1)
     rank_u[by_u] = np.arange(1, len(by_u) + 1)
     return {"stage": stage, "rank_u": rank_u, "pool": pool, "baseline": baseline, "ours": ours,

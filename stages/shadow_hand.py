@@ -73,6 +73,8 @@ OBJECT_JOINT = "object_free"
 #: Name of the contact sensor of each finger in a grasp scene: found, force (3,) -- 4 values.
 CONTACT_SENSORS: dict[str, str] = {f: f"contact_{f}" for f in FINGERS}
 TABLE_GEOM = "table"
+#: ``sim.cone`` names -> MuJoCo's mjtCone members.
+CONES: dict[str, str] = {"elliptic": "mjCONE_ELLIPTIC", "pyramidal": "mjCONE_PYRAMIDAL"}
 
 _MJCF_FILES = ("robot.xml", "shared.xml", "shared_asset.xml")
 # The MJCF places the forearm 0.01 m off the mount axis and the wrist 0.256 m along the forearm;
@@ -198,8 +200,7 @@ def grasp_scene_spec(collision_xml: Path, physics: dict, hand_cfg: Any, sim_cfg:
 
     spec = hand_spec(hand_cfg)
     spec.option.timestep = float(sim_cfg["timestep_s"])
-    spec.option.cone = {"elliptic": mujoco.mjtCone.mjCONE_ELLIPTIC,
-                        "pyramidal": mujoco.mjtCone.mjCONE_PYRAMIDAL}[str(sim_cfg["cone"])]
+    spec.option.cone = getattr(mujoco.mjtCone, CONES[check_choice("sim.cone", sim_cfg["cone"], CONES)])
     spec.option.impratio = float(sim_cfg["impratio"])
     # arena for contacts and constraints: the MJCF's nstack is too small for a hand pressed into
     # a collider made of hundreds of boxes (a start pose may touch thousands of them)
@@ -242,6 +243,13 @@ def grasp_scene_spec(collision_xml: Path, physics: dict, hand_cfg: Any, sim_cfg:
                         reftype=mujoco.mjtObj.mjOBJ_BODY, refname=OBJECT_BODY,
                         intprm=[3, 3, 1])  # data = found|force, reduce = netforce, num = 1
     return spec
+
+
+def check_choice(key: str, value, choices) -> str:
+    """str(value) when it is one of ``choices``, else a UserError naming ``key`` and the choices."""
+    if str(value) not in choices:
+        raise UserError(f"{key}={value}: expected one of {', '.join(choices)}")
+    return str(value)
 
 
 def contact_dimension(sim_cfg) -> int:

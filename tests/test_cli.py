@@ -43,6 +43,14 @@ def test_bad_input_is_one_line_and_nonzero(tmp_path, args, names):
     assert not list((tmp_path / "art").glob("*/*/manifest.json"))
 
 
+def test_debug_shows_the_traceback_of_bad_input_and_still_exits_2(tmp_path):
+    result = run_cli("mode.lambda=1.5", "debug=true", f"artifacts.root={tmp_path / 'art'}",
+                     f"hydra.run.dir={tmp_path / 'run'}", cwd=tmp_path)
+    assert result.returncode == 2
+    assert "Traceback" in result.stderr and "UserError" in result.stderr
+    assert result.stderr.strip().splitlines()[-1].startswith("error: mode.lambda=1.5: expected")
+
+
 def test_check_overrides_accepts_valid_sweeps():
     assert cli.check_overrides(["object=paper_cup,glass_goblet", "mode.lambda=0.2",
                                 "hydra/launcher=joblib", "+extra=1"], REPO / "conf") is None

@@ -74,7 +74,7 @@ def press(bound_n: float, target_n: float, seconds: float = 4.0):
     dt = sub * model.opt.timestep
     window = max(1, int(round(float(CFG.violation_window_s) / dt)))
     avg_f, avg_r = grip.WindowAverage(window, 1), grip.WindowAverage(window, 1)
-    trace = grip.Trace(fingers=("f",), control_dt_s=dt, window_ticks=window)
+    trace = grip.Trace(fingers=("f",), control_dt_s=dt)
     bound = lambda points: np.full(len(points), bound_n)
     for tick in range(int(round(seconds / dt))):
         t = tick * dt
@@ -170,6 +170,13 @@ def test_targets_follow_the_conditions():
     assert np.allclose(stem.target_n[:3], CFG.targets.force_limit_fraction * 12.0)
     weak = grip.grip_targets("adaptive", 0.3, grasp, 8.0, limit, {"f_hold_n": 0.5}, CFG)
     assert not weak.feasible and "f_hold" in weak.feasible_reason
+    # K_k / K_base is that of the stiffness the controller sets, k = gamma F_tar / delta_max
+    gamma, delta = CFG.impedance.gamma, CFG.impedance.delta_max_m
+    for t in (nominal, under, over, adaptive, stem):
+        np.testing.assert_allclose(t.stiffness_factor[:3] * t.k_base_n_per_m, gamma * t.target_n[:3] / delta)
+        assert (t.stiffness_factor[3:] == 0).all()
+    np.testing.assert_allclose(under.stiffness_factor[:3], CFG.targets.under_factor)
+    assert (stem.stiffness_factor[:3] < 1.0 * 565.0 / 989.0).all()     # saturated: below lambda F*_k / F_max
 
 
 def test_wrap_servo_gain_follows_the_condition_and_saturates_at_the_mjcf_gain():
@@ -356,8 +363,22 @@ def test_geom_distance_and_approach_axes():
     axes = grip.approach_axes(np.array([0.1, 0.0, 0.05]), grasp, ["contacts", "radial", "down"])
     assert np.allclose(axes[0], [-1, 0, 0]) and np.allclose(axes[1], [-1, 0, 0])
     assert np.allclose(axes[2], [0, 0, -1])
-    with pytest.raises(grip.UserError):
-        grip.approach_axes(np.zeros(3), grasp, ["sideways"])
+
+
+@pytest.mark.parametrize("override, named", [
+    ({"approach": {"directions": ["sideways"]}}, "grip.approach.directions=['sideways']"),
+    ({"approach": {"directions": []}}, "grip.approach.directions=[]"),
+    ({"approach": {"retreat_m": []}}, "grip.approach.retreat_m=[]"),
+    ({"approach": {"open_fractions": []}}, "grip.approach.open_fractions=[]"),
+    ({"sim": {"integrator": "leapfrog"}}, "grip.sim.integrator=leapfrog"),
+    ({"sim": {"cone": "round"}}, "grip.sim.cone=round")])
+def test_a_planner_setting_no_pick_could_run_with_is_refused_in_one_line(override, named):
+    """Checked before any pick is planned (select's approach check would count a planning
+    UserError as that pick's refusal and discard every grasp); the defaults pass."""
+    grip.check_planner_config(CFG)
+    with pytest.raises(grip.UserError) as err:
+        grip.check_planner_config(OmegaConf.merge(CFG, override))
+    assert str(err.value).startswith(named + ": expected") and "\n" not in str(err.value)
 
 
 def test_no_pick_says_not_feasible_with_the_selection_reason(tmp_path):
@@ -580,3 +601,29 @@ def test_control_points_touch_the_map_where_the_pads_are_not_along_the_plans_nor
         np.testing.assert_allclose(point["hand_m"], pads[k], atol=1e-12)
         np.testing.assert_allclose(point["surface_m"], expected[k], atol=5e-5)   # inner face: its own taper
         np.testing.assert_allclose(point["normal_out"], out[k], atol=0.06)   # 64 facets: within 2.8 deg
+
+
+def test_prepare_episode_uses_the_callers_force_map_instead_of_reading_the_file(tmp_path, monkeypatch):
+    """A caller gripping many picks of one run (the stability benchmark) passes the run's map once:
+    the episode is planned on that map and forcemap.usda is not read; without it the file is."""
+    from types import SimpleNamespace
+
+    (tmp_path / "zones.json").write_text(json.dumps({"f_max_n": 2.0}))
+    given = grip.ForceMap.from_arrays(np.eye(3), np.array([[0, 1, 2]]), np.array([1.0, 2.0, 3.0]))
+    read = grip.ForceMap.from_arrays(np.eye(3), np.array([[0, 1, 2]]), np.array([4.0, 5.0, 6.0]))
+    reads, planned_on = [], []
+    monkeypatch.setattr(grip.ForceMap, "from_usda", classmethod(lambda cls, path: reads.append(path) or read))
+
+    def plan_pick(collision_xml, physics, hand_cfg, cfg, forcemap, npz_path, pick):
+        planned_on.append(forcemap)
+        return "model", "data", "index", "grasp", "approach"
+
+    monkeypatch.setattr(grip, "plan_pick", plan_pick)
+    monkeypatch.setattr(grip, "approach_blocked", lambda approach, depth: "stop after planning")
+    ctx = SimpleNamespace(cfg=OmegaConf.create({"grip": OmegaConf.merge(CFG, {"grasp": "ours"}), "hand": {}}),
+                          input=lambda stage, name: tmp_path / name)
+    selection = {"ok": True, "ours": {"index": 0}}
+    assert grip.prepare_episode(ctx, selection, {}, 0.7, given) == "stop after planning"
+    assert planned_on == [given] and reads == []
+    assert grip.prepare_episode(ctx, selection, {}, 0.7) == "stop after planning"
+    assert planned_on[-1] is read and reads == [tmp_path / "forcemap.usda"]

@@ -532,6 +532,43 @@ def test_an_unknown_stability_contact_set_is_refused_before_anything_is_written(
     assert not any(ctx.out.iterdir())
 
 
+@pytest.mark.parametrize("min_count", [0, -1, 1.5, "two"])
+def test_a_contact_count_below_one_is_refused_before_anything_is_written(tmp_path, min_count):
+    """With min_count 0 a grasp with no contact (no F*, S_F NaN) could enter the pool."""
+    ctx = make_ctx(tmp_path, [side_grasp(0.045, (0.04, 0.045, 0.045, 0.05))], passed=[True])
+    cfg = OmegaConf.to_container(ctx.cfg)
+    cfg["select"]["contacts"]["min_count"] = min_count
+    ctx = Context(stage=ctx.stage, cfg=OmegaConf.create(cfg), out=ctx.out, upstream=ctx.upstream,
+                  user_paths=ctx.user_paths)
+    with pytest.raises(UserError, match=f"select.contacts.min_count={min_count}: expected a whole number >= 1"):
+        select.run(ctx)
+    assert not any(ctx.out.iterdir())
+    assert select.check_min_count(2) == 2
+
+
+def test_a_bad_approach_planner_setting_is_refused_not_counted_as_every_picks_refusal(tmp_path):
+    """The approach check counts a UserError raised while planning one pick as that pick's
+    refusal; a planner setting that no pick could run with is refused before, in one line."""
+    ctx = make_ctx(tmp_path, [side_grasp(0.045, (0.04, 0.045, 0.045, 0.05))], passed=[True])
+    cfg = OmegaConf.to_container(ctx.cfg)
+    cfg["select"]["approach_check"] = True
+    cfg["grip"] = OmegaConf.to_container(OmegaConf.load(CONF.parents[1] / "grip" / "default.yaml"))
+    cfg["grip"]["approach"]["directions"] = ["contact"]
+    ctx = Context(stage=ctx.stage, cfg=OmegaConf.create(cfg), out=ctx.out, upstream=ctx.upstream,
+                  user_paths=ctx.user_paths)
+    with pytest.raises(UserError, match=r"grip.approach.directions=\['contact'\]: expected"):
+        select.run(ctx)
+    assert not any(ctx.out.iterdir())
+
+
+def test_a_pool_grasp_without_a_score_is_never_ours():
+    """An S_F of NaN (nothing scored) ranks below every number, wherever it is in the pool."""
+    everyone = np.ones(3, bool)
+    for s_f in (np.array([np.nan, 5.0, 1.0]), np.array([5.0, np.nan, 1.0]), np.array([1.0, 5.0, np.nan])):
+        table = select.decide(everyone, everyone, np.ones(3), 0.5, everyone, np.array([3.0, 2.0, 1.0]), s_f, 3)
+        assert table["ours"] == int(np.nanargmax(s_f))
+
+
 def test_the_approach_check_replaces_blocked_grasps_in_order_of_u():
     """Asked only of the grasps that would be the baseline or enter the pool, best U first; a
     blocked one is discarded with its reason and the next by U takes its place; a blocked

@@ -17,8 +17,11 @@ targets:
                            # grip fingers' mean, chosen to balance force and torque on the free
                            # object (grip.balance_weights): the least loaded presses >= 1/4 of the most
                            # (at 1/8 a barely loaded finger lost and regained contact with a jolt)
-  rebalance_on_contact: true  # adaptive: balance weights redone from MuJoCo's contact points and normals
-                             # once every grip finger touches (grip.rebalanced), not the plan's
+  rebalance_on_contact: true  # adaptive: balance weights redone from MuJoCo's contact points and normals,
+                             # not the plan's (grip.rebalanced), each time the touching grip fingers grow
+                             # to a larger set of at least rebalance_min_fingers (or all of them)
+  rebalance_min_fingers: 3   # two touching fingers, often both on one side while the others still
+                             # close, say nothing about the balance
   force_limit_fraction: 0.8  # share of the finger's own force limit (joint torque limits through its
                              # Jacobian) a normal-force target may use; the rest is left for
                              # tangential holding. A target above it is clipped: saturated = true
@@ -50,7 +53,8 @@ approach:                  # pre-grasp s_0 -> s_T (paper §III-E.1)
                            # opened by this many times its squeeze motion (grasp -> squeeze target) backwards
   open_fractions: [1.0, 0.6, 0.3, 0.0]  # then finger opening of theta_open (1 = flat fingers)
   samples: 25              # configurations checked along each straight line
-  clearance_m: 0.0015      # grip fingertips stop this far before their planned contact (along -n)
+  clearance_m: 0.0015      # a pick without a plan: its grip fingertips stop this far before their
+                           # contact (along -n); a planned grasp keeps its validated posture
   collision_tolerance_m: 0.0005   # a hand-object/table contact deeper than this is a collision
   # a pick whose best path passes deeper than this into the object or table is not run (grip.json
   # feasible: false, with the depth): the hand would be driven through it, and MuJoCo's contact
@@ -94,8 +98,9 @@ hold_s: 3.0                # hold after the lift (paper: 3 s)
 
 contact:
   min_force_n: 1.0e-4      # a finger-object contact counts from this normal force
-  planned_tolerance_m: 0.012  # a finger is a grip finger when its planned tip site lies within
-                              # this of its planned contact point (selection.json)
+  planned_tolerance_m: 0.012  # a pick without the validation's plan (no candidates.npz contacts):
+                              # a finger grips when its tip site lies within this of its contact
+                              # point (selection.json); with a plan every planned finger grips
 
 held:
   slip_threshold_m: 0.01   # displacement of the object's centre of mass in the palm's frame from lift start to end of hold

@@ -16,18 +16,19 @@ delicate_lambda: 0.5        # "small lambda" (DESIGN §6): lambda <= this turns 
 alpha_per_n: 1.0e-6
 
 contacts:
-  # A finger touches the object when its query point lies within this distance of the surface: the
-  # pad point of its planned contact (candidates.npz contact_pos_m, 0.2-4.7 mm off the mesh, 5th-95th
-  # percentile, cups at seed 0), or without one its tip site. The Shadow Hand tip sites sit 5-7 mm
-  # inside the finger capsules (thumb 7-9 mm): 9.2 mm thumb radius plus ~3 mm for contacts on the
-  # pad a little behind the site.
+  # A finger that holds a planned contact (candidates.npz contact_pos_m, its pad point 0.2-4.7 mm
+  # off the mesh at the 5th-95th percentile, cups at seed 0) is a contact however far its pad is:
+  # the grip presses it (select.planned_in_contact). Any other finger touches the object when its
+  # tip site lies within this distance of the surface. The Shadow Hand tip sites sit 5-7 mm inside
+  # the finger capsules (thumb 7-9 mm): 9.2 mm thumb radius plus ~3 mm for contacts on the pad a
+  # little behind the site.
   tolerance_m: 0.012
   min_count: 1              # fewer fingertips on the surface than this: discarded
   # S_F, the zone and the lambda filter also take the contacts that pressed in the validation's
   # squeeze (candidates.npz squeeze_contact_*: MuJoCo's, palm and phalanges included), each located
-  # on the map within tolerance_m. The issue's fingertips alone (false) called a plastic-cup rim claw
-  # "rim" while its middle phalanges pressed the 0.32 N wall 6 mm lower, in the validation and then
-  # in the grip (2 violations)
+  # on the map within squeeze_tolerance_m. The issue's fingertips alone (false) called a plastic-cup
+  # rim claw "rim" while a finger also pressed the 0.32 N wall 6 mm lower, in the validation and
+  # then in the grip (2 violations)
   include_squeeze: true
   squeeze_tolerance_m: 0.003  # a squeeze contact lies on the collision model, not 5-9 mm behind the
                               # surface like a tip site: measured <= 1.9 mm from the mesh (seed 0, all

@@ -5,7 +5,9 @@ then every validated candidate is executed by the grip stage's own episode (grip
 grip.simulate, grip.summarize) under the force-map-blind nominal controller, the controller of
 Table II. Prints per run:
 
-* how many grasps the grip could approach and how many it held (and their violations);
+* how many grasps the grip could approach and how many it held (and their violations), and per
+  zone of the grasp (select's: its weakest contact's) how many it held and how many succeeded
+  (held with 0 violations): whether any grasp of a strong zone can meet Table II under nominal;
 * the correlation of "held" with each epsilon of rankings.csv: the planned contacts' of the fingers
   the grip presses (epsilon_planned) and the validation's squeeze contacts' (epsilon_squeeze);
 * for each choice of ``select.utility.stability.contacts`` (executed, planned, squeeze): U
@@ -49,8 +51,9 @@ def run_until_select(obj: str, seed: int) -> dict:
 
 
 def grip_outcomes(record: dict, cfg) -> dict[int, dict]:
-    """{candidate index: {"feasible", "held", "violations"}} of every validated candidate under the
-    nominal controller (the grip stage's episode, its files not written)."""
+    """{candidate index: {"feasible", "held", "violations", "success"}} of every validated candidate
+    under the nominal controller (the grip stage's episode, its files not written; the run's force
+    map read once)."""
     from stages import grip as G
     from stages import select as S
     from stages.errors import UserError
@@ -60,31 +63,33 @@ def grip_outcomes(record: dict, cfg) -> dict[int, dict]:
     physics = json.loads((dirs["asset"] / "physics.json").read_text())
     cand = S.load_candidates(dirs["candidates"] / "candidates.npz")
     lam = G.check_config(cfg.grip, cfg.task)
+    forcemap = G.ForceMap.from_usda(dirs["forcemap"] / "forcemap.usda")
     out = {}
     with tempfile.TemporaryDirectory() as scratch:
         ctx = Context(stage=G.STAGE, cfg=cfg, out=Path(scratch), user_paths={},
                       upstream={k: dirs[k] for k in ("perceive", "asset", "forcemap", "candidates", "select")})
         for i in np.flatnonzero(cand["passed"]):
-            out[int(i)] = grip_one(ctx, G, UserError, cand, int(i), physics, lam, cfg)
+            out[int(i)] = grip_one(ctx, G, UserError, cand, int(i), physics, lam, cfg, forcemap)
     return out
 
 
-def grip_one(ctx, G, UserError, cand, i: int, physics: dict, lam: float, cfg) -> dict:
+def grip_one(ctx, G, UserError, cand, i: int, physics: dict, lam: float, cfg, forcemap) -> dict:
     """One candidate through the grip stage's episode; infeasible where the stage would refuse it
     (no approach, or ``UserError``, which select's approach check also counts as blocked)."""
     # the pick's grasp only: its planned contacts come from candidates.npz by its index
     pick = {"index": i, "t_m": cand["t_m"][i].tolist(), "r6d": cand["r6d"][i].tolist(),
             "theta_rad": cand["theta_rad"][i].tolist(), "tip_pos_m": cand["tip_pos_m"][i].tolist()}
     try:
-        episode = G.prepare_episode(ctx, {"ok": True, "ours": pick, "baseline": pick}, physics, lam)
+        episode = G.prepare_episode(ctx, {"ok": True, "ours": pick, "baseline": pick}, physics, lam, forcemap)
     except UserError:
-        return {"feasible": False, "held": False, "violations": None}
+        return {"feasible": False, "held": False, "violations": None, "success": False}
     if isinstance(episode, str):                          # the grip could not run it (no approach)
-        return {"feasible": False, "held": False, "violations": None}
+        return {"feasible": False, "held": False, "violations": None, "success": False}
     trace = G.simulate(episode.model, episode.data, episode.index, episode.grasp, episode.approach,
                        episode.targets, episode.forcemap, cfg.grip)
-    summary = G.summarize(trace, episode.grasp, episode.targets, episode.f_hold, lam, cfg.grip)
-    return {"feasible": True, "held": bool(summary["held"]), "violations": int(summary["violations"])}
+    summary = G.summarize(trace, cfg.grip)
+    return {"feasible": True, "held": bool(summary["held"]), "violations": int(summary["violations"]),
+            "success": bool(summary["success"])}
 
 
 def utility_with(rows, eps: np.ndarray, cfg) -> np.ndarray:
@@ -147,6 +152,9 @@ def compare_choices(obj: str, seed: int, rows, enveloping: np.ndarray, cfg, top_
     print(f"{obj:12s} seed {seed}: approachable {int(eligible.sum()):2d}, held {int(ok.sum()):2d} ({ok.mean():.0%}), "
           f"with violations {int((run['violations'] > 0).sum())}; corr(held, eps planned) "
           f"{corr['epsilon_planned']:+.2f}, (held, eps squeeze) {corr['epsilon_squeeze']:+.2f}")
+    print("    by zone (approachable: held, success = held with 0 violations): " + "; ".join(
+        f"{zone} {len(group)}: held {int(group['held'].sum())}, success {int(group['success'].sum())}"
+        for zone, group in run.groupby("zone")))
     out = [{"choice": "corr_planned", "top_held": corr["epsilon_planned"]},
            {"choice": "corr_squeeze", "top_held": corr["epsilon_squeeze"]}]
     blocked = lambda i: None if feasible[i] else "no approach"
@@ -198,6 +206,7 @@ def main() -> None:
             rows["feasible"] = [outcome.get(int(i), {}).get("feasible", False) for i in rows["index"]]
             rows["held"] = [outcome.get(int(i), {}).get("held", False) for i in rows["index"]]
             rows["violations"] = [outcome.get(int(i), {}).get("violations") or 0 for i in rows["index"]]
+            rows["success"] = [outcome.get(int(i), {}).get("success", False) for i in rows["index"]]
             pooled += compare_choices(obj, seed, rows, S.enveloping_grasps(cand)[rows["index"].to_numpy()],
                                       cfg, args.top_m)
     if not pooled:
