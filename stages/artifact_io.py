@@ -28,3 +28,9 @@ def save_npz_deterministic(path: Path, **arrays: np.ndarray) -> None:
             info = zipfile.ZipInfo(f"{name}.npy", date_time=_ZIP_EPOCH)
             info.compress_type = zipfile.ZIP_DEFLATED
             archive.writestr(info, buffer.getvalue())
+
+
+def json_number(x) -> float | None:
+    """x as a float for a JSON file, None for NaN and +-inf (JSON has neither)."""
+    x = float(x)
+    return x if np.isfinite(x) else None

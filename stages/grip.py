@@ -3,7 +3,8 @@
 Reads   select:   selection.json (the pick named by ``grip.grasp``: index, t_m, r6d, theta_rad,
                   tip_pos_m, contact_point_m, contact_force_n)
         candidates: candidates.npz (the pick's planned contacts: their hand points contact_pos_m
-                  and fingers contact_finger -- the contacts the validation squeezed)
+                  and fingers contact_finger -- the contacts the validation squeezed -- and its
+                  squeeze_theta_rad and wrap_target_rad: ``planned_slots``)
         forcemap: forcemap.usda (through ``forcemap.read_vertex_forces``: where each planned pad
                   touches the mesh and its normal there, F* by nearest vertex at every contact),
                   zones.json (``f_max_n``)
@@ -70,6 +71,7 @@ from pathlib import Path
 import numpy as np
 
 from . import shadow_hand as sh
+from .artifact_io import json_number
 from .candidates import enveloping_rows
 from .errors import UserError
 from .task import check_lambda
@@ -317,14 +319,18 @@ class Grasp:
 
 
 def planned_slots(npz_path: Path, pick: dict) -> dict | None:
-    """The pick's planned contacts from candidates.npz (object frame): pos_m (S, 3) hand points,
-    finger (S,) finger index; None when the pick has no candidate index or the file lacks them."""
+    """The pick's planned contacts from candidates.npz (object frame): pos_m (S, 3) hand points
+    (contact_pos_m), finger (S,) finger index (contact_finger (K, S)), squeeze_theta_rad (24,) the
+    validation's squeeze target (None without it), wrap_target_rad (24,) an enveloping grasp's
+    closing targets (None otherwise); None when the pick has no candidate index or the file lacks
+    the plan -- the same arrays, and the same test for them, as select's (``select.PLAN_KEYS``)."""
+    from .select import PLAN_KEYS
+
     index = pick.get("index")
     if index is None:
         return None
     with np.load(npz_path) as npz:
-        keys = ("contact_pos_m", "contact_finger")
-        if not all(k in npz.files for k in keys):
+        if not all(k in npz.files for k in PLAN_KEYS) or np.asarray(npz["contact_finger"]).ndim != 2:
             return None
         i = int(index)
         finger = np.asarray(npz["contact_finger"])
@@ -334,7 +340,7 @@ def planned_slots(npz_path: Path, pick: dict) -> dict | None:
                 else np.full(24, np.nan))
         return {"squeeze_theta_rad": reach, "wrap_target_rad": wrap if enveloping_rows(wrap) else None,
                 "pos_m": np.asarray(npz["contact_pos_m"][i], np.float64).reshape(-1, 3),
-                "finger": (finger[i] if finger.ndim == 2 else finger).astype(int).reshape(-1)}
+                "finger": finger[i].astype(int).reshape(-1)}
 
 
 def control_points(collision_xml: Path, physics: dict, hand_cfg, cfg, pick: dict, slots: dict | None,
@@ -365,10 +371,7 @@ def control_points(collision_xml: Path, physics: dict, hand_cfg, cfg, pick: dict
         mine = np.flatnonzero(slots["finger"] == k)
         if len(mine) == 0:
             continue
-        root = model.body(sh.FINGER_ROOT_BODIES[finger]).id
-        bodies = [root] + [b for b in range(root + 1, model.nbody) if _descends(model, b, root)]
-        geoms = [g for g in range(model.ngeom) if model.geom_bodyid[g] in bodies
-                 and (model.geom_contype[g] or model.geom_conaffinity[g])]
+        geoms = sh.colliding_geoms(model, sh.subtree_body_ids(model, model.body(sh.FINGER_ROOT_BODIES[finger]).id))
         owner = np.array([model.geom_bodyid[min(geoms, key=lambda g: _geom_distance(model, data, g, p))]
                           for p in slots["pos_m"][mine]])
         distal = int(owner.max())
@@ -383,14 +386,6 @@ def control_points(collision_xml: Path, physics: dict, hand_cfg, cfg, pick: dict
         for k, s_m, n in zip(fingers, surface, normal):
             points[k].update(surface_m=s_m, normal_out=n)
     return points
-
-
-def _descends(model, body: int, root: int) -> bool:
-    while body > 0:
-        if body == root:
-            return True
-        body = int(model.body_parentid[body])
-    return False
 
 
 def _geom_distance(model, data, geom: int, point_w: np.ndarray) -> float:
@@ -553,13 +548,6 @@ def index_scene(model, fingers, tip_sites, finger_roots, palm_body: str, object_
     (``shadow_hand.coupled_indices`` and conf/hand ``coupling.slack_rad``), None for a rig without."""
     import mujoco
 
-    def subtree(body_id):
-        ids = [body_id]
-        for b in range(body_id + 1, model.nbody):
-            if model.body_parentid[b] in ids:
-                ids.append(b)
-        return ids
-
     joint_names = [model.joint(j).name for j in range(model.njnt)]
     dof_of = {name: int(model.jnt_dofadr[j]) for j, name in enumerate(joint_names)}
     geom_finger = np.full(model.ngeom, -1)
@@ -571,7 +559,7 @@ def index_scene(model, fingers, tip_sites, finger_roots, palm_body: str, object_
     else:
         ratio, slack_rad = 1.0, 0.0
     for k, root in enumerate(finger_roots):
-        bodies = subtree(model.body(root).id)
+        bodies = sh.subtree_body_ids(model, model.body(root).id)
         joints = [j for j in range(model.njnt) if model.jnt_bodyid[j] in bodies
                   and model.jnt_type[j] == mujoco.mjtJoint.mjJNT_HINGE]
         finger_dof.append(np.array([model.jnt_dofadr[j] for j in joints], int))
@@ -583,11 +571,9 @@ def index_scene(model, fingers, tip_sites, finger_roots, palm_body: str, object_
         dofs = list(finger_dof[-1])
         coupled.append({dofs.index(dof_of[a]): dofs.index(dof_of[b]) for a, b in j0_j1
                         if a in dof_of and dof_of[a] in dofs and dof_of[b] in dofs})
-        for g in range(model.ngeom):
-            if model.geom_bodyid[g] in bodies and (model.geom_contype[g] or model.geom_conaffinity[g]):
-                geom_finger[g] = k
+        geom_finger[sh.colliding_geoms(model, bodies)] = k
     obj = model.body(object_body).id
-    geom_object = np.isin(model.geom_bodyid, subtree(obj))
+    geom_object = np.isin(model.geom_bodyid, sh.subtree_body_ids(model, obj))
     obj_joint = [j for j in range(model.njnt) if model.jnt_bodyid[j] == obj
                  and model.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE]
     object_qpos = (np.arange(7) + model.jnt_qposadr[obj_joint[0]]) if obj_joint else np.zeros(0, int)
@@ -1635,18 +1621,13 @@ def summarize(trace: Trace, cfg) -> dict:
             "ramp_s": trace.ramp_s, "lift_s": trace.lift_s}
 
 
-def _num(x):
-    x = float(x)
-    return None if not np.isfinite(x) else x
-
-
 def grip_record(summary: dict, approach: Approach, targets: Targets, f_hold: dict, physics: dict,
                 selection: dict, lam: float, cfg, hand_cfg) -> dict:
     """grip.json: the summary with every model, solver, friction and threshold setting."""
     from omegaconf import OmegaConf
 
     fingers = list(sh.FINGERS)
-    vec = lambda a: [_num(v) for v in a]
+    vec = lambda a: [json_number(v) for v in a]
     return {
         "ok": True, "error": None, "grasp": str(cfg.grasp), "condition": targets.condition,
         "lambda": lam, "fingers": fingers,
@@ -1775,7 +1756,7 @@ def write_mcap(path: Path, trace: Trace | None) -> None:
                 "t_s": float(t), "phase": PHASES[int(trace.phase[i])], "fingers": names,
                 "force_n": [float(v) for v in trace.force_n[i]],
                 "raw_force_n": [float(v) for v in trace.raw_force_n[i]],
-                "bound_n": [_num(v) for v in trace.bound_n[i]],
+                "bound_n": [json_number(v) for v in trace.bound_n[i]],
                 "ratio": [float(v) for v in trace.ratio[i]],
                 "target_n": [float(v) for v in trace.target_n[i]],
                 "stiffness_n_per_m": [float(v) for v in trace.stiffness_n_per_m[i]],

@@ -8,8 +8,9 @@ Reads   candidates: candidates.npz (t_m, r6d, theta_rad, tip_pos_m, penetration_
                     admissible force), zones.json (zone z extents, only to name zones)
         asset:      collision.xml, physics.json (the grip scene of the approach check)
 Writes  rankings.csv   every candidate, every score, the reason it was discarded
-        selection.json {"ok", "error", "baseline": pick, "ours": pick, "f_max_n", "lambda",
-                       "action", "top_m", "counts", "best_rank_by_zone", "best_rank_by_fingertip_zone"}; a pick carries the full grasp (t_m, r6d,
+        selection.json {"ok", "error", "baseline": pick, "ours": pick, "pool" (the top M's
+                       indices), "f_max_n", "lambda", "action", "top_m", "counts",
+                       "best_rank_by_zone", "best_rank_by_fingertip_zone"}; a pick carries the full grasp (t_m, r6d,
                        theta_rad, tip_pos_m) so the grip stage needs nothing else, and its
                        weakest contact (weakest_contact, weakest_point_m) for the viewer
 Config  select.* · task.action · task.lambda · hand · grip.sim, grip.approach.<the planner's keys:
@@ -24,8 +25,8 @@ Steps, for the K candidates (only validated ones can be picked):
    triangle's (outward on a closed mesh); F_k by barycentric interpolation of the vertex forces
    (paper eq. 5);
    With ``select.contacts.include_squeeze`` the contacts also include those that pressed in the
-   validation's squeeze (MuJoCo's points, palm and phalanges included: a rim grasp's middle
-   phalanges on the wall below), each located on the map the same way within
+   validation's squeeze (MuJoCo's points, palm and phalanges included: a rim claw's finger that
+   also presses the wall below), each located on the map the same way within
    ``select.contacts.squeeze_tolerance_m``;
 2. S_F = min_k F_k - alpha Var_k F_k (eq. 6) over the contacts (a pad the squeeze pressed counts
    twice, as its planned contact and as MuJoCo's: immaterial at alpha = 1e-6 /N);
@@ -62,6 +63,7 @@ from typing import Protocol
 
 import numpy as np
 
+from .artifact_io import json_number
 from .candidates import SQUEEZE_CONTACT_KEYS, enveloping_rows
 from .errors import UserError
 from .shadow_hand import FINGERS, rotation_from_r6d
@@ -786,10 +788,6 @@ def discard_reason(i: int, table: dict, n_contacts, p_func, cues, weakest, force
 
 
 # -- outputs ---------------------------------------------------------------------------------
-def _num(x) -> float | None:
-    """A JSON number (None for NaN)."""
-    x = float(x)
-    return None if np.isnan(x) else x
 
 
 def ranking_rows(cand, contacts, force_n, f_min_n, f_var_n2, s_f, finger_zones, zone, weakest, cues,
@@ -851,13 +849,13 @@ def pick_record(i: int, cand, contacts, force_n, f_min_n, s_f, utility, finger_z
     contact is (scored_point_m (K, 5 + C, 3) m: :class:`ScoredContacts` ``point_m``)."""
     touch = contacts.in_contact[i]
     tips = np.where(touch, force_n[i], np.nan)
-    return {"index": i, "zone": zone[i], "f_min_n": _num(f_min_n[i]),
-            "f_min_fingertips_n": _num(np.nanmin(tips)) if np.isfinite(tips).any() else None,
+    return {"index": i, "zone": zone[i], "f_min_n": json_number(f_min_n[i]),
+            "f_min_fingertips_n": json_number(np.nanmin(tips)) if np.isfinite(tips).any() else None,
             "weakest_contact": contact_name(int(weakest[i])),
             "weakest_point_m": scored_point_m[i, weakest[i]].tolist() if weakest[i] >= 0 else None,
-            "S_F": _num(s_f[i]), "U": _num(utility[i]),
+            "S_F": json_number(s_f[i]), "U": json_number(utility[i]),
             "fingers": list(FINGERS),
-            "contact_force_n": [_num(f) if t else None for f, t in zip(force_n[i], touch)],
+            "contact_force_n": [json_number(f) if t else None for f, t in zip(force_n[i], touch)],
             "contact_zones": finger_zones[i],
             "contact_point_m": [p.tolist() if t else None
                                 for p, t in zip(contacts.point_m[i], touch)],

@@ -260,6 +260,24 @@ def contact_dimension(sim_cfg) -> int:
     return 4 if float(sim_cfg["torsional_friction"]) > 0 else 3
 
 
+def subtree_body_ids(model, root: int) -> list[int]:
+    """Body ids of ``root`` and everything below it in a compiled model, in model order (MuJoCo
+    numbers every parent before its children)."""
+    bodies = [int(root)]
+    members = {int(root)}
+    for b in range(int(root) + 1, model.nbody):
+        if int(model.body_parentid[b]) in members:
+            bodies.append(b)
+            members.add(b)
+    return bodies
+
+
+def colliding_geoms(model, bodies) -> list[int]:
+    """Geom ids on ``bodies`` that take part in collisions (contype or conaffinity set)."""
+    on = np.isin(model.geom_bodyid, list(bodies))
+    return [g for g in np.flatnonzero(on) if model.geom_contype[g] or model.geom_conaffinity[g]]
+
+
 def _subtree_geoms(body) -> list:
     geoms = list(body.geoms)
     for child in body.bodies:
@@ -498,10 +516,7 @@ class HandKinematics:
         self.dtype = dtype or torch.float32
         self.device = device
         root = model.body(str(hand_cfg["base"]["root_body"])).id
-        bodies = [root]
-        for b in range(root + 1, model.nbody):
-            if model.body_parentid[b] in bodies:
-                bodies.append(int(b))
+        bodies = subtree_body_ids(model, root)
         self.model_body_ids = bodies
         self.body_names = [model.body(b).name for b in bodies]
         local = {b: i for i, b in enumerate(bodies)}

@@ -291,3 +291,21 @@ def test_coupling_slack_is_the_tendons_band_and_where_a_closing_finger_puts_j0(h
     expected = np.maximum(0.0, ratio * q[j1] - slack)
     assert np.abs(q[j0] - expected).max() < 0.25 * slack
     assert (np.abs(q[j0] - ratio * q[j1]) > 0.75 * slack).all()
+
+
+def test_subtree_bodies_and_their_colliding_geoms():
+    """A body's subtree in model order, siblings' children left out; only geoms that collide."""
+    import mujoco
+
+    model = mujoco.MjModel.from_xml_string("""<mujoco><worldbody>
+      <body name="a"><geom size="0.01"/>
+        <body name="b"><geom size="0.01" contype="0" conaffinity="0"/><body name="c"><geom size="0.01"/></body></body>
+        <body name="d"><geom size="0.01" contype="0"/></body></body>
+      <body name="e"><geom size="0.01"/><body name="f"><geom size="0.01"/></body></body>
+    </worldbody></mujoco>""")
+    ids = {n: model.body(n).id for n in "abcdef"}
+    assert sh.subtree_body_ids(model, ids["a"]) == [ids[n] for n in "abcd"]
+    assert sh.subtree_body_ids(model, ids["b"]) == [ids["b"], ids["c"]]
+    assert sh.subtree_body_ids(model, ids["f"]) == [ids["f"]]
+    bodies = sh.subtree_body_ids(model, ids["a"])
+    assert [int(model.geom_bodyid[g]) for g in sh.colliding_geoms(model, bodies)] == [ids["a"], ids["c"], ids["d"]]
