@@ -46,6 +46,7 @@ SDF_RESOLUTION_ATTR = "physxSDFMeshCollision:sdfResolution"
 
 def run(ctx) -> dict:
     material, cfg = ctx.cfg.material, ctx.cfg.asset
+    check_config(cfg)
     mesh = load_object_mesh(ctx.input("perceive", "object.glb"))
     info = json.loads(ctx.input("perceive", "object.json").read_text())
 
@@ -192,6 +193,17 @@ def profile_heights(mesh, step_m: float) -> np.ndarray:
     z_min, z_max = mesh.bounds[:, 2]
     count = max(int(math.floor((z_max - z_min) / step_m)), 1)
     return z_min + (np.arange(count) + 0.5) * ((z_max - z_min) / count)
+
+
+def check_config(cfg) -> None:
+    """Settings no collision model could be built with -> UserError naming the key."""
+    for key, least in (("ring_segments", 3), ("axisymmetry_meridians", 1)):
+        value = cfg[key]
+        if not isinstance(value, int) or value < least:
+            raise UserError(f"asset.{key}={value}: expected an integer >= {least}")
+    for key in ("profile_step_m", "band_length_m", "collision_thickness_m", "core_radius_step_m"):
+        if not float(cfg[key]) > 0:
+            raise UserError(f"asset.{key}={cfg[key]}: expected a positive number")
 
 
 def meridian_segments(mesh, angle_rad: float) -> np.ndarray:

@@ -52,7 +52,6 @@ from __future__ import annotations
 
 import json
 import logging
-import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -86,6 +85,7 @@ def run(ctx) -> dict:
     import trimesh
 
     cfg, hand_cfg = ctx.cfg.candidates, ctx.cfg.hand
+    check_config(cfg)
     info = json.loads(ctx.input("perceive", "object.json").read_text())
     physics = json.loads(ctx.input("asset", "physics.json").read_text())
     mesh = trimesh.load(ctx.input("perceive", "object.glb"), force="mesh")
@@ -134,14 +134,48 @@ class Problem:
     mass_kg: float
     friction: float          # the material's static friction (hand-object contacts)
     device: str
-    hand_cfg: Any
+
+
+def check_config(cfg) -> None:
+    """Settings no run could work with -> UserError naming the key, before anything is built."""
+    from omegaconf import OmegaConf
+
+    from . import shadow_hand as sh
+
+    sh.check_choice("candidates.device", cfg.device, DEVICES)
+    for key in ("num_candidates", "torch_threads", "validation.threads", "optimiser.stepsize_period",
+                "optimiser.annealing_period", "init.claw_iterations", "report.best_count"):
+        value = OmegaConf.select(cfg, key)
+        if not isinstance(value, int) or value < 1:
+            raise UserError(f"candidates.{key}={value}: expected an integer >= 1")
+    if not float(cfg.object.capsule_density) > 0.0:
+        raise UserError(f"candidates.object.capsule_density={cfg.object.capsule_density}: expected a "
+                        "positive number (capsules sampled that many times as densely as the rest)")
+    slots = [list(slot) for slot in cfg.contacts.slots]
+    if not slots or not all(slots) or any(str(f) not in sh.FINGERS for slot in slots for f in slot):
+        raise UserError(f"candidates.contacts.slots={slots}: expected a non-empty list of non-empty "
+                        f"lists of fingers from {', '.join(sh.FINGERS)}")
+    bounds = cfg.energy.fc_force_share
+    if bounds is not None and len(bounds) != 2:
+        raise UserError(f"candidates.energy.fc_force_share={list(bounds)}: expected [lower, upper] or null")
+    postures = {"init.theta_mu_rad": [cfg.init.theta_mu_rad], "init.pinch_theta_rad": [cfg.init.pinch_theta_rad],
+                "init.section_pinch_theta_rad": list(cfg.init.section_pinch_theta_rad),
+                "wrap.closed_theta_rad": [cfg.wrap.closed_theta_rad]}
+    for key, vectors in postures.items():
+        if any(len(v) != len(sh.JOINT_NAMES) for v in vectors):
+            raise UserError(f"candidates.{key}: expected {len(sh.JOINT_NAMES)} joint angles (JOINT_NAMES order) each")
+    for d in cfg.validation.disturbance_directions:
+        if len(d) != 3 or not np.linalg.norm(np.asarray(d, float)) > 0:
+            raise UserError(f"candidates.validation.disturbance_directions: {list(d)}: expected non-zero 3-vectors")
+
+
+#: ``candidates.device`` choices.
+DEVICES = ("cpu", "cuda")
 
 
 def resolve_device(name: str) -> str:
     import torch
 
-    if name not in ("cpu", "cuda"):
-        raise UserError(f"candidates.device={name}: expected cpu or cuda")
     if name == "cuda" and not torch.cuda.is_available():
         log.warning("candidates.device=cuda: no GPU available, using the CPU")
         return "cpu"
@@ -180,24 +214,17 @@ def build_problem(mesh, info: dict, collision_xml: Path, physics: dict, hand_cfg
     from . import shadow_hand as sh
 
     device = resolve_device(str(cfg.device))
-    torch.set_num_threads(max(1, int(cfg.torch_threads)))
+    torch.set_num_threads(int(cfg.torch_threads))
     model_hold = validation_model(collision_xml, physics, hand_cfg, cfg.validation)
     kin = sh.HandKinematics(model_hold, hand_cfg, device=device)
     scale = fc_torque_length(cfg.energy, mesh)
-    if not float(cfg.object.capsule_density) > 0.0:
-        raise UserError(f"candidates.object.capsule_density={cfg.object.capsule_density}: expected a "
-                        "positive number (capsules sampled that many times as densely as the rest)")
     # distances and penetrations against what MuJoCo collides (the inward-grown ring walls)
     cloud = ge.collision_cloud(model_hold, sh.OBJECT_BODY, int(cfg.object.n_points),
                                int(cfg.object.n_pen_points), int(cfg.seed),
                                float(cfg.object.seam_m), mesh=mesh, device=device,
                                capsule_density=float(cfg.object.capsule_density))
     fingers = kin.contacts["finger"].cpu().numpy()
-    slot_fingers = [[str(f) for f in slot] for slot in cfg.contacts.slots]
-    for slot in slot_fingers:
-        for f in slot:
-            if f not in sh.FINGERS:
-                raise UserError(f"candidates.contacts.slots: unknown finger {f!r} (expected {sh.FINGERS})")
+    slot_fingers = [[str(f) for f in slot] for slot in cfg.contacts.slots]   # checked by check_config
     slots = [torch.as_tensor(np.flatnonzero(np.isin(fingers, [sh.FINGERS.index(f) for f in slot])),
                              device=device) for slot in slot_fingers]
     limits = sh.joint_limits(model_hold)
@@ -223,8 +250,7 @@ def build_problem(mesh, info: dict, collision_xml: Path, physics: dict, hand_cfg
                    pen_bound_m=float(cfg.object.pen_bound_m),
                    clearance_m=clearance, model_hold=model_hold, mass_kg=float(physics["mass_kg"]),
                    bead_z_m=(float(physics["rim_bead"]["centre_z_m"]) if physics.get("rim_bead") else None),
-                   friction=float(physics["friction_static"]), device=device,
-                   hand_cfg=hand_cfg)
+                   friction=float(physics["friction_static"]), device=device)
 
 
 def fc_torque_length(energy_cfg, mesh) -> float:
@@ -343,8 +369,6 @@ def initial_grasps(problem: Problem, mesh, cfg) -> dict:
     from . import shadow_hand as sh
 
     k = int(cfg.num_candidates)
-    if k < 1:
-        raise UserError(f"candidates.num_candidates={k}: expected a positive integer")
     init = cfg.init
     rng = np.random.default_rng(int(cfg.seed))
     hull = mesh.convex_hull
@@ -369,7 +393,6 @@ def initial_grasps(problem: Problem, mesh, cfg) -> dict:
     rot = _palm_facing(approach, roll)                                   # (K,3,3) object <- root
     palm = np.asarray(init.palm_point_m, dtype=np.float64)
     target = point - approach * gap[:, None]
-    t = target - np.einsum("kij,j->ki", rot, palm)
     # a hand whose thumb side points at the table in a low side grasp is turned round
     flip = ~top & (target[:, 2] < float(init.thumb_up_below_m)) & (rot[:, 2, 0] < 0)
     rot[flip] = _palm_facing(approach[flip], roll[flip] + np.pi)
@@ -455,9 +478,6 @@ def initial_grasps(problem: Problem, mesh, cfg) -> dict:
     claw_rng = np.random.default_rng([int(cfg.seed), CLAW_STREAM])
     claw = (kind == "top_section") & (claw_rng.uniform(size=k) < float(init.claw_fraction))
     if claw.any():
-        if int(init.claw_iterations) < 1:
-            raise UserError(f"candidates.init.claw_iterations={init.claw_iterations}: expected at least 1 "
-                            "(the claw's contact points come from its IK)")
         if problem.bead_z_m is not None:   # the pads on the asset's fitted bead, about its equator
             z_claw = problem.bead_z_m + claw_rng.uniform(*[float(d) for d in init.claw_bead_offset_m], size=k)
         else:
@@ -696,14 +716,14 @@ def thin_heights(mesh, opening_m: float, init) -> np.ndarray:
     """(H,) m: heights of the object's sections a pinch of opening_m spans, from its radius profile.
 
     The mesh's surface samples are binned by height (``init.profile_bin_m``); a bin is thin where
-    twice its largest distance from the symmetry axis (z through the hull's centre) is under the
-    pinch opening less ``init.stem_clearance_m`` per side, and the returned heights are the
-    centres of thin bins at least ``init.stem_margin_m`` from either end of the object."""
+    twice its largest distance from the object's axis (z through the origin, where the pinches
+    are placed) is under the pinch opening less ``init.stem_clearance_m`` per side, and the
+    returned heights are the centres of thin bins at least ``init.stem_margin_m`` from either end
+    of the object. The samples' seed is fixed: the profile is a property of the mesh, not of a run."""
     import trimesh
 
     points, _ = trimesh.sample.sample_surface(mesh, int(init.profile_samples), seed=0)
-    centre = mesh.convex_hull.bounds.mean(axis=0)
-    radius = np.hypot(points[:, 0] - centre[0], points[:, 1] - centre[1])
+    radius = np.hypot(points[:, 0], points[:, 1])
     z_lo, z_hi = mesh.bounds[0, 2], mesh.bounds[1, 2]
     edges = np.arange(z_lo, z_hi + float(init.profile_bin_m), float(init.profile_bin_m))
     bins = np.clip(np.digitize(points[:, 2], edges) - 1, 0, len(edges) - 2)
@@ -901,7 +921,7 @@ def seat_wraps(problem: Problem, init: dict, cfg) -> dict:
     closed = np.tile(np.asarray(w.closed_theta_rad, dtype=np.float64), (len(pose), 1))
     closed[:, :2] = start[:, :2]
     states, control, spec = _auto_grasp_controls(model, t, rot, start, closed, w)
-    datas = [mujoco.MjData(model) for _ in range(max(1, int(cfg.validation.threads)))]
+    datas = [mujoco.MjData(model) for _ in range(int(cfg.validation.threads))]
     gravity = model.opt.gravity.copy()
     # seated under its weight (world z = the object's up, as it stands and will be lifted), the
     # validation's own scene has none
@@ -1442,7 +1462,7 @@ def validate(problem: Problem, grasps: dict, vcfg) -> dict:
     k = len(grasps["t_m"])
     plan = squeeze_plan(problem, grasps, vcfg)
     model = problem.model_hold
-    datas = [mujoco.MjData(model) for _ in range(max(1, int(vcfg.threads)))]
+    datas = [mujoco.MjData(model) for _ in range(int(vcfg.threads))]
     full = mujoco.mjtState.mjSTATE_FULLPHYSICS
     states, penetration, mocap = [], np.zeros(k), []
     for i in range(k):
@@ -1504,6 +1524,8 @@ def validate(problem: Problem, grasps: dict, vcfg) -> dict:
             lost = ((disp > float(vcfg.max_displacement_m)) | (rot > float(vcfg.max_rotation_deg))).any(axis=1)
             alive[live[lost]] = False
 
+    if squeeze_theta is None:   # nothing simulated past the hold (every start too deep): the presses so far
+        squeeze_theta = joint_targets(plan, 1.0, press)
     disp, rot = released_change(poses, schedule["phase"])
     contacts = {key: np.stack([c[key] for c in squeeze]) for key in squeeze[0]}
     return judge(penetration, disp, rot, schedule["phase"], vcfg) | {"squeeze_theta_rad": squeeze_theta} | contacts

@@ -7,9 +7,10 @@ Writes  forcemap.npz   thickness_m (L, A) the field T, force_n (L, A), height_m 
                        raw_thickness_m (L, A), valid (L, A), radius_m (L, A), base_force_n (L, A),
                        bonus_n (L,), vertex_force_n (V,), frame_center_m (3,), frame_axes (3, 3)
         zones.json     {"zones": {label: {force_n (median), min_n, max_n, z_min_m, z_max_m}}, "f_max_n"}
-        forcemap.usda  a layer over the asset's object.usda (relative sublayer path) authoring
+        forcemap.usda  a layer over object.usda (sublayer ./object.usda) authoring
                        primvars:graspsense:admissible_force_n (float[], vertex, N) and
                        primvars:displayColor (vertex; blue high, red low) on /Object/Geom
+        object.usda    a copy of the asset's, so the artifact stands alone
         forcemap.png   the thickness and force maps (L × A) and a rendering of the coloured mesh
 Config  forcemap.* · material.* (strength_pa, brittle, safety_factor, k_m, poisson_ratio)
 
@@ -27,7 +28,6 @@ Steps (paper §III-C):
 from __future__ import annotations
 
 import json
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -39,9 +39,12 @@ from .errors import UserError
 from .workflow import Context, Stage
 
 STAGE = Stage(name="forcemap", reads=("perceive", "asset"), config=("forcemap", "material"),
-              code_version=2, writes=("forcemap.npz", "zones.json", "forcemap.usda", "forcemap.png"))
+              code_version=3, writes=("forcemap.npz", "zones.json", "forcemap.usda", "object.usda",
+                                      "forcemap.png"))
 
 FORCE_PRIMVAR = "graspsense:admissible_force_n"
+#: The copy of the asset's object.usda that forcemap.usda is layered over, in the same folder.
+ASSET_LAYER = "object.usda"
 GEOM_PATH = "/Object/Geom"
 _GOLDEN = 0.6180339887498949     # golden-ratio conjugate: deterministic low-discrepancy jitter
 
@@ -70,8 +73,7 @@ def run(ctx: Context) -> dict:
               vertex_force_n)
     (ctx.out / "zones.json").write_text(json.dumps({"zones": zones, "f_max_n": f_max_n}, indent=2,
                                                    sort_keys=True))
-    write_force_usda(ctx.out / "forcemap.usda", ctx.input("asset", "object.usda"), ctx.out,
-                     vertex_force_n, cfg)
+    write_force_usda(ctx.out / "forcemap.usda", ctx.input("asset", "object.usda"), vertex_force_n, cfg)
     write_pictures(ctx.out / "forcemap.png", mesh, frame, thickness_m, force.force_n, cfg)
     mid = mid_wall_thickness(thickness_m)
     ctx.log.info("forcemap: %d rays, mid-wall %.3f mm, F_max %.1f N", sections.rays, mid * 1e3,
@@ -98,6 +100,18 @@ def check_config(cfg, material) -> None:
     for key in ("f_clamp_n", "solid_thickness_cap_m", "plate_coefficient"):
         if not float(_get(cfg, key)) > 0:
             raise UserError(f"forcemap.{key}={_get(cfg, key)}: expected a positive number")
+    if not -1.0 < float(material.poisson_ratio) <= 0.5:
+        raise UserError(f"material.poisson_ratio={material.poisson_ratio}: expected a number in (-1, 0.5]")
+    for key in ("reinforcement.gain", "occluder_radius_tol", "smoothing.height_fill_layers"):
+        if not float(_get(cfg, key)) >= 0:
+            raise UserError(f"forcemap.{key}={_get(cfg, key)}: expected a number >= 0")
+    median = _get(cfg, "smoothing.angle_median_bins")
+    if not isinstance(median, int) or median < 1:
+        raise UserError(f"forcemap.smoothing.angle_median_bins={median}: expected an integer >= 1")
+    import matplotlib
+
+    if str(cfg.colormap) not in matplotlib.colormaps:
+        raise UserError(f"forcemap.colormap={cfg.colormap}: expected a matplotlib colormap name (e.g. RdYlBu)")
 
 
 def _get(cfg, dotted: str):
@@ -559,7 +573,8 @@ def reinforcement_bonus(base_n: np.ndarray, thickness_m: np.ndarray, radius_m: n
     σ_l is the bending length over which a ring stiffener supports a shell of radius R_l and
     thickness t_l; next to the band the wall is held like a clamped plate edge, so it gains at
     most ``gain`` × its own plate force (never the band's strength: a solid base 4 mm away does not
-    make a 0.4 mm wall carry hundreds of newtons), and never more than up to the band's peak.
+    make a 0.4 mm wall carry hundreds of newtons), and never more than up to the band's peak; the
+    bands' bonuses together are capped at ``gain`` × F̄(l) too.
     Everything comes from the measured field: no zone label enters.
     Returns (bonus (L,) newtons, bands [{z_min_m, z_max_m, force_n}]).
     """
@@ -584,7 +599,8 @@ def reinforcement_bonus(base_n: np.ndarray, thickness_m: np.ndarray, radius_m: n
         step = heights_m[1] - heights_m[0] if len(heights_m) > 1 else 0.0
         bands.append({"z_min_m": float(heights_m[first] - step / 2),
                       "z_max_m": float(heights_m[stop - 1] + step / 2), "force_n": peak})
-    return bonus, bands
+    # the cap holds for the sum too: a wall between two bands is not held more than by one
+    return np.fmin(bonus, float(r.gain) * layer_force), bands
 
 
 def admissible_force(thickness_m: np.ndarray, radius_m: np.ndarray, heights_m: np.ndarray,
@@ -717,21 +733,24 @@ def _log_range(force_n: np.ndarray) -> tuple[float, float]:
     return (low, high) if high - low > 1e-6 else (low - 0.5, high + 0.5)
 
 
-def write_force_usda(path: Path, asset_usda: Path, out_dir: Path, vertex_force_n: np.ndarray,
-                     cfg) -> None:
-    """forcemap.usda: a layer over the asset's object.usda with the force and colour primvars.
+def write_force_usda(path: Path, asset_usda: Path, vertex_force_n: np.ndarray, cfg) -> None:
+    """forcemap.usda: a layer over a copy of the asset's object.usda (object.usda beside it) with
+    the force and colour primvars.
 
-    The sublayer path is relative to the artifact folder; ``out_dir`` is the temporary sibling of
-    the final folder (ROOT/forcemap/<key>.tmp-*), at the same depth, so the path resolves after
-    the rename too.
+    The copy makes the artifact self-contained: the forcemap's cache key hashes the asset's
+    content, not its folder, so a reused force map may belong to an asset folder that
+    ``stages.clean`` has since removed (another asset key with the same bytes).
     """
+    import shutil
+
     from pxr import Sdf, Usd, UsdGeom, Vt
 
-    relative = os.path.relpath(Path(asset_usda).resolve(), Path(out_dir).resolve())
     path = Path(path)
+    shutil.copyfile(asset_usda, path.parent / ASSET_LAYER)
+    asset_usda = path.parent / ASSET_LAYER
     path.unlink(missing_ok=True)
     layer = Sdf.Layer.CreateNew(str(path))     # relative sublayer paths resolve against its folder
-    layer.subLayerPaths.append(Path(relative).as_posix())
+    layer.subLayerPaths.append(f"./{ASSET_LAYER}")
     stage = Usd.Stage.Open(layer)
     points, _, prim = _mesh_arrays(stage, asset_usda)
     if len(points) != len(vertex_force_n):
@@ -754,7 +773,7 @@ def read_vertex_forces(usda_path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The force map as select and grip read it: the composed forcemap.usda.
 
     Returns points (V, 3) float64 metres (object frame), faces (F, 3) int64, force_n (V,) float64
-    newtons — the mesh comes through the layering from the asset's object.usda.
+    newtons — the mesh comes through the layering from the copy of the asset's object.usda.
     """
     from pxr import Usd, UsdGeom
 

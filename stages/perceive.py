@@ -20,6 +20,7 @@ Config  object.* · perceive.*   (never material: mass = density × volume_m3 is
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -77,7 +78,7 @@ def parametric_model(obj, res) -> ObjectModel:
     meridian = objects.PARAMETRIC_MODELS[str(obj.model)](obj, float(res.meridian_step_m),
                                                          int(res.arc_segments))
     return revolved_model(str(obj.name), "parametric", meridian, res,
-                          zones=_plain(obj.get("zones", {})),
+                          zones=object_zones(obj),
                           wall_thickness_m=mid_wall_thickness_m(obj),
                           dimensions={k: _plain(v) for k, v in obj.items()
                                       if k.endswith("_m") or k in ("bowl_profile",)})
@@ -129,7 +130,7 @@ def mesh_model(obj, params, path: Path | None) -> ObjectModel:
     height = float(mesh.bounds[1, 2])
     return ObjectModel(
         name=str(obj.name), source="mesh", vertices=np.asarray(mesh.vertices),
-        faces=np.asarray(mesh.faces), zones=_plain(obj.get("zones", {})),
+        faces=np.asarray(mesh.faces), zones=object_zones(obj),
         dimensions={"height_m": height, "max_diameter_m": 2 * float(radial.max())},
         wall_thickness_m=None if wall is None else float(wall),
         axisymmetric=bool(frame["roundness"] <= float(cfg.roundness_max)),
@@ -383,7 +384,7 @@ def image_model(obj, params, image_path: Path | None, mask_path: Path | None) ->
     else:
         meridian = objects.solid_meridian(outer)
     model = revolved_model(str(obj.name), "image", meridian, params.revolve,
-                           zones=_plain(obj.get("zones", {})),
+                           zones=object_zones(obj),
                            wall_thickness_m=wall if bool(obj.hollow) else None,
                            dimensions={"height_m": height_m,
                                        "max_diameter_m": 2 * float(radius.max()),
@@ -538,6 +539,23 @@ def write_model(model: ObjectModel, out: Path) -> dict:
         (out / "mask.png").write_bytes(png.tobytes())
     return {"name": model.name, "source": model.source, "height_m": height, "volume_m3": volume,
             "faces": int(len(model.faces)), "watertight": watertight}
+
+
+def object_zones(obj) -> dict:
+    """``object.zones`` as {label: [z_min_m, z_max_m]} floats, or a UserError naming the zone."""
+    zones = _plain(obj.get("zones", {})) or {}
+    if not isinstance(zones, dict):
+        raise UserError(f"object.zones={zones}: expected a mapping {{label: [z_min_m, z_max_m]}}")
+    checked = {}
+    for label, extent in zones.items():
+        try:
+            z_min, z_max = (float(v) for v in extent)
+        except (TypeError, ValueError):
+            z_min = z_max = math.nan
+        if not z_min < z_max:  # also rejects NaN
+            raise UserError(f"object.zones.{label}={extent}: expected [z_min_m, z_max_m] with z_min_m < z_max_m")
+        checked[str(label)] = [z_min, z_max]
+    return checked
 
 
 def _plain(value):

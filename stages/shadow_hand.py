@@ -121,7 +121,8 @@ def hand_spec(hand_cfg: Any) -> "mujoco.MjSpec":
     assets = {name: (folder / name).read_bytes() for name in _MJCF_FILES}
     spec = mujoco.MjSpec.from_string(wrapper, assets)
     mount = spec.body("robot0:hand mount")
-    mount.name = str(hand_cfg["base"]["root_body"])
+    # the poses, welds and kinematics of every stage name the floating base ROOT_BODY
+    mount.name = check_choice("hand.base.root_body", hand_cfg["base"]["root_body"], (ROOT_BODY,))
     mount.mocap = True
     mount.pos = [0.0, 0.0, 0.0]
     mount.quat = [1.0, 0.0, 0.0, 0.0]

@@ -419,6 +419,16 @@ def test_an_unknown_collision_kind_is_a_user_error():
         asset.collision_model(shell_mesh(), {}, stage_config(collision_kind="voxels").asset)
 
 
+@pytest.mark.parametrize("key, value, expected", [
+    ("ring_segments", 0, "an integer >= 3"), ("ring_segments", 2, "an integer >= 3"),
+    ("axisymmetry_meridians", 0, "an integer >= 1"), ("profile_step_m", 0.0, "a positive number"),
+    ("band_length_m", -0.004, "a positive number")])
+def test_settings_no_collision_model_could_use_are_refused_in_one_line(key, value, expected):
+    asset.check_config(stage_config().asset)
+    with pytest.raises(UserError, match=f"^asset.{key}={value}: expected {expected}$"):
+        asset.check_config(stage_config(**{key: value}).asset)
+
+
 # --------------------------------------------------------------------------------------------
 # Rolled rims
 # --------------------------------------------------------------------------------------------

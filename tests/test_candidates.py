@@ -248,18 +248,29 @@ def test_collision_cloud_samples_capsules_denser_by_capsule_density():
     assert counts[8.0][1] == pytest.approx(8 * counts[1.0][1], rel=0.15)
 
 
-def test_a_capsule_density_that_is_not_positive_is_refused_in_one_line(cup):
-    import trimesh
-
+@pytest.mark.parametrize("override, message", [
+    ({"object.capsule_density": 0}, "candidates.object.capsule_density=0: expected a positive number"),
+    ({"num_candidates": 0}, "candidates.num_candidates=0: expected an integer >= 1"),
+    ({"torch_threads": 0}, "candidates.torch_threads=0: expected an integer >= 1"),
+    ({"validation.threads": -1}, "candidates.validation.threads=-1: expected an integer >= 1"),
+    ({"optimiser.stepsize_period": 0}, "candidates.optimiser.stepsize_period=0: expected an integer >= 1"),
+    ({"init.claw_iterations": 0}, "candidates.init.claw_iterations=0: expected an integer >= 1"),
+    ({"report.best_count": 0}, "candidates.report.best_count=0: expected an integer >= 1"),
+    ({"device": "tpu"}, "candidates.device=tpu: expected one of cpu, cuda"),
+    ({"contacts.slots": "[]"}, "candidates.contacts.slots=[]: expected a non-empty list"),
+    ({"contacts.slots": "[[th],[xx]]"}, "candidates.contacts.slots=[['th'], ['xx']]: expected"),
+    ({"energy.fc_force_share": "[0.5]"}, "candidates.energy.fc_force_share=[0.5]: expected [lower, upper] or null"),
+    ({"init.theta_mu_rad": "[0.0,0.0]"}, "candidates.init.theta_mu_rad: expected 24 joint angles"),
+    ({"validation.disturbance_directions": "[[0,0,0]]"}, "candidates.validation.disturbance_directions: [0, 0, 0]: expected non-zero"),
+])
+def test_settings_no_run_could_work_with_are_refused_in_one_line_before_anything_is_built(override, message):
     from stages import candidates as C
     from stages.errors import UserError
 
-    cfg = _cfg(**{"object.capsule_density": 0})
-    mesh = trimesh.load(cup / "object.glb", force="mesh")
-    info = json.loads((cup / "object.json").read_text())
-    physics = json.loads((cup / "physics.json").read_text())
-    with pytest.raises(UserError, match=r"candidates.object.capsule_density=0: expected a positive number"):
-        C.build_problem(mesh, info, cup / "collision.xml", physics, cfg.hand, cfg.candidates)
+    C.check_config(_cfg().candidates)
+    with pytest.raises(UserError) as err:
+        C.check_config(_cfg(**override).candidates)
+    assert str(err.value).startswith(message) and "\n" not in str(err.value)
 
 
 def test_optimisation_lowers_the_energy_and_respects_limits_and_coupling(problem):
@@ -315,6 +326,21 @@ def test_validation_is_not_lenient_and_replay_agrees_with_rollout(problem, cup):
     assert result["reason"].split(" (")[0] == str(outcome["fail_reason"][i]).split(" (")[0]
     if result["passed"]:
         assert result["max_displacement_m"] == pytest.approx(outcome["max_displacement_m"][i], abs=2e-3)
+
+
+def test_a_validation_where_every_start_is_too_deep_still_gives_every_array(problem):
+    """No grasp simulated past the held squeeze: each fails on its start penetration, and the
+    squeeze targets are still an array (candidates.npz holds no object arrays)."""
+    from stages import candidates as C
+
+    prob, mesh, cfg = problem
+    init = C.initial_grasps(prob, mesh, cfg.candidates)
+    grasps = C.finish(prob, init["pose"], init["index"])
+    strict = OmegaConf.merge(cfg.candidates.validation, {"max_penetration_m": -1.0})
+    outcome = C.validate(prob, grasps, strict)
+    assert not outcome["passed"].any()
+    theta = np.asarray(outcome["squeeze_theta_rad"])
+    assert theta.dtype == np.float64 and theta.shape == (len(outcome["passed"]), 24)
 
 
 def test_zone_is_the_majority_of_contacts_ties_to_the_lowest():

@@ -11,6 +11,7 @@ import hashlib
 import json
 import math
 import os
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -305,9 +306,10 @@ def test_read_vertex_forces_round_trip_through_the_layered_usd(tmp_path):
     layer = Sdf.Layer.FindOrOpen(str(usda))
     sublayers = list(layer.subLayerPaths)
     assert sublayers and not os.path.isabs(sublayers[0])
-    assert (final / sublayers[0]).resolve() == (tmp_path / "asset" / "k1" / "object.usda").resolve()
-    points, faces, force = forcemap.read_vertex_forces(usda)
+    assert (final / sublayers[0]).resolve() == (final / "object.usda").resolve()   # a copy, beside it
     asset_points, asset_faces = forcemap.read_asset_mesh(tmp_path / "asset" / "k1" / "object.usda")
+    shutil.rmtree(tmp_path / "asset")   # stages.clean may remove it: the force map stands alone
+    points, faces, force = forcemap.read_vertex_forces(usda)
     np.testing.assert_array_equal(points, asset_points)
     np.testing.assert_array_equal(faces, asset_faces)
     data = np.load(final / "forcemap.npz")
@@ -341,3 +343,28 @@ def test_bad_config_is_a_user_error(tmp_path):
         forcemap.check_config(config(**{"forcemap.layers": 2}).forcemap, config().material)
     with pytest.raises(UserError, match="material.strength_pa"):
         forcemap.check_config(config().forcemap, config(**{"material.strength_pa": -1}).material)
+    for key, value, expected in (("material.poisson_ratio", 1.2, r"in \(-1, 0.5\]"),
+                                 ("forcemap.reinforcement.gain", -1.0, ">= 0"),
+                                 ("forcemap.occluder_radius_tol", -0.1, ">= 0"),
+                                 ("forcemap.smoothing.angle_median_bins", 0, "integer >= 1"),
+                                 ("forcemap.colormap", "NoSuchMap", "matplotlib colormap")):
+        bad = config(**{key: value})
+        with pytest.raises(UserError, match=f"{key}={value}: expected.*{expected}"):
+            forcemap.check_config(bad.forcemap, bad.material)
+
+
+def test_two_bands_together_lend_a_wall_no_more_than_the_gain():
+    """Bands two layers apart each lend the wall between them up to gain x its plate force; the
+    sum is capped too (a wall is held at most like one clamped edge, DESIGN §6)."""
+    cfg = config()
+    layers, angles = 40, 16
+    heights = np.linspace(0.001, 0.079, layers)
+    base = np.ones((layers, angles))
+    base[[18, 21]] = 100.0                      # two stiff rings, two layers of wall between them
+    thickness = np.full((layers, angles), 0.0004)
+    radius = np.full((layers, angles), 0.035)
+    bonus, bands = forcemap.reinforcement_bonus(base, thickness, radius, heights, cfg.material, cfg.forcemap)
+    gain = float(cfg.forcemap.reinforcement.gain)
+    assert len(bands) == 2
+    assert (bonus <= gain * 1.0 + 1e-12).all()  # wall layers: F̄ = 1 N
+    assert bonus[19] == pytest.approx(gain) and bonus[20] == pytest.approx(gain)

@@ -406,3 +406,16 @@ def test_bad_images_raise_one_line_errors(tmp_path, case, message):
     with pytest.raises(UserError, match=message) as error:
         run_stage(tmp_path, "image", paths, **overrides)
     assert "\n" not in str(error.value)
+
+
+@pytest.mark.parametrize("zones, named", [
+    ({"rim": [0.08, 0.077]}, "object.zones.rim=[0.08, 0.077]"),
+    ({"rim": [0.077]}, "object.zones.rim=[0.077]"),
+    ({"rim": 0.077}, "object.zones.rim=0.077"),
+    ({"rim": [0.077, "top"]}, "object.zones.rim=[0.077, 'top']")])
+def test_a_zone_that_is_not_a_height_range_is_refused_in_one_line(zones, named):
+    assert perceive.object_zones(OmegaConf.create({"zones": {"wall": [0.002, 0.077]}})) == {"wall": [0.002, 0.077]}
+    assert perceive.object_zones(OmegaConf.create({})) == {}
+    with pytest.raises(UserError) as err:
+        perceive.object_zones(OmegaConf.create({"zones": zones}))
+    assert str(err.value) == f"{named}: expected [z_min_m, z_max_m] with z_min_m < z_max_m"

@@ -1,7 +1,8 @@
 # Parameters of stages/candidates.py: K Shadow Hand grasps by annealed force-closure energy
 # minimisation (DexGraspNet's method) and their validation in MuJoCo.
 num_candidates: 50          # K, the paper's setting
-seed: 0                     # seeds initialisation, contact switching and Metropolis acceptance
+seed: 0                     # seeds initialisation (its claw and section-wrap streams too), the object's
+                            # surface samples, contact switching and Metropolis acceptance
 device: cpu                 # cpu | cuda (cuda falls back to cpu, with a warning, without a GPU)
 progress: true              # tqdm bar with the current energies
 torch_threads: 1            # batch 50 is too small to gain from threads on 2 shared cores
@@ -166,7 +167,7 @@ init:
   # goblet the thumb-down ones (thumb ~9 cm below the stack) end with the thumb on the foot
   wrap_section_fraction: 0.5
   wrap_section_jitter_m: 0.005
-  theta_sigma_rad: 0.15      # Gaussian joint jitter, truncated to the limits
+  theta_sigma_rad: 0.15      # Gaussian joint jitter, clipped to the joint limits
   wrist_sigma_rad: 0.05      # smaller jitter for WRJ1, WRJ0
 
 optimiser:
