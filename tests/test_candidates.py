@@ -133,6 +133,29 @@ def test_penetration_positive_for_a_finger_inside_the_wall_zero_outside(problem)
     assert energies[1] == (0.0, 0.0)
 
 
+@pytest.mark.parametrize("kind, size", [(0, [0.01, 0.02, 0.0]), (1, [0.01, 0.02, 0.03])])
+def test_penetration_energy_reaches_as_far_as_the_bounding_sphere_plus_the_slack(kind, size):
+    """A point 4.5 mm off a capsule's end (a box's corner), clearance 5 mm: it costs 0.5 mm when
+    the pre-filter's slack reaches it (bound 6 mm), nothing when it does not (bound 4 mm, the
+    default): at ends and corners a clearance beyond bound_m is not enforced (conf pen_bound_m)."""
+    import torch
+
+    from stages import grasp_energy as ge
+    from stages.shadow_hand import HandGeoms
+
+    size = torch.tensor([size])
+    tip = torch.tensor([0.0, 0.0, 0.03]) if kind == 0 else size[0].clone()
+    direction = torch.tensor([0.0, 0.0, 1.0]) if kind == 0 else size[0] / size[0].norm()
+    point = tip + 0.0045 * direction
+    cloud = ge.ObjectCloud(points=point[None], normals=direction[None], pen_points=point[None])
+    geoms = HandGeoms(body=torch.tensor([0]), pos=torch.zeros(1, 3), rot=torch.eye(3)[None],
+                      kind=torch.tensor([kind]), size=size, names=["g"])
+    frames = (torch.eye(3)[None, None], torch.zeros(1, 1, 3))
+    reached, _ = ge.penetration_energy(cloud, geoms, frames, 0.006, torch.tensor([0.005]))
+    missed, _ = ge.penetration_energy(cloud, geoms, frames, 0.004, torch.tensor([0.005]))
+    assert reached.item() == pytest.approx(0.0005, abs=1e-6) and missed.item() == 0.0
+
+
 def test_contact_distance_and_normal_face_the_finger_on_a_thin_wall(problem):
     """Unsigned distance to the collision model with the normal turned to the query side: right
     on both sides of the wall MuJoCo collides (outer face = the real surface, inner face grown

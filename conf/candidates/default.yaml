@@ -28,7 +28,8 @@ object:
   # contact normals: Gaussian mean of the 8 nearest samples' normals over this width, so that
   # E_fc's force balance has a gradient (0 = the nearest sample's normal, piecewise constant)
   normal_smoothing_m: 0.003
-  pen_bound_m: 0.004        # slack of the bounding-sphere pre-filter on penetration pairs
+  pen_bound_m: 0.004        # slack of the bounding-sphere pre-filter on penetration pairs; at link
+                            # ends and box corners it also caps the clearance enforced (grasp_energy.penetration_energy)
   clearance_m: 0.0015       # E_pen keeps the surface this far off the contact links' geoms ...
   link_clearance_m: 0.005   # ... and this far off every other link (no unplanned contacts)
 
