@@ -16,7 +16,7 @@ Writes  object.usda   defaultPrim /Object (Xform: RigidBodyAPI, MassAPI with mas
         physics.json  mass_kg, density_kg_m3, friction_*, restitution, com_m, inertia_kg_m2,
                       collision {kind, thickness_m, n_geoms, ...}, rim_bead {centre_r_m,
                       centre_z_m, radius_m} or null (the candidates stage aims rim claws at it)
-Config  material.* (density, friction, restitution) · asset.* (conf/asset/default.yaml)
+Config  material.* (name, density, friction, restitution) · asset.* (conf/asset/default.yaml)
 
 MuJoCo collides a mesh geom as its convex hull, so a cup's own mesh would be a solid frustum: the
 collision model is never the plain mesh. Every file is deterministic text (no timestamps).
@@ -39,6 +39,7 @@ STAGE = Stage(name="asset", reads=("perceive",), config=("material", "asset"), c
 
 OBJECT_PRIM = "/Object"
 GEOM_PRIM = "/Object/Geom"
+GRAVITY_M_S2 = 9.81            # standard gravity, the physics scene's (and the grip stage's)
 MATERIAL_PRIM = "/Object/Looks/PhysicsMaterial"
 SDF_SCHEMA = "PhysxSDFMeshCollisionAPI"
 SDF_RESOLUTION_ATTR = "physxSDFMeshCollision:sdfResolution"
@@ -681,7 +682,7 @@ def write_scene_usda(path: Path, mesh, cfg, asset_path: str) -> None:
     stage.SetDefaultPrim(world.GetPrim())
     scene = UsdPhysics.Scene.Define(stage, "/World/PhysicsScene")
     scene.CreateGravityDirectionAttr(Gf.Vec3f(0.0, 0.0, -1.0))
-    scene.CreateGravityMagnitudeAttr(9.81)
+    scene.CreateGravityMagnitudeAttr(GRAVITY_M_S2)
 
     table_z = float(cfg.table_height_m)
     table = UsdGeom.Plane.Define(stage, "/World/Table")

@@ -1275,7 +1275,7 @@ def squeeze_plan(problem: Problem, grasps: dict, vcfg) -> dict:
     normal = torch.as_tensor(grasps["contact_normal"], dtype=dt, device=dev)
     surface = torch.as_tensor(planned_surface_points(grasps), dtype=dt, device=dev)
     share = torch.as_tensor(grasps.get("contact_force_share", np.ones(normal.shape[:2])), dtype=dt, device=dev)
-    # contact candidates hit by each grasp: recover their indices from finger + position
+    # contact candidates hit by each grasp: recover their indices from their positions (_contact_indices)
     index = _contact_indices(problem, t, rot, theta, grasps)
     free = _finger_joints(problem)
     damping = float(vcfg.squeeze_damping)
@@ -1430,11 +1430,7 @@ def finger_forces(model, sensordata) -> np.ndarray:
     """(..., 5) N: the net contact force of each finger on the object from sensordata (..., nsensor)."""
     from . import shadow_hand as sh
 
-    forces = []
-    for f in sh.FINGERS:
-        adr = int(model.sensor_adr[model.sensor(sh.CONTACT_SENSORS[f]).id])
-        forces.append(np.linalg.norm(sensordata[..., adr + 1:adr + 4], axis=-1))
-    return np.stack(forces, axis=-1)
+    return sh.contact_sensor_force_n(sensordata, sh.contact_sensor_addresses(model))
 
 
 def validate(problem: Problem, grasps: dict, vcfg) -> dict:

@@ -1,7 +1,8 @@
 """Force map: the admissible lateral contact force at every surface point (paper §III-C).
 
 Reads   perceive: object.glb (the surface), object.json (zones {label: [z_min_m, z_max_m]}: used
-        only to aggregate the zone table) · asset: object.usda (/Object/Geom, the mesh the force
+        only to aggregate the zone table; wall_thickness_m: the prior of ``fallback_thickness``,
+        used only where no section at all could be measured) · asset: object.usda (/Object/Geom, the mesh the force
         primvar is authored on, same vertex order as object.glb)
 Writes  forcemap.npz   thickness_m (L, A) the field T, force_n (L, A), height_m (L,), angle_rad (A,),
                        raw_thickness_m (L, A), valid (L, A), radius_m (L, A), base_force_n (L, A),
@@ -34,6 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from . import symmetry
+from .asset import GEOM_PRIM as GEOM_PATH   # the asset contract: the mesh prim of object.usda
 from .artifact_io import save_npz_deterministic
 from .errors import UserError
 from .workflow import Context, Stage
@@ -45,7 +47,6 @@ STAGE = Stage(name="forcemap", reads=("perceive", "asset"), config=("forcemap", 
 FORCE_PRIMVAR = "graspsense:admissible_force_n"
 #: The copy of the asset's object.usda that forcemap.usda is layered over, in the same folder.
 ASSET_LAYER = "object.usda"
-GEOM_PATH = "/Object/Geom"
 _GOLDEN = 0.6180339887498949     # golden-ratio conjugate: deterministic low-discrepancy jitter
 
 
@@ -482,7 +483,9 @@ def _nan_circular_median(x: np.ndarray, window: int, median_filter) -> np.ndarra
 
 
 def fallback_thickness(raw_m: np.ndarray, info: dict) -> np.ndarray:
-    """No section could be measured (an open single-sheet surface): use perceive's wall prior."""
+    """No section could be measured at all: use perceive's wall prior. (An open single-sheet
+    surface does not get here: its second rays run on to the far wall, so it measures as a thick
+    solid; perceive closes open meshes into walls before, ``object.wall_thickness_m``.)"""
     prior = info.get("wall_thickness_m")
     if not prior:
         raise UserError("object.glb: no wall thickness could be measured (expected a closed surface "

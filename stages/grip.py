@@ -72,6 +72,7 @@ import numpy as np
 
 from . import shadow_hand as sh
 from .artifact_io import json_number
+from .asset import GRAVITY_M_S2
 from .candidates import enveloping_rows
 from .errors import UserError
 from .task import check_lambda
@@ -87,7 +88,6 @@ INTEGRATORS = {"implicitfast": "mjINT_IMPLICITFAST", "implicit": "mjINT_IMPLICIT
                "rk4": "mjINT_RK4"}
 #: ``grip.approach.directions`` names (:func:`approach_axes`).
 APPROACH_DIRECTIONS = ("contacts", "radial", "down")
-GRAVITY_M_S2 = 9.81
 #: Peak acceleration of a minimum-jerk move of length h in time T is MINJERK_PEAK_ACCEL * h / T^2.
 MINJERK_PEAK_ACCEL = 10.0 / math.sqrt(3.0)
 PHASES = ("settle", "approach", "squeeze", "lift", "hold")
@@ -1386,23 +1386,11 @@ def plain_config(cfg):
     return convert(cfg) if isinstance(cfg, dict) else cfg
 
 
-def touch_sensor_addresses(model, fingers) -> np.ndarray:
-    """(F,) sensordata address of each finger's contact sensor (found, force xyz), -1 without one."""
-    adr = np.full(len(fingers), -1)
-    for k, finger in enumerate(fingers):
-        name = sh.CONTACT_SENSORS.get(finger, f"contact_{finger}")
-        sid = next((i for i in range(model.nsensor) if model.sensor(i).name == name), None)
-        if sid is not None:
-            adr[k] = int(model.sensor_adr[sid])
-    return adr
-
-
 def touched_now(data, sensor_adr: np.ndarray, fingers: np.ndarray, min_force_n: float) -> np.ndarray:
     """Of ``fingers`` (indices), those whose contact sensor reports a net object force >= min_force_n."""
     adr = sensor_adr[fingers]
-    values = data.sensordata[adr[:, None] + np.arange(4)]
-    force = np.linalg.norm(values[:, 1:], axis=1)
-    return fingers[(values[:, 0] > 0) & (force >= min_force_n)]
+    found = data.sensordata[adr] > 0
+    return fingers[found & (sh.contact_sensor_force_n(data.sensordata, adr) >= min_force_n)]
 
 
 def simulate(model, data, index: SceneIndex, grasp: Grasp, approach: Approach, targets: Targets,
@@ -1425,7 +1413,7 @@ def simulate(model, data, index: SceneIndex, grasp: Grasp, approach: Approach, t
     avg_force, avg_ratio = WindowAverage(window, n_f), WindowAverage(window, n_f)
     trace = Trace(fingers=index.fingers, control_dt_s=control_dt)
     grip_fingers = np.flatnonzero(grasp.grip)
-    sensor_adr = touch_sensor_addresses(model, index.fingers)
+    sensor_adr = sh.contact_sensor_addresses(model, index.fingers)
     min_force = float(cfg.contact.min_force_n)
     controllers: dict[int, FingerImpedance] = {}
     next_pd = sched["approach"]

@@ -40,6 +40,7 @@ NOTEBOOK_TIMEOUT_S = 600     # per notebook cell (papermill); the notebooks only
 KERNEL = "python3"           # ipykernel's kernel, installed into the venv by `pip install`
 CLOSE_REL = 0.10             # a value within 10% of the paper's counts as matching it
 FINGERS = 5                  # the Shadow Hand's fingertips: violations are out of 5
+TRACK_REL = 0.15             # Table IV: a margin further than this from 1/lambda is noted as untracked
 
 OBJECTS = ("paper_cup", "plastic_cup", "glass_goblet")
 MODES = ("gently", "default", "firmly")
@@ -350,8 +351,8 @@ def _notes_table_i(obj: str, rows: dict, weak: str | None, f_max_n: float | None
         else:
             ours_x = r["ours_n"] / weak_row["ours_n"] if weak_row and weak_row["ours_n"] else None
             paper_x = r["paper_n"] / PAPER_TABLE_I[obj][weak]
-            ceiling = (f" — at the map's ceiling F_max = {f_max_n:.4g} N, the clamp F_clamp of "
-                       f"conf/forcemap, which the zone's thickness ({t}) would exceed,"
+            ceiling = (f" — at the map's largest force F_max = {f_max_n:.4g} N (the ceiling "
+                       f"forcemap.f_clamp_n where it equals it; the zone's thickness is {t}),"
                        if f_max_n and r["ours_n"] >= (1 - 1e-6) * f_max_n else
                        f" — a reinforced zone (measured thickness {t}): its force comes from the "
                        f"thickness there and the reinforcement bonus of conf/forcemap,")
@@ -463,7 +464,7 @@ def _notes_table_ii(r: dict, pick, run) -> list[str]:
                  f"planned contacts' F*_min: in the episode a pad or phalanx touched the object off "
                  f"its planned contact" if touched and r["f_min_n"] is not None
                  and min(touched) < r["f_min_n"] else "")
-        notes.append(f"{name}: {int(r['violations'])}/5 violations vs {r['paper_violations']}/5 — a "
+        notes.append(f"{name}: {int(r['violations'])}/{FINGERS} violations vs {r['paper_violations']}/{FINGERS} — a "
                      f"violation is a finger whose window-averaged force exceeded its own bound; "
                      f"with f_max {fmt(r['f_max_n'])} N against F*_min {fmt(r['f_min_n'])} N that is "
                      + ("what the simulation gives" if r['f_max_n'] is not None else "unmeasured")
@@ -521,7 +522,7 @@ def _notes_table_iii(r: dict, run) -> list[str]:
             why = (f"no finger crossed its bound: f_max {fmt(r['f_max_n'])} N stays under this "
                    f"grasp's F*_min {fmt(f_star)} N (the paper's row is bounded by the wall's 0.3 N)")
         elif held and not r["paper_success"] and not r["violations"]:
-            why = (f"the object was held and no bound was crossed: friction carries the 1.9 g cup "
+            why = (f"the object was held and no bound was crossed: friction carries the cup "
                    f"once each finger presses more than f_hold = {fmt(f_hold)} N, which "
                    f"f_max {fmt(r['f_max_n'])} N does (the paper's slip does not survive honest "
                    f"friction, DESIGN §6)")
@@ -533,7 +534,7 @@ def _notes_table_iii(r: dict, run) -> list[str]:
         notes.append(f"{name}: success {fmt(bool(r['success']))} vs the paper's "
                      f"{fmt(r['paper_success'])} — {why}.")
     if r["violations"] is not None and int(r["violations"]) != r["paper_violations"]:
-        notes.append(f"{name}: {int(r['violations'])}/5 violations vs {r['paper_violations']}/5 — "
+        notes.append(f"{name}: {int(r['violations'])}/{FINGERS} violations vs {r['paper_violations']}/{FINGERS} — "
                      f"f_max {fmt(r['f_max_n'])} N against this grasp's F*_min {fmt(f_star)} N.")
     if r["margin"] is not None and r["paper_margin"] is not None and \
             not _close(r["margin"], r["paper_margin"]):
@@ -578,9 +579,9 @@ def _notes_table_iv(r: dict, paper: dict, run=None) -> list[str]:
                      f"scaled down until the first finger reaches the hand's limit, and the margin "
                      f"({fmt(r['margin'])}) exceeds 1/λ.")
     elif r["margin"] is not None and r["one_over_lambda"] and \
-            abs(r["margin"] * r["lambda"] - 1.0) > 0.15:
+            abs(r["margin"] * r["lambda"] - 1.0) > TRACK_REL:
         notes.append(f"{name}: margin {r['margin']:.3g} vs 1/λ = {r['one_over_lambda']:.3g} — the "
-                     f"controller's target λ·F*_k was not tracked within 15% (contact dynamics).")
+                     f"controller's target λ·F*_k was not tracked within {TRACK_REL:.0%} (contact dynamics).")
     error = _value(run, "grip.error") if run is not None else None
     if r["feasible"] is not None and not bool(r["feasible"]) and not error:
         notes.append(f"{name}: not feasible — λ·F* is below the force that holds the object.")
@@ -611,7 +612,7 @@ def print_table(frame, notes: list[str], title: str) -> None:
     if notes:
         print("Differences from the paper:")
     elif len(frame):
-        print("No difference from the paper beyond 10%.")
+        print(f"No difference from the paper beyond {CLOSE_REL:.0%}.")
     for note in notes:
         print(f"- {note}")
     print()

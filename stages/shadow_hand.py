@@ -253,6 +253,25 @@ def check_choice(key: str, value, choices) -> str:
     return str(value)
 
 
+def contact_sensor_addresses(model, fingers=FINGERS) -> np.ndarray:
+    """(F,) sensordata address of each finger's contact sensor (:data:`CONTACT_SENSORS`: found,
+    force xyz), -1 where the model has none (a test rig's finger ``f`` looks for ``contact_f``)."""
+    names = [model.sensor(i).name for i in range(model.nsensor)]
+    adr = np.full(len(fingers), -1)
+    for k, finger in enumerate(fingers):
+        name = CONTACT_SENSORS.get(finger, f"contact_{finger}")
+        if name in names:
+            adr[k] = int(model.sensor_adr[names.index(name)])
+    return adr
+
+
+def contact_sensor_force_n(sensordata: np.ndarray, adr: np.ndarray) -> np.ndarray:
+    """(..., F) N: the magnitude of each finger's net contact force on the object, from sensordata
+    (..., nsensor) at the sensors' addresses ``adr`` (F,) (:func:`contact_sensor_addresses`)."""
+    idx = np.asarray(adr)[:, None] + np.arange(1, 4)
+    return np.linalg.norm(np.asarray(sensordata)[..., idx], axis=-1)
+
+
 def contact_dimension(sim_cfg) -> int:
     """MuJoCo condim of hand-object contacts: 3 (point contact with friction, the model E_fc plans
     with) when ``torsional_friction`` is 0, 4 with torsional friction, 6 with rolling friction too."""

@@ -69,7 +69,7 @@ def press(bound_n: float, target_n: float, seconds: float = 4.0):
     ctl = grip.FingerImpedance(model, data, index, 0, normal, data.site_xpos[index.tip_site[0]], 0.0, cfg)
     grip.set_servo_gains(model, index.posture_act[0], float(CFG.approach.kp_nm_per_rad),
                          float(CFG.approach.kv_nms_per_rad))
-    sensors = grip.touch_sensor_addresses(model, ("f",))
+    sensors = sh.contact_sensor_addresses(model, ("f",))
     sub = int(round(1.0 / (float(CFG.control_rate_hz) * model.opt.timestep)))
     dt = sub * model.opt.timestep
     window = max(1, int(round(float(CFG.violation_window_s) / dt)))

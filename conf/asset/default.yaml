@@ -20,7 +20,7 @@ bead:                          # a rolled rim collides as a ring of capsules (a 
   fit_tolerance_m: 2.0e-5      # RMS distance of the top heights' outer radius from the fitted circle (the cut of the box rings at the bead allows max(this, profile step))
   min_arc_deg: 120.0           # the fitted heights must cover this much of the circle (a rounded-off wall top does not)
   segments: 72                 # capsules round the axis; a chord stands r(1 - cos(pi/N)) inside the circle (0.04 mm on an 80 mm cup)
-geom_friction: [0.005, 0.0001] # MuJoCo torsional and rolling friction of the collision geoms (sliding = material.friction_static)
+geom_friction: [0.005, 0.0001] # MuJoCo torsional and rolling friction of the collision geoms, metres (lengths: torque per newton of normal force); sliding = material.friction_static
 geom_group: 3                  # MuJoCo visual group of the collision geoms (3 = collision by convention)
 
 # --- revolved-object detection by slicing ---------------------------------------------------------
