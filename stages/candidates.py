@@ -127,6 +127,7 @@ class Problem:
     weights: dict
     fc_scale_m: float        # torques in E_fc are divided by this
     normal_smoothing_m: float  # width of the contact normal field's smoothing (0: nearest sample)
+    normal_neighbours: int   # samples averaged into a smoothed normal
     force_bounds: Any        # (lower, upper) contact force shares of E_fc, or None: unit forces
     pen_bound_m: float
     clearance_m: Any         # (G,) m per hand geom: contact links clearance_m, others link_clearance_m
@@ -148,6 +149,10 @@ def check_config(cfg) -> None:
         value = OmegaConf.select(cfg, key)
         if not isinstance(value, int) or value < 1:
             raise UserError(f"candidates.{key}={value}: expected an integer >= 1")
+    if not isinstance(cfg.object.normal_neighbours, int) or cfg.object.normal_neighbours < 1:
+        raise UserError(f"candidates.object.normal_neighbours={cfg.object.normal_neighbours}: expected an integer >= 1")
+    if not float(cfg.object.oversample) >= 1.0:
+        raise UserError(f"candidates.object.oversample={cfg.object.oversample}: expected a number >= 1")
     if not float(cfg.object.capsule_density) > 0.0:
         raise UserError(f"candidates.object.capsule_density={cfg.object.capsule_density}: expected a "
                         "positive number (capsules sampled that many times as densely as the rest)")
@@ -222,7 +227,8 @@ def build_problem(mesh, info: dict, collision_xml: Path, physics: dict, hand_cfg
     cloud = ge.collision_cloud(model_hold, sh.OBJECT_BODY, int(cfg.object.n_points),
                                int(cfg.object.n_pen_points), int(cfg.seed),
                                float(cfg.object.seam_m), mesh=mesh, device=device,
-                               capsule_density=float(cfg.object.capsule_density))
+                               capsule_density=float(cfg.object.capsule_density),
+                               oversample=float(cfg.object.oversample))
     fingers = kin.contacts["finger"].cpu().numpy()
     slot_fingers = [[str(f) for f in slot] for slot in cfg.contacts.slots]   # checked by check_config
     slots = [torch.as_tensor(np.flatnonzero(np.isin(fingers, [sh.FINGERS.index(f) for f in slot])),
@@ -246,6 +252,7 @@ def build_problem(mesh, info: dict, collision_xml: Path, physics: dict, hand_cfg
                    j1=torch.as_tensor(j1, device=device), ratio=ratio, slack_rad=slack, self_pairs=pairs,
                    weights={k: float(cfg.energy[f"w_{k}"]) for k in TERMS}, fc_scale_m=scale,
                    normal_smoothing_m=float(cfg.object.normal_smoothing_m),
+                   normal_neighbours=int(cfg.object.normal_neighbours),
                    force_bounds=force_share_bounds(cfg.energy),
                    pen_bound_m=float(cfg.object.pen_bound_m),
                    clearance_m=clearance, model_hold=model_hold, mass_kg=float(physics["mass_kg"]),
@@ -316,7 +323,7 @@ def energy(problem: Problem, pose, index):
     t, r6d, theta = pose[:, :3], pose[:, 3:9], coupled(problem, pose[:, 9:])
     frames = problem.kin.forward(t, sh.rotation_from_r6d(r6d), theta)
     x = contact_points(problem, frames, index)
-    distance, _, normal = ge.nearest_surface(problem.cloud, x, problem.normal_smoothing_m)
+    distance, _, normal = ge.nearest_surface(problem.cloud, x, problem.normal_smoothing_m, problem.normal_neighbours)
     kp = problem.kin.keypoints
     spheres = problem.kin.points_in_world(frames, kp["body"], kp["local"])
     pen, deepest = ge.penetration_energy(problem.cloud, problem.kin.geoms, frames, problem.pen_bound_m,
@@ -1021,7 +1028,8 @@ def settle_contacts(problem: Problem, pose, index, opt):
         with torch.no_grad():
             frames = problem.kin.forward(q[:, :3], rot, coupled(problem, q[:, 9:]))
             x = contact_points(problem, frames, idx)
-            distance, point, normal = ge.nearest_surface(problem.cloud, x, problem.normal_smoothing_m)
+            distance, point, normal = ge.nearest_surface(problem.cloud, x, problem.normal_smoothing_m,
+                                                         problem.normal_neighbours)
             _, deepest = ge.penetration_energy(problem.cloud, problem.kin.geoms, frames,
                                                problem.pen_bound_m, problem.clearance_m)
         return x, distance, point, normal, deepest, frames

@@ -12,10 +12,13 @@ capsules and boxes (analytic distances) -- which is exact for thin walls too.
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+
+log = logging.getLogger("graspsense.grasp_energy")
 
 
 @dataclass
@@ -30,7 +33,7 @@ class ObjectCloud:
 
 def collision_cloud(model, body_name: str, n_points: int, n_pen_points: int, seed: int,
                     seam_m: float, mesh=None, dtype=None, device="cpu",
-                    capsule_density: float = 1.0) -> ObjectCloud:
+                    capsule_density: float = 1.0, oversample: float = 2.0) -> ObjectCloud:
     """Surface samples of what MuJoCo collides: the object body's geoms (boxes, cylinders,
     capsules, convex meshes), object frame = the body's frame at qpos0 of ``model``.
 
@@ -67,7 +70,7 @@ def collision_cloud(model, body_name: str, n_points: int, n_pen_points: int, see
     weights = areas * np.where(capsule, float(capsule_density), 1.0)
     total = int(round(n_points * weights.sum() / areas.sum()))
     # oversample: overlaps remove a share of the points
-    counts = rng.multinomial(int(2 * total), weights / weights.sum())
+    counts = rng.multinomial(int(oversample * total), weights / weights.sum())
     points, normals = [], []
     for faces, count in zip(shapes, counts):
         face_area = np.array([area for _, area in faces])
@@ -83,6 +86,9 @@ def collision_cloud(model, body_name: str, n_points: int, n_pen_points: int, see
     # every geom (a face between stacked bands or ring neighbours looks into the next geom)
     outside = (sdf(points) > -1e-6).all(axis=1) & (sdf(points + seam_m * normals) > 0).all(axis=1)
     points, normals = points[outside], normals[outside]
+    if len(points) < total:
+        log.warning("collision cloud: %d of %d surface samples left after the overlap test "
+                    "(candidates.object.oversample=%g)", len(points), total, oversample)
     keep = rng.permutation(len(points))[:total]
     points, normals = points[keep], normals[keep]
     if mesh is not None:

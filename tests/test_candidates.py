@@ -274,6 +274,8 @@ def test_collision_cloud_samples_capsules_denser_by_capsule_density():
 @pytest.mark.parametrize("override, message", [
     ({"object.capsule_density": 0}, "candidates.object.capsule_density=0: expected a positive number"),
     ({"num_candidates": 0}, "candidates.num_candidates=0: expected an integer >= 1"),
+    ({"object.normal_neighbours": 0}, "candidates.object.normal_neighbours=0: expected an integer >= 1"),
+    ({"object.oversample": 0.5}, "candidates.object.oversample=0.5: expected a number >= 1"),
     ({"torch_threads": 0}, "candidates.torch_threads=0: expected an integer >= 1"),
     ({"validation.threads": -1}, "candidates.validation.threads=-1: expected an integer >= 1"),
     ({"optimiser.stepsize_period": 0}, "candidates.optimiser.stepsize_period=0: expected an integer >= 1"),

@@ -25,9 +25,13 @@ object:
   # collision-model samples whose face meets another geom of the object within this distance along
   # its normal are seams inside the wall (faces between stacked ring bands), not surface: dropped
   seam_m: 0.001
-  # contact normals: Gaussian mean of the 8 nearest samples' normals over this width, so that
-  # E_fc's force balance has a gradient (0 = the nearest sample's normal, piecewise constant)
+  # contact normals: Gaussian mean of the normal_neighbours nearest samples' normals over this
+  # width, so that E_fc's force balance has a gradient (0 = the nearest sample's normal, piecewise constant)
   normal_smoothing_m: 0.003
+  normal_neighbours: 8
+  # samples drawn per one kept: the seam and overlap test drops those inside a neighbouring geom
+  # (ring bands overlap); fewer than n_points left is logged
+  oversample: 2.0
   pen_bound_m: 0.004        # slack of the bounding-sphere pre-filter on penetration pairs; at link
                             # ends and box corners it also caps the clearance enforced (grasp_energy.penetration_energy)
   clearance_m: 0.0015       # E_pen keeps the surface this far off the contact links' geoms ...
