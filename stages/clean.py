@@ -5,7 +5,10 @@
 
 Reachable = named by the latest run of some configuration (``ROOT/.refs/``, written by every run).
 A configuration's older versions (before a code_version bump, an edited mesh file, …) become
-unreachable and are removed; so are interrupted builds (``*.tmp-*``) and ``.trash``.
+unreachable and are removed; so are interrupted builds (``*.tmp-*`` whose key no process holds
+locked: a build in progress is left alone) and ``.trash``. A run records its references when it
+ends, so a clean-up during a run may still remove the finished upstream artifacts of that run's
+new configuration: run it when no pipeline is running.
 ``--max-age-days`` also forgets configurations not run for that long.
 """
 
@@ -23,7 +26,8 @@ def unreachable(store: ArtifactStore, max_age_s: float | None) -> list[Path]:
     """Folders to delete: unreferenced versions and interrupted builds."""
     keep = store.reachable(max_age_s)
     doomed = [folder for stage, key, folder in store.artifact_folders()
-              if ".tmp-" in key or (stage, key) not in keep]
+              if (".tmp-" in key and not store.building(stage, key.split(".tmp-", 1)[0]))
+              or (".tmp-" not in key and (stage, key) not in keep)]
     trash = store.root / ".trash"
     return doomed + ([trash] if trash.is_dir() else [])
 

@@ -114,7 +114,9 @@ def _run(cfg: DictConfig) -> dict:
     from .workflow import run_pipeline
 
     started = time.perf_counter()
-    records = run_pipeline(cfg, PIPELINE, store, until=cfg.get("until"), dry_run=bool(cfg.dry_run))
+    if not isinstance(cfg.dry_run, bool):
+        raise UserError(f"dry_run={cfg.dry_run}: expected true or false")
+    records = run_pipeline(cfg, PIPELINE, store, until=cfg.get("until"), dry_run=cfg.dry_run)
     if cfg.dry_run:
         for r in records:
             print(f"{r.name:<11} {r.status:<14} {r.key or '-'}")

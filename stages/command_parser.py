@@ -18,6 +18,7 @@ Two parsers, one contract:
 from __future__ import annotations
 
 import json
+import math
 import re
 from dataclasses import dataclass
 
@@ -206,14 +207,24 @@ def parse_llm(text: str, cfg) -> dict:
     import urllib.error
     import urllib.request
 
-    url = str(cfg.base_url).rstrip("/") + "/chat/completions"
+    base = "" if cfg.get("base_url") is None else str(cfg.base_url).strip()
+    if not base.startswith(("http://", "https://")):
+        raise UserError(f"parser.base_url={cfg.get('base_url')}: expected an http(s):// URL of an "
+                        "OpenAI-compatible server (or parser=rules)")
+    try:
+        timeout_s = float(cfg.timeout_s)
+    except (TypeError, ValueError):
+        timeout_s = math.nan
+    if not timeout_s > 0:
+        raise UserError(f"parser.timeout_s={cfg.timeout_s}: expected a positive number of seconds")
+    url = base.rstrip("/") + "/chat/completions"
     headers = {"Content-Type": "application/json"}
     if cfg.get("api_key"):
         headers["Authorization"] = f"Bearer {cfg.api_key}"
     request = urllib.request.Request(url, data=json.dumps(chat_request(text, cfg)).encode(),
                                      headers=headers, method="POST")
     try:
-        with urllib.request.urlopen(request, timeout=float(cfg.timeout_s)) as response:
+        with urllib.request.urlopen(request, timeout=timeout_s) as response:
             body = response.read().decode("utf-8", errors="replace")
     except urllib.error.HTTPError as exc:
         raise UserError(f"parser.base_url={cfg.base_url}: the chat endpoint answered HTTP "

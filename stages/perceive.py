@@ -75,6 +75,7 @@ def parametric_model(obj, res) -> ObjectModel:
     if str(obj.model) not in objects.PARAMETRIC_MODELS:
         raise UserError(f"object.model={obj.model}: expected one of "
                         f"{', '.join(sorted(objects.PARAMETRIC_MODELS))}")
+    check_dimensions(obj)
     meridian = objects.PARAMETRIC_MODELS[str(obj.model)](obj, float(res.meridian_step_m),
                                                          int(res.arc_segments))
     return revolved_model(str(obj.name), "parametric", meridian, res,
@@ -111,6 +112,7 @@ def mesh_model(obj, params, path: Path | None) -> ObjectModel:
     if path is None:
         raise UserError("object.path=null: expected a mesh file (glb, obj, stl, ply, ...) "
                         "with object=mesh")
+    check_dimensions(obj)
     vertices, faces = load_mesh(path)
     cfg = params.mesh
     mesh, cleanup = clean_mesh(trimesh.Trimesh(vertices, faces, process=False), cfg, path)
@@ -314,10 +316,7 @@ def mesh_units(mesh, cfg, scale) -> tuple[float, str]:
     """File units → metres: ``object.scale`` when given, else the unit of ``cfg.units`` that makes
     the largest extent closest (in log) to ``cfg.typical_size_m`` (16 → cm, 95 → mm)."""
     if scale is not None:
-        value = float(scale)
-        if not np.isfinite(value) or value <= 0:
-            raise UserError(f"object.scale={scale}: expected a positive number (file units → m)")
-        return value, "given"
+        return positive_number("object.scale", scale, "file units → m"), "given"
     size = float(mesh.extents.max())
     units = {str(k): float(v) for k, v in cfg.units.items()}
     name = min(units, key=lambda k: abs(np.log(size * units[k] / float(cfg.typical_size_m))))
@@ -363,6 +362,12 @@ def image_model(obj, params, image_path: Path | None, mask_path: Path | None) ->
     """An axisymmetric object from a side view: mask → radius per row → revolved shell."""
     if image_path is None:
         raise UserError("object.image=null: expected an RGB side view of the object with object=image")
+    check_dimensions(obj)
+    if not isinstance(obj.hollow, bool):
+        raise UserError(f"object.hollow={obj.hollow}: expected true or false")
+    if not 0.0 < positive_number("object.cavity_min_radius", obj.cavity_min_radius) <= 1.0:
+        raise UserError(f"object.cavity_min_radius={obj.cavity_min_radius}: expected a share in (0, 1] "
+                        "of the largest radius")
     image = read_image(image_path)
     if mask_path is not None:
         mask = read_mask(mask_path, image.shape[:2])
@@ -430,12 +435,7 @@ def grabcut_mask(image: np.ndarray, point, cfg) -> np.ndarray:
     import cv2
 
     h, w = image.shape[:2]
-    try:
-        u, v = (int(round(float(c))) for c in point)
-    except (TypeError, ValueError):
-        raise UserError(f"object.prompt_point={point}: expected [u, v] pixel coordinates") from None
-    if not (0 <= u < w and 0 <= v < h):
-        raise UserError(f"object.prompt_point={point}: outside the {w}×{h} px image")
+    u, v = prompt_pixel(point, (h, w))
     seeds = np.full((h, w), cv2.GC_PR_BGD, np.uint8)
     flood = np.zeros((h + 2, w + 2), np.uint8)
     tolerance = (float(cfg.flood_tolerance),) * 3
@@ -443,13 +443,28 @@ def grabcut_mask(image: np.ndarray, point, cfg) -> np.ndarray:
                   tolerance, 4 | cv2.FLOODFILL_MASK_ONLY | cv2.FLOODFILL_FIXED_RANGE | (1 << 8))
     seeds[flood[1:-1, 1:-1] > 0] = cv2.GC_PR_FGD
     b = int(cfg.border_px)
-    seeds[:b, :], seeds[-b:, :], seeds[:, :b], seeds[:, -b:] = (cv2.GC_BGD,) * 4
+    if b < 1:
+        raise UserError(f"perceive.image.border_px={cfg.border_px}: expected an integer >= 1")
+    seeds[:b, :], seeds[h - b:, :], seeds[:, :b], seeds[:, w - b:] = (cv2.GC_BGD,) * 4
     cv2.circle(seeds, (u, v), int(cfg.prompt_radius_px), int(cv2.GC_FGD), -1)
     cv2.setRNGSeed(int(cfg.seed))
     background, foreground = np.zeros((1, 65)), np.zeros((1, 65))
     cv2.grabCut(image, seeds, None, background, foreground, int(cfg.grabcut_iterations),
                 cv2.GC_INIT_WITH_MASK)
     return (seeds == cv2.GC_FGD) | (seeds == cv2.GC_PR_FGD)
+
+
+def prompt_pixel(point, shape) -> tuple[int, int]:
+    """``object.prompt_point`` [u, v] (column, row) as pixel indices inside an image of ``shape``
+    (h, w), else a UserError."""
+    h, w = shape
+    try:
+        u, v = (int(round(float(c))) for c in point)
+    except (TypeError, ValueError):
+        raise UserError(f"object.prompt_point={point}: expected [u, v] pixel coordinates") from None
+    if not (0 <= u < w and 0 <= v < h):
+        raise UserError(f"object.prompt_point={point}: outside the {w}×{h} px image")
+    return u, v
 
 
 def main_region(mask: np.ndarray, point=None) -> np.ndarray:
@@ -460,8 +475,9 @@ def main_region(mask: np.ndarray, point=None) -> np.ndarray:
     count, labels = cv2.connectedComponents(mask.astype(np.uint8), connectivity=8)
     if count <= 1:
         raise UserError("object.mask: no object pixels found (expected a white object region)")
-    if point is not None and labels[int(round(float(point[1]))), int(round(float(point[0])))] > 0:
-        label = labels[int(round(float(point[1]))), int(round(float(point[0])))]
+    u, v = prompt_pixel(point, mask.shape[:2]) if point is not None else (0, 0)
+    if point is not None and labels[v, u] > 0:
+        label = labels[v, u]
     else:
         label = 1 + int(np.argmax(np.bincount(labels.ravel())[1:]))
     return ndimage.binary_fill_holes(labels == label)
@@ -539,6 +555,47 @@ def write_model(model: ObjectModel, out: Path) -> dict:
         (out / "mask.png").write_bytes(png.tobytes())
     return {"name": model.name, "source": model.source, "height_m": height, "volume_m3": volume,
             "faces": int(len(model.faces)), "watertight": watertight}
+
+
+#: Dimensions that may be 0 (a flat-bottomed cup, a stem without a fillet).
+MAY_BE_ZERO_M = ("base_recess_m", "stem_fillet_radius_m")
+#: ``object.rim_bead`` choices (objects.cup_meridian).
+RIM_BEADS = ("solid", "curl")
+
+
+def positive_number(key: str, value, unit: str = "") -> float:
+    """value as a finite float > 0, else a UserError naming ``key``."""
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        number = math.nan
+    if not (np.isfinite(number) and number > 0):
+        raise UserError(f"{key}={value}: expected a positive number" + (f" ({unit})" if unit else ""))
+    return number
+
+
+def check_dimensions(obj) -> None:
+    """Every ``*_m`` dimension of the object's config a finite number > 0 (or >= 0 where it may
+    vanish: :data:`MAY_BE_ZERO_M`), a known ``rim_bead``, a ``bowl_profile`` rising in height
+    with positive radii: a UserError naming the first that is not (not a traceback, or a model
+    with a negative wall)."""
+    for key, value in obj.items():
+        if not str(key).endswith("_m") or value is None:
+            continue
+        if key in MAY_BE_ZERO_M and value == 0:
+            continue
+        positive_number(f"object.{key}", value, "metres")
+    if "rim_bead" in obj and str(obj.rim_bead) not in RIM_BEADS:
+        raise UserError(f"object.rim_bead={obj.rim_bead}: expected one of {', '.join(RIM_BEADS)}")
+    if "bowl_profile" in obj:
+        profile = _plain(obj.bowl_profile)
+        try:
+            heights, radii = np.asarray(profile, float).T
+        except (TypeError, ValueError):
+            heights = radii = np.array([np.nan])
+        if not (len(heights) >= 2 and np.all(np.diff(heights) > 0) and np.all(radii > 0)):
+            raise UserError(f"object.bowl_profile={profile}: expected [height_m, radius_m] points "
+                            "with rising heights and positive radii")
 
 
 def object_zones(obj) -> dict:

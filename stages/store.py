@@ -76,16 +76,19 @@ class ArtifactStore:
         return self.root / stage / key
 
     # -- reading ---------------------------------------------------------------------------
-    def lookup(self, stage: str, key: str) -> Artifact | None:
-        """The verified artifact for (stage, key), or None. A damaged one is discarded, with a warning."""
+    def lookup(self, stage: str, key: str, discard: bool = True) -> Artifact | None:
+        """The verified artifact for (stage, key), or None. A damaged one is discarded, with a
+        warning (``discard=False``, a dry run: only the warning)."""
         path = self.folder(stage, key)
         if not path.is_dir():
             return None
         problem = _verify(path)
         if problem is None:
             return Artifact(stage, key, path, json.loads((path / MANIFEST).read_text()))
-        log.warning("artifact %s/%s is stale (%s): recomputing", stage, key, problem)
-        self._discard(path)
+        log.warning("artifact %s/%s is stale (%s): %s", stage, key, problem,
+                    "recomputing" if discard else "a run would recompute it")
+        if discard:
+            self._discard(path)
         return None
 
     # -- writing ---------------------------------------------------------------------------
@@ -138,12 +141,32 @@ class ArtifactStore:
 
     # -- references, for clean-up -------------------------------------------------------------
     def record_refs(self, run_config_hash: str, keys: dict[str, str]) -> None:
-        """Remember which keys the latest run of one configuration used."""
+        """Remember which keys the latest run of one configuration used, per stage: a stage this
+        run did not reach (``until=``) keeps the key its last run recorded, so a short run does
+        not leave the configuration's later stages to ``stages.clean``."""
         refs = self.root / ".refs"
         refs.mkdir(parents=True, exist_ok=True)
-        tmp = refs / f".{run_config_hash}.{uuid.uuid4().hex[:8]}"
-        tmp.write_text(json.dumps({"keys": keys, "time": time.time()}, sort_keys=True))
-        os.replace(tmp, refs / f"{run_config_hash}.json")
+        final = refs / f"{run_config_hash}.json"
+        with self._lock(".refs", run_config_hash):
+            previous = {}
+            with contextlib.suppress(OSError, ValueError, KeyError, TypeError):
+                previous = dict(json.loads(final.read_text())["keys"])
+            tmp = refs / f".{run_config_hash}.{uuid.uuid4().hex[:8]}"
+            tmp.write_text(json.dumps({"keys": {**previous, **keys}, "time": time.time()}, sort_keys=True))
+            os.replace(tmp, final)
+
+    def building(self, stage: str, key: str) -> bool:
+        """Whether a process holds (stage, key)'s lock now (an artifact being built)."""
+        lock = self.root / ".locks" / f"{stage}-{key}.lock"
+        if not lock.exists():
+            return False
+        with open(lock, "a+") as handle:
+            try:
+                fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                return True
+            fcntl.flock(handle, fcntl.LOCK_UN)
+            return False
 
     def reachable(self, max_age_s: float | None = None) -> set[tuple[str, str]]:
         """(stage, key) pairs named by a configuration's latest run (younger than max_age_s)."""

@@ -21,9 +21,12 @@ TASK_GROUPS = ("object", "action", "mode")
 
 
 def parse(cfg: DictConfig) -> dict[str, str] | None:
-    """Group choices named by ``cfg.command``, or None when there is no command."""
-    if not cfg.get("command"):
+    """Group choices named by ``cfg.command``, or None when there is no command (null)."""
+    if cfg.get("command") is None:
         return None
+    if not str(cfg.command).strip():
+        raise UserError(f"command={cfg.command!r}: expected a command such as "
+                        "\"gently hand over the wine glass\" (or no command= at all)")
     from .command_parser import parse_command
 
     return parse_command(str(cfg.command), cfg.parser)

@@ -185,7 +185,7 @@ def run_pipeline(cfg: DictConfig, stage_modules: list[str | ModuleType], store: 
             user_paths = user_file_paths(stage, cfg)
             key, view, inputs = stage_key(stage, cfg, upstream, user_paths)
             if dry_run:
-                found = store.lookup(stage.name, key)
+                found = store.lookup(stage.name, key, discard=False)   # a dry run changes nothing
                 if found is not None:
                     done[stage.name] = found
                 status = "would-reuse" if found else "would-compute"

@@ -29,6 +29,8 @@ def run_cli(*args: str, cwd: Path) -> subprocess.CompletedProcess:
         (["until=bogus"], ["until=bogus", "perceive", "grip"]),
         (["-m", "material=pet,unobtainium"], ["material=unobtainium", "soda_lime_glass"]),
         (["objekt=paper_cup"], ["objekt"]),
+        (["command="], ["command=''", "expected a command"]),
+        (["dry_run=no"], ["dry_run=no", "true or false"]),
     ],
 )
 def test_bad_input_is_one_line_and_nonzero(tmp_path, args, names):

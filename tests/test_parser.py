@@ -218,3 +218,13 @@ def test_llm_parser_reports_an_unreachable_server(llm_base):
     down.close()                                                   # nothing listens there now
     with pytest.raises(UserError, match=r"parser.base_url=.*unreachable.*parser=rules"):
         parse_command("pick up the goblet", llm_config(llm_base, url))
+
+
+@pytest.mark.parametrize("extra, named", [({"base_url": None}, "parser.base_url=None: expected an http(s):// URL"),
+                                          ({"base_url": "localhost:8000"}, "parser.base_url=localhost:8000: expected"),
+                                          ({"timeout_s": "abc"}, "parser.timeout_s=abc: expected a positive number")])
+def test_llm_parser_refuses_a_bad_endpoint_setting_before_any_request(llm_base, extra, named):
+    cfg = OmegaConf.merge(llm_config(llm_base, "http://127.0.0.1:9"), extra)
+    with pytest.raises(UserError) as err:
+        parse_command("pick up the goblet", cfg)
+    assert str(err.value).startswith(named) and "\n" not in str(err.value)

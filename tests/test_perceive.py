@@ -383,6 +383,8 @@ def test_image_with_a_prompt_point_is_segmented_by_grabcut(tmp_path):
     ("unreadable", "object.image=.*cannot read"),
     ("empty_mask", "the mask is empty"),
     ("point_outside", "outside the 20×16 px image"),
+    ("point_outside_with_mask", "outside the 20×16 px image"),
+    ("point_not_a_pixel", r"object.prompt_point=abc: expected \[u, v\] pixel coordinates"),
 ])
 def test_bad_images_raise_one_line_errors(tmp_path, case, message):
     image, mask = np.zeros((16, 20, 3), np.uint8), np.zeros((16, 20), np.uint8)
@@ -401,6 +403,10 @@ def test_bad_images_raise_one_line_errors(tmp_path, case, message):
     elif case == "point_outside":
         paths.pop("object.mask")
         overrides["prompt_point"] = [50, 3]
+    elif case == "point_outside_with_mask":   # the mask given too: the point picks its region
+        overrides["prompt_point"] = [500, 500]
+    elif case == "point_not_a_pixel":
+        overrides["prompt_point"] = "abc"
     cv2.imwrite(str(tmp_path / "view.png"), image)
     cv2.imwrite(str(tmp_path / "mask.png"), mask)
     with pytest.raises(UserError, match=message) as error:
@@ -419,3 +425,22 @@ def test_a_zone_that_is_not_a_height_range_is_refused_in_one_line(zones, named):
     with pytest.raises(UserError) as err:
         perceive.object_zones(OmegaConf.create({"zones": zones}))
     assert str(err.value) == f"{named}: expected [z_min_m, z_max_m] with z_min_m < z_max_m"
+
+
+@pytest.mark.parametrize("name, override, message", [
+    ("paper_cup", {"height_m": 0}, "object.height_m=0: expected a positive number (metres)"),
+    ("paper_cup", {"wall_thickness_top_m": -0.001}, "object.wall_thickness_top_m=-0.001: expected a positive"),
+    ("paper_cup", {"height_m": "tall"}, "object.height_m=tall: expected a positive number"),
+    ("paper_cup", {"rim_bead": "flat"}, "object.rim_bead=flat: expected one of solid, curl"),
+    ("glass_goblet", {"bowl_profile": [[0.0, 0.005], [0.0, 0.01]]}, "object.bowl_profile="),
+    ("glass_goblet", {"stem_height_m": -0.01}, "object.stem_height_m=-0.01: expected a positive")])
+def test_impossible_dimensions_are_refused_in_one_line(name, override, message):
+    """Every built-in's own dimensions pass; a zero, negative or non-numeric one, an unknown bead
+    or a bowl profile that does not rise is a UserError naming it (not a traceback or a negative wall)."""
+    obj = OmegaConf.load(CONF_DIR / "object" / f"{name}.yaml")
+    perceive.check_dimensions(obj)
+    with pytest.raises(UserError) as err:
+        perceive.check_dimensions(OmegaConf.merge(obj, override))
+    assert str(err.value).startswith(message) and "\n" not in str(err.value)
+    for kind in ("image", "mesh"):
+        perceive.check_dimensions(OmegaConf.load(CONF_DIR / "object" / f"{kind}.yaml"))

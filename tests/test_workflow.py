@@ -169,6 +169,60 @@ def test_dry_run_reports_without_running(tmp_path, compose):
                              "select": "would-compute", "grip": "pending"}
 
 
+def test_a_dry_run_leaves_a_damaged_artifact_for_the_run_to_recompute(tmp_path, compose):
+    store = ArtifactStore(tmp_path / "art")
+    first = run_pipeline(compose(BASE), pipeline(), store)
+    folder = Path(next(r.dir for r in first if r.name == "forcemap"))
+    (folder / "out.json").write_text("tampered")
+    dry = run_pipeline(compose(BASE), pipeline(), store, dry_run=True)
+    assert statuses(dry)["forcemap"] == "would-compute" and folder.is_dir()
+    assert statuses(run_pipeline(compose(BASE), pipeline(), store))["forcemap"] == "computed"
+
+
+def test_a_short_run_keeps_the_references_of_the_stages_it_did_not_reach(tmp_path):
+    """until= is one configuration with the full run: its references merge, per stage, so a
+    later clean keeps what the full run built; a rebuilt stage replaces its own reference."""
+    from stages.clean import unreachable
+
+    store = ArtifactStore(tmp_path / "art")
+    for stage, key in (("perceive", "p1"), ("asset", "a1"), ("asset", "a0")):
+        store.build(stage, key, lambda tmp: (tmp / "f").write_text("x") and {})
+    store.record_refs("cfg", {"perceive": "p1", "asset": "a1"})
+    store.record_refs("cfg", {"perceive": "p1"})                      # python run.py until=perceive
+    assert store.reachable() == {("perceive", "p1"), ("asset", "a1")}
+    assert [p.name for p in unreachable(store, None)] == ["a0"]
+    store.record_refs("cfg", {"perceive": "p2"})
+    assert store.reachable() == {("perceive", "p2"), ("asset", "a1")}
+
+
+def test_clean_leaves_a_build_in_progress_alone(tmp_path):
+    """A *.tmp-* folder whose key a process holds locked is being built: not an interrupted one."""
+    import threading
+
+    from stages.clean import unreachable
+
+    store = ArtifactStore(tmp_path / "art")
+    started, release, seen = threading.Event(), threading.Event(), []
+
+    def write(tmp):
+        (tmp / "f").write_text("x")
+        started.set()
+        release.wait(10)
+        return {}
+
+    builder = threading.Thread(target=store.build, args=("stage", "k1", write))
+    builder.start()
+    try:
+        assert started.wait(10)
+        seen = [p.name for p in unreachable(store, None)]
+    finally:
+        release.set()
+        builder.join()
+    assert not any(".tmp-" in name for name in seen)
+    (store.root / "stage" / "k9.tmp-1-dead").mkdir()                  # interrupted: nobody holds k9
+    assert "k9.tmp-1-dead" in [p.name for p in unreachable(store, None)]
+
+
 def test_until_stops_after_the_named_stage(tmp_path, compose):
     records = run_pipeline(compose(BASE), pipeline(), ArtifactStore(tmp_path / "art"), until="forcemap")
     assert [r.name for r in records] == ["perceive", "asset", "forcemap"]
