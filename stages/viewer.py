@@ -184,31 +184,51 @@ def write_page(run_dir: Path) -> Path:
     return target
 
 
-def write_pages(folder: Path) -> list[Path]:
-    """A page for every successful run under ``folder`` with a force map (a run or a sweep folder)."""
+def write_pages(folder: Path, skipped: list | None = None) -> list[Path]:
+    """A page for every successful run under ``folder`` with a force map (a run or a sweep folder).
+    ``skipped`` collects one line per run record that gets no page, and why."""
     folder = Path(folder)
-    pages = []
+    pages, skipped = [], skipped if skipped is not None else []
     for record_path in sorted(folder.rglob(RUN_RECORD)):
-        record = json.loads(record_path.read_text())
-        if record.get("error") or stage_dir(record, "forcemap") is None:
+        try:
+            record = json.loads(record_path.read_text())
+        except (OSError, ValueError) as exc:
+            skipped.append(f"{record_path}: unreadable run record ({exc})")
             continue
-        pages.append(write_page(record_path.parent))
+        if record.get("error") or stage_dir(record, "forcemap") is None:
+            skipped.append(f"{record_path}: no force map in this run (a failed run, or until= before forcemap)")
+            continue
+        try:
+            pages.append(write_page(record_path.parent))
+        except Exception as exc:  # noqa: BLE001 - e.g. its artifacts removed by stages.clean
+            skipped.append(f"{record_path}: its artifacts cannot be read ({type(exc).__name__}: "
+                           f"{str(exc).splitlines()[0] if str(exc) else ''}); rerun it")
     return pages
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Pages for the runs under each folder; exit 2 when a folder is missing or yields none."""
     args = sys.argv[1:] if argv is None else argv
     if not args:
         print("usage: python -m stages.viewer RUN_OR_SWEEP_DIR [...]", file=sys.stderr)
         return 2
+    status = 0
     for arg in args:
         folder = Path(arg)
         if not folder.is_dir():
             print(f"error: {arg}: no such folder (expected a run or sweep folder)", file=sys.stderr)
             return 2
-        for page in write_pages(folder):
+        skipped: list[str] = []
+        pages = write_pages(folder, skipped)
+        for page in pages:
             print(page)
-    return 0
+        for line in skipped:
+            print(f"skipped: {line}", file=sys.stderr)
+        if not pages:
+            print(f"error: {arg}: no run with a force map to view (expected run.json files of runs "
+                  "that reached forcemap)", file=sys.stderr)
+            status = 2
+    return status
 
 
 _TEMPLATE = r"""<!DOCTYPE html>

@@ -114,3 +114,28 @@ def test_legend_follows_the_maps_own_colours():
 def test_pages_for_a_whole_sweep(run_dir):
     pages = viewer.write_pages(run_dir.parents[1])
     assert len(pages) == 19 and all(p.name == "view.html" for p in pages)
+
+
+def test_runs_the_viewer_cannot_show_are_named_and_a_folder_without_one_exits_2(tmp_path, run_dir, capsys):
+    """A truncated run.json, a run without a force map and a run whose artifacts are gone each get
+    a line saying why; a folder with no viewable run exits 2 instead of printing nothing."""
+    import json as json_mod
+    import shutil
+
+    bad = tmp_path / "sweep"
+    (bad / "truncated").mkdir(parents=True)
+    (bad / "truncated" / "run.json").write_text('{"task": ')
+    (bad / "early").mkdir()
+    (bad / "early" / "run.json").write_text(json_mod.dumps({"stages": [{"name": "perceive", "dir": str(tmp_path)}]}))
+    shutil.copytree(run_dir, bad / "cleaned")
+    record = json_mod.loads((bad / "cleaned" / "run.json").read_text())
+    for stage in record["stages"]:
+        stage["dir"] = str(tmp_path / "gone" / stage["name"])
+    (bad / "cleaned" / "run.json").write_text(json_mod.dumps(record))
+    assert viewer.main([str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert "truncated/run.json: unreadable run record" in err
+    assert "early/run.json: no force map in this run" in err
+    assert "cleaned/run.json: its artifacts cannot be read" in err
+    assert "no run with a force map to view" in err and "Traceback" not in err
+    assert viewer.main([str(run_dir)]) == 0
