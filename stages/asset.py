@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import UserError
+from .errors import UserError, check_integer, check_positive
 from .workflow import Stage
 
 STAGE = Stage(name="asset", reads=("perceive",), config=("material", "asset"), code_version=4,
@@ -199,12 +199,9 @@ def profile_heights(mesh, step_m: float) -> np.ndarray:
 def check_config(cfg) -> None:
     """Settings no collision model could be built with -> UserError naming the key."""
     for key, least in (("ring_segments", 3), ("axisymmetry_meridians", 1)):
-        value = cfg[key]
-        if not isinstance(value, int) or value < least:
-            raise UserError(f"asset.{key}={value}: expected an integer >= {least}")
+        check_integer(f"asset.{key}", cfg[key], least)
     for key in ("profile_step_m", "band_length_m", "collision_thickness_m", "core_radius_step_m"):
-        if not float(cfg[key]) > 0:
-            raise UserError(f"asset.{key}={cfg[key]}: expected a positive number")
+        check_positive(f"asset.{key}", cfg[key])
 
 
 def meridian_segments(mesh, angle_rad: float) -> np.ndarray:

@@ -60,7 +60,7 @@ from typing import Any
 import numpy as np
 
 from .artifact_io import save_npz_deterministic
-from .errors import UserError
+from .errors import UserError, check_choice, check_integer, check_positive
 from .workflow import Stage
 
 STAGE = Stage(name="candidates", reads=("perceive", "asset"),
@@ -143,19 +143,15 @@ def check_config(cfg) -> None:
 
     from . import shadow_hand as sh
 
-    sh.check_choice("candidates.device", cfg.device, DEVICES)
+    check_choice("candidates.device", cfg.device, DEVICES)
     for key in ("num_candidates", "torch_threads", "validation.threads", "optimiser.stepsize_period",
-                "optimiser.annealing_period", "init.claw_iterations", "report.best_count"):
-        value = OmegaConf.select(cfg, key)
-        if not isinstance(value, int) or value < 1:
-            raise UserError(f"candidates.{key}={value}: expected an integer >= 1")
-    if not isinstance(cfg.object.normal_neighbours, int) or cfg.object.normal_neighbours < 1:
-        raise UserError(f"candidates.object.normal_neighbours={cfg.object.normal_neighbours}: expected an integer >= 1")
+                "optimiser.annealing_period", "init.claw_iterations", "report.best_count",
+                "object.normal_neighbours"):
+        check_integer(f"candidates.{key}", OmegaConf.select(cfg, key), 1)
     if not float(cfg.object.oversample) >= 1.0:
         raise UserError(f"candidates.object.oversample={cfg.object.oversample}: expected a number >= 1")
-    if not float(cfg.object.capsule_density) > 0.0:
-        raise UserError(f"candidates.object.capsule_density={cfg.object.capsule_density}: expected a "
-                        "positive number (capsules sampled that many times as densely as the rest)")
+    check_positive("candidates.object.capsule_density", cfg.object.capsule_density,
+                   "capsules sampled that many times as densely as the rest")
     slots = [list(slot) for slot in cfg.contacts.slots]
     if not slots or not all(slots) or any(str(f) not in sh.FINGERS for slot in slots for f in slot):
         raise UserError(f"candidates.contacts.slots={slots}: expected a non-empty list of non-empty "

@@ -18,11 +18,10 @@ Two parsers, one contract:
 from __future__ import annotations
 
 import json
-import math
 import re
 from dataclasses import dataclass
 
-from .errors import UserError
+from .errors import UserError, check_positive
 
 GAP = "*"
 
@@ -211,12 +210,7 @@ def parse_llm(text: str, cfg) -> dict:
     if not base.startswith(("http://", "https://")):
         raise UserError(f"parser.base_url={cfg.get('base_url')}: expected an http(s):// URL of an "
                         "OpenAI-compatible server (or parser=rules)")
-    try:
-        timeout_s = float(cfg.timeout_s)
-    except (TypeError, ValueError):
-        timeout_s = math.nan
-    if not timeout_s > 0:
-        raise UserError(f"parser.timeout_s={cfg.timeout_s}: expected a positive number of seconds")
+    timeout_s = check_positive("parser.timeout_s", cfg.timeout_s, "seconds")
     url = base.rstrip("/") + "/chat/completions"
     headers = {"Content-Type": "application/json"}
     if cfg.get("api_key"):

@@ -1,5 +1,33 @@
-"""The one exception type for bad user input: printed as one line, exit code 2, no traceback."""
+"""The one exception type for bad user input: printed as one line, exit code 2, no traceback;
+and the checks of a config value that raise it, each naming the key and what was expected."""
+
+import math
 
 
 class UserError(Exception):
     """Bad input from the user: the message names the input and what was expected."""
+
+
+def check_choice(key: str, value, choices) -> str:
+    """str(value) when it is one of ``choices``, else a UserError naming ``key`` and the choices."""
+    if str(value) not in choices:
+        raise UserError(f"{key}={value}: expected one of {', '.join(choices)}")
+    return str(value)
+
+
+def check_integer(key: str, value, least: int) -> int:
+    """value when it is an integer >= least (not a bool, not a float), else a UserError."""
+    if isinstance(value, bool) or not isinstance(value, int) or value < least:
+        raise UserError(f"{key}={value}: expected an integer >= {least}")
+    return value
+
+
+def check_positive(key: str, value, unit: str = "") -> float:
+    """value as a finite float > 0, else a UserError naming ``key`` (and the unit meant)."""
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        number = math.nan
+    if not (math.isfinite(number) and number > 0):
+        raise UserError(f"{key}={value}: expected a positive number" + (f" ({unit})" if unit else ""))
+    return number

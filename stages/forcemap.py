@@ -2,8 +2,9 @@
 
 Reads   perceive: object.glb (the surface), object.json (zones {label: [z_min_m, z_max_m]}: used
         only to aggregate the zone table; wall_thickness_m: the prior of ``fallback_thickness``,
-        used only where no section at all could be measured) · asset: object.usda (/Object/Geom, the mesh the force
-        primvar is authored on, same vertex order as object.glb)
+        used only where no section at all could be measured)
+        asset: object.usda (/Object/Geom, the mesh the force primvar is authored on, same vertex
+        order as object.glb)
 Writes  forcemap.npz   thickness_m (L, A) the field T, force_n (L, A), height_m (L,), angle_rad (A,),
                        raw_thickness_m (L, A), valid (L, A), radius_m (L, A), base_force_n (L, A),
                        bonus_n (L,), vertex_force_n (V,), frame_center_m (3,), frame_axes (3, 3)
@@ -37,7 +38,7 @@ import numpy as np
 from . import symmetry
 from .asset import GEOM_PRIM as GEOM_PATH   # the asset contract: the mesh prim of object.usda
 from .artifact_io import save_npz_deterministic
-from .errors import UserError
+from .errors import UserError, check_integer, check_positive
 from .workflow import Context, Stage
 
 STAGE = Stage(name="forcemap", reads=("perceive", "asset"), config=("forcemap", "material"),
@@ -87,39 +88,27 @@ def run(ctx: Context) -> dict:
 
 def check_config(cfg, material) -> None:
     """Bad settings → UserError naming the key and what was expected."""
+    from omegaconf import OmegaConf
+
     for key, least in (("layers", 4), ("angles", 8), ("probes_per_layer", 1), ("edge.sublayers", 1),
-                       ("edge.angle_factor", 1), ("section.max_skins", 1)):
-        value = _get(cfg, key)
-        if not isinstance(value, int) or value < least:
-            raise UserError(f"forcemap.{key}={value}: expected an integer >= {least}")
+                       ("edge.angle_factor", 1), ("section.max_skins", 1), ("smoothing.angle_median_bins", 1)):
+        check_integer(f"forcemap.{key}", OmegaConf.select(cfg, key), least)
     edge = cfg.edge.layers
     if not isinstance(edge, int) or edge < 0 or 2 * edge > cfg.layers:
         raise UserError(f"forcemap.edge.layers={edge}: expected an integer in [0, layers/2]")
     for key in ("strength_pa", "safety_factor", "k_m"):
-        if not float(material[key]) > 0:
-            raise UserError(f"material.{key}={material[key]}: expected a positive number")
+        check_positive(f"material.{key}", material[key])
     for key in ("f_clamp_n", "solid_thickness_cap_m", "plate_coefficient"):
-        if not float(_get(cfg, key)) > 0:
-            raise UserError(f"forcemap.{key}={_get(cfg, key)}: expected a positive number")
+        check_positive(f"forcemap.{key}", cfg[key])
     if not -1.0 < float(material.poisson_ratio) <= 0.5:
         raise UserError(f"material.poisson_ratio={material.poisson_ratio}: expected a number in (-1, 0.5]")
     for key in ("reinforcement.gain", "occluder_radius_tol", "smoothing.height_fill_layers"):
-        if not float(_get(cfg, key)) >= 0:
-            raise UserError(f"forcemap.{key}={_get(cfg, key)}: expected a number >= 0")
-    median = _get(cfg, "smoothing.angle_median_bins")
-    if not isinstance(median, int) or median < 1:
-        raise UserError(f"forcemap.smoothing.angle_median_bins={median}: expected an integer >= 1")
+        if not float(OmegaConf.select(cfg, key)) >= 0:
+            raise UserError(f"forcemap.{key}={OmegaConf.select(cfg, key)}: expected a number >= 0")
     import matplotlib
 
     if str(cfg.colormap) not in matplotlib.colormaps:
         raise UserError(f"forcemap.colormap={cfg.colormap}: expected a matplotlib colormap name (e.g. RdYlBu)")
-
-
-def _get(cfg, dotted: str):
-    node = cfg
-    for part in dotted.split("."):
-        node = node[part]
-    return node
 
 
 def load_mesh(path: Path):

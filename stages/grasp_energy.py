@@ -330,7 +330,8 @@ def penetration_energy(cloud: ObjectCloud, geoms, frames, bound_m, clearance_m=0
     clearance above bound_m is enforced up to bound_m (the default 5 mm link clearance: 4 mm).
     Measured (session 13): a pre-filter that reaches every clearance (radius + clearance + bound)
     made the stability benchmark worse (cups, seeds 0-2: the top 5 by U held 57% against 80%, ours
-    held in 1 of 6 runs against 5), with the clearances tuned as they are; it is left as it is. geoms: shadow_hand.HandGeoms; frames: HandKinematics.forward output.
+    held in 1 of 6 runs against 5), with the clearances tuned as they are; it is left as it is.
+    geoms: shadow_hand.HandGeoms; frames: HandKinematics.forward output.
     Returns (energy (B,), deepest penetration (B,) m).
     """
     import torch

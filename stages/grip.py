@@ -74,7 +74,7 @@ from . import shadow_hand as sh
 from .artifact_io import json_number
 from .asset import GRAVITY_M_S2
 from .candidates import enveloping_rows
-from .errors import UserError
+from .errors import UserError, check_choice
 from .task import check_lambda
 from .workflow import Context, Stage
 
@@ -174,8 +174,8 @@ def plan_pick(collision_xml: Path, physics: dict, hand_cfg, cfg, forcemap: "Forc
 def check_config(cfg, task) -> float:
     """lambda from the task; UserError for a condition, grasp or planner setting the stage does not
     know (:func:`check_planner_config`)."""
-    sh.check_choice("grip.condition", cfg.condition, CONDITIONS)
-    sh.check_choice("grip.grasp", cfg.grasp, GRASPS)
+    check_choice("grip.condition", cfg.condition, CONDITIONS)
+    check_choice("grip.grasp", cfg.grasp, GRASPS)
     check_planner_config(cfg)
     return check_lambda(task.get("lambda") if task is not None else None)
 
@@ -184,8 +184,8 @@ def check_planner_config(cfg) -> None:
     """UserError for a setting of the scene and approach planner (:func:`plan_pick`) that no pick
     could run with. select calls it before its approach check, which counts a UserError raised
     while planning one pick as that pick's refusal, so a bad setting is reported here instead."""
-    sh.check_choice("grip.sim.integrator", cfg.sim.integrator, INTEGRATORS)
-    sh.check_choice("grip.sim.cone", cfg.sim.cone, sh.CONES)
+    check_choice("grip.sim.integrator", cfg.sim.integrator, INTEGRATORS)
+    check_choice("grip.sim.cone", cfg.sim.cone, sh.CONES)
     directions = list(cfg.approach.directions)
     if not directions or any(str(d) not in APPROACH_DIRECTIONS for d in directions):
         raise UserError(f"grip.approach.directions={directions}: expected a non-empty list of "
@@ -463,7 +463,7 @@ def build_scene(collision_xml: Path, physics: dict, hand_cfg, cfg, points: dict 
         else:
             control_sites.append(sh.TIP_SITES[finger])
     spec.option.integrator = getattr(mujoco.mjtIntegrator,
-                                     INTEGRATORS[sh.check_choice("grip.sim.integrator", cfg.sim.integrator, INTEGRATORS)])
+                                     INTEGRATORS[check_choice("grip.sim.integrator", cfg.sim.integrator, INTEGRATORS)])
     hand_bodies = _subtree_names(spec.body(str(hand_cfg.base.root_body)))
     sh.weld_root_to_mocap(spec, cfg.sim.root_weld_solref)
     compensate_gravity(spec, hand_bodies)

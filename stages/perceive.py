@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from . import objects, symmetry
-from .errors import UserError
+from .errors import UserError, check_choice, check_integer, check_positive
 from .workflow import Context, Stage
 
 STAGE = Stage(name="perceive", reads=(), config=("object", "perceive"), code_version=1,
@@ -316,7 +316,7 @@ def mesh_units(mesh, cfg, scale) -> tuple[float, str]:
     """File units → metres: ``object.scale`` when given, else the unit of ``cfg.units`` that makes
     the largest extent closest (in log) to ``cfg.typical_size_m`` (16 → cm, 95 → mm)."""
     if scale is not None:
-        return positive_number("object.scale", scale, "file units → m"), "given"
+        return check_positive("object.scale", scale, "file units → m"), "given"
     size = float(mesh.extents.max())
     units = {str(k): float(v) for k, v in cfg.units.items()}
     name = min(units, key=lambda k: abs(np.log(size * units[k] / float(cfg.typical_size_m))))
@@ -365,7 +365,7 @@ def image_model(obj, params, image_path: Path | None, mask_path: Path | None) ->
     check_dimensions(obj)
     if not isinstance(obj.hollow, bool):
         raise UserError(f"object.hollow={obj.hollow}: expected true or false")
-    if not 0.0 < positive_number("object.cavity_min_radius", obj.cavity_min_radius) <= 1.0:
+    if not 0.0 < check_positive("object.cavity_min_radius", obj.cavity_min_radius) <= 1.0:
         raise UserError(f"object.cavity_min_radius={obj.cavity_min_radius}: expected a share in (0, 1] "
                         "of the largest radius")
     image = read_image(image_path)
@@ -442,9 +442,7 @@ def grabcut_mask(image: np.ndarray, point, cfg) -> np.ndarray:
     cv2.floodFill(cv2.GaussianBlur(image, (5, 5), 0), flood, (u, v), (0, 0, 0), tolerance,
                   tolerance, 4 | cv2.FLOODFILL_MASK_ONLY | cv2.FLOODFILL_FIXED_RANGE | (1 << 8))
     seeds[flood[1:-1, 1:-1] > 0] = cv2.GC_PR_FGD
-    b = int(cfg.border_px)
-    if b < 1:
-        raise UserError(f"perceive.image.border_px={cfg.border_px}: expected an integer >= 1")
+    b = check_integer("perceive.image.border_px", cfg.border_px, 1)
     seeds[:b, :], seeds[h - b:, :], seeds[:, :b], seeds[:, w - b:] = (cv2.GC_BGD,) * 4
     cv2.circle(seeds, (u, v), int(cfg.prompt_radius_px), int(cv2.GC_FGD), -1)
     cv2.setRNGSeed(int(cfg.seed))
@@ -563,17 +561,6 @@ MAY_BE_ZERO_M = ("base_recess_m", "stem_fillet_radius_m")
 RIM_BEADS = ("solid", "curl")
 
 
-def positive_number(key: str, value, unit: str = "") -> float:
-    """value as a finite float > 0, else a UserError naming ``key``."""
-    try:
-        number = float(value)
-    except (TypeError, ValueError):
-        number = math.nan
-    if not (np.isfinite(number) and number > 0):
-        raise UserError(f"{key}={value}: expected a positive number" + (f" ({unit})" if unit else ""))
-    return number
-
-
 def check_dimensions(obj) -> None:
     """Every ``*_m`` dimension of the object's config a finite number > 0 (or >= 0 where it may
     vanish: :data:`MAY_BE_ZERO_M`), a known ``rim_bead``, a ``bowl_profile`` rising in height
@@ -584,9 +571,9 @@ def check_dimensions(obj) -> None:
             continue
         if key in MAY_BE_ZERO_M and value == 0:
             continue
-        positive_number(f"object.{key}", value, "metres")
-    if "rim_bead" in obj and str(obj.rim_bead) not in RIM_BEADS:
-        raise UserError(f"object.rim_bead={obj.rim_bead}: expected one of {', '.join(RIM_BEADS)}")
+        check_positive(f"object.{key}", value, "metres")
+    if "rim_bead" in obj:
+        check_choice("object.rim_bead", obj.rim_bead, RIM_BEADS)
     if "bowl_profile" in obj:
         profile = _plain(obj.bowl_profile)
         try:

@@ -65,7 +65,7 @@ import numpy as np
 
 from .artifact_io import json_number
 from .candidates import SQUEEZE_CONTACT_KEYS, enveloping_rows
-from .errors import UserError
+from .errors import UserError, check_choice
 from .shadow_hand import FINGERS, rotation_from_r6d
 from .task import check_lambda
 from .workflow import Context, Stage
@@ -667,10 +667,7 @@ def check_min_count(min_count) -> int:
 
 def check_stability_contacts(contacts) -> str:
     """``select.utility.stability.contacts``, checked before the stage reads or writes anything."""
-    if str(contacts) not in STABILITY_CONTACTS:
-        raise UserError(f"select.utility.stability.contacts={contacts}: expected one of "
-                        f"{', '.join(STABILITY_CONTACTS)}")
-    return str(contacts)
+    return check_choice("select.utility.stability.contacts", contacts, STABILITY_CONTACTS)
 
 
 def grace_utility(criteria: dict) -> np.ndarray:

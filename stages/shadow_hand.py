@@ -41,7 +41,7 @@ from typing import Any
 
 import numpy as np
 
-from .errors import UserError
+from .errors import UserError, check_choice
 
 log = logging.getLogger("graspsense.shadow_hand")
 
@@ -244,13 +244,6 @@ def grasp_scene_spec(collision_xml: Path, physics: dict, hand_cfg: Any, sim_cfg:
                         reftype=mujoco.mjtObj.mjOBJ_BODY, refname=OBJECT_BODY,
                         intprm=[3, 3, 1])  # data = found|force, reduce = netforce, num = 1
     return spec
-
-
-def check_choice(key: str, value, choices) -> str:
-    """str(value) when it is one of ``choices``, else a UserError naming ``key`` and the choices."""
-    if str(value) not in choices:
-        raise UserError(f"{key}={value}: expected one of {', '.join(choices)}")
-    return str(value)
 
 
 def contact_sensor_addresses(model, fingers=FINGERS) -> np.ndarray:

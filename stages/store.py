@@ -121,11 +121,14 @@ class ArtifactStore:
                 raise
             return Artifact(stage, key, final, manifest), True
 
+    def _lock_path(self, stage: str, key: str) -> Path:
+        return self.root / ".locks" / f"{stage}-{key}.lock"
+
     @contextlib.contextmanager
     def _lock(self, stage: str, key: str) -> Iterator[None]:
-        locks = self.root / ".locks"
-        locks.mkdir(parents=True, exist_ok=True)
-        with open(locks / f"{stage}-{key}.lock", "a+") as handle:
+        path = self._lock_path(stage, key)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with open(path, "a+") as handle:
             fcntl.flock(handle, fcntl.LOCK_EX)  # released by the kernel even on SIGKILL
             try:
                 yield
@@ -157,7 +160,7 @@ class ArtifactStore:
 
     def building(self, stage: str, key: str) -> bool:
         """Whether a process holds (stage, key)'s lock now (an artifact being built)."""
-        lock = self.root / ".locks" / f"{stage}-{key}.lock"
+        lock = self._lock_path(stage, key)
         if not lock.exists():
             return False
         with open(lock, "a+") as handle:
