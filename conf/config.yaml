@@ -17,7 +17,7 @@ command: null        # natural-language command; resolved into (object, action, 
 until: null          # stop after this stage (perceive|asset|forcemap|candidates|select|grip)
 dry_run: false       # print, per stage, whether it would be reused or recomputed; run nothing
 debug: false         # show full tracebacks for errors
-progress: true       # progress bars in long stages
+progress: true       # progress bars in long stages (candidates' optimisation); not in any cache key
 
 artifacts:
   root: artifacts    # artifact store root (relative to the directory run.py is started from)

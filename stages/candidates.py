@@ -54,6 +54,7 @@ import json
 import logging
 import time
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -61,11 +62,13 @@ import numpy as np
 
 from .artifact_io import save_npz_deterministic
 from .errors import UserError, check_choice, check_integer, check_positive
+from .shadow_hand import hand_model_files
 from .workflow import Stage
 
 STAGE = Stage(name="candidates", reads=("perceive", "asset"),
               config=("hand", "candidates", "material.friction_static"), code_version=21,
-              writes=("candidates.npz", "candidates.csv", "protocol.json", "best.png"))
+              writes=("candidates.npz", "candidates.csv", "protocol.json", "best.png"),
+              run_only=("progress",), model_files=hand_model_files)
 
 log = logging.getLogger("graspsense.candidates")
 
@@ -94,7 +97,7 @@ def run(ctx) -> dict:
     problem = build_problem(mesh, info, collision_xml, physics, hand_cfg, cfg)
     started = time.perf_counter()
     init = initial_grasps(problem, mesh, cfg)
-    grasps = synthesise(problem, init, cfg)
+    grasps = synthesise(problem, init, cfg, progress=bool(ctx.cfg.progress))
     seconds_optimise = time.perf_counter() - started
     started = time.perf_counter()
     outcome = validate(problem, grasps, cfg.validation)
@@ -806,16 +809,17 @@ def _palm_facing(approach, roll):
 
 # -- 3. optimisation -------------------------------------------------------------------------------
 
-def synthesise(problem: Problem, init: dict, cfg) -> dict:
+def synthesise(problem: Problem, init: dict, cfg, progress: bool = False) -> dict:
     """The K grasps from their starts, in init's order: the fingertip starts by the annealed
     energy minimisation (:func:`optimise`, one batch), the rim claws (:data:`POLISH_KINDS`, their
     contacts placed by the start) by its descent-only end (:func:`polish`), the enveloping ones
     (:data:`WRAP_KINDS`) by the auto-grasp in MuJoCo (:func:`seat_wraps`). Returns numpy arrays
-    per candidate (:func:`finish`'s keys, ``init_kind`` and ``wrap_target_rad``)."""
+    per candidate (:func:`finish`'s keys, ``init_kind`` and ``wrap_target_rad``). ``progress``
+    shows the optimisation's tqdm bar."""
     kind = np.asarray(init["kind"])
     wrap, polished = np.isin(kind, WRAP_KINDS), np.isin(kind, POLISH_KINDS)
     parts = []
-    for mask, build in ((~wrap & ~polished, optimise), (polished, polish), (wrap, seat_wraps)):
+    for mask, build in ((~wrap & ~polished, partial(optimise, progress=progress)), (polished, polish), (wrap, seat_wraps)):
         if mask.any():
             rows = np.flatnonzero(mask)
             parts.append((rows, build(problem, _subset(init, rows), cfg)))
@@ -836,9 +840,9 @@ def _subset(init: dict, rows) -> dict:
     return {"pose": init["pose"][index], "index": init["index"][index], "kind": np.asarray(init["kind"])[rows]}
 
 
-def optimise(problem: Problem, init: dict, cfg) -> dict:
+def optimise(problem: Problem, init: dict, cfg, progress: bool = False) -> dict:
     """DexGraspNet's annealing on the batch of starts (all at once); returns numpy arrays of the
-    final grasps.
+    final grasps. ``progress`` shows a tqdm bar with the current energies.
 
     Per iteration: RMSProp-normalised step s_i = step·decay^(i // stepsize_period) on (t, r6d, θ);
     each contact slot switches to a random candidate of its fingers with probability
@@ -855,7 +859,7 @@ def optimise(problem: Problem, init: dict, cfg) -> dict:
     e, grad, terms = _energy_and_grad(problem, pose, index)
     ema = torch.zeros(pose.shape[1], device=problem.device)
     iterations = int(opt.iterations)
-    bar = tqdm(range(iterations), disable=not bool(cfg.progress), desc="candidates", leave=False)
+    bar = tqdm(range(iterations), disable=not progress, desc="candidates", leave=False)
     for i in bar:
         step = float(opt.step_size) * float(opt.temperature_decay) ** (i // int(opt.stepsize_period))
         temperature = float(opt.starting_temperature) * float(opt.temperature_decay) ** (i // int(opt.annealing_period))

@@ -7,8 +7,8 @@ Reachable = named by the latest run of some configuration (``ROOT/.refs/``, writ
 A configuration's older versions (before a code_version bump, an edited mesh file, …) become
 unreachable and are removed; so are interrupted builds (``*.tmp-*`` whose key no process holds
 locked: a build in progress is left alone) and ``.trash``. A run records its references when it
-ends, so a clean-up during a run may still remove the finished upstream artifacts of that run's
-new configuration: run it when no pipeline is running.
+ends, so clean refuses to start (exit 2) while a pipeline run holds the store
+(:meth:`ArtifactStore.in_use`), and a run started during a clean-up waits for it.
 ``--max-age-days`` also forgets configurations not run for that long.
 """
 
@@ -20,6 +20,8 @@ import sys
 from pathlib import Path
 
 from .store import ArtifactStore
+
+SECONDS_PER_DAY = 86400.0
 
 
 def unreachable(store: ArtifactStore, max_age_s: float | None) -> list[Path]:
@@ -43,28 +45,21 @@ def main(argv: list[str] | None = None) -> int:
     if not store.root.is_dir():
         print(f"error: --root {args.root}: no such artifact store", file=sys.stderr)
         return 2
-    max_age_s = None if args.max_age_days is None else args.max_age_days * 86400.0
-    doomed = unreachable(store, max_age_s)
-    for folder in doomed:
-        print(("would remove " if args.dry_run else "removed ") + str(folder))
-        if not args.dry_run:
-            shutil.rmtree(folder, ignore_errors=True)
-    if not args.dry_run and max_age_s is not None:
-        _forget_old_refs(store, max_age_s)
+    max_age_s = None if args.max_age_days is None else args.max_age_days * SECONDS_PER_DAY
+    with store.exclusive() as alone:
+        if not alone:
+            print(f"error: --root {args.root}: the artifact store is in use by a running pipeline "
+                  "(expected no run; clean when it ends)", file=sys.stderr)
+            return 2
+        doomed = unreachable(store, max_age_s)
+        for folder in doomed:
+            print(("would remove " if args.dry_run else "removed ") + str(folder))
+            if not args.dry_run:
+                shutil.rmtree(folder, ignore_errors=True)
+        if not args.dry_run and max_age_s is not None:
+            store.forget_refs(max_age_s)
     print(f"{len(doomed)} folder(s) {'to remove' if args.dry_run else 'removed'}")
     return 0
-
-
-def _forget_old_refs(store: ArtifactStore, max_age_s: float) -> None:
-    import json
-    import time
-
-    for ref in (store.root / ".refs").glob("*.json"):
-        try:
-            if time.time() - json.loads(ref.read_text())["time"] > max_age_s:
-                ref.unlink()
-        except (OSError, ValueError, KeyError):
-            ref.unlink(missing_ok=True)
 
 
 if __name__ == "__main__":

@@ -16,7 +16,6 @@ import logging
 import os
 import sys
 import time
-import uuid
 from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf, open_dict
@@ -24,7 +23,8 @@ from omegaconf import DictConfig, OmegaConf, open_dict
 from . import task as task_mod
 from .errors import UserError
 from .pipeline import PIPELINE
-from .store import ArtifactStore, sha256_json
+from .multirun import RUN_RECORD
+from .store import KEY_HEX_CHARS, ArtifactStore, sha256_json, short_id, write_atomically
 
 log = logging.getLogger("graspsense")
 
@@ -36,7 +36,7 @@ _UID_ENV = "GRASPSENSE_RUN_UID"
 def register_resolvers() -> None:
     """``${gs_uid:}``: a short id per launch (shared with launcher workers through the env), so
     runs started in the same second get different folders."""
-    os.environ.setdefault(_UID_ENV, uuid.uuid4().hex[:6])
+    os.environ.setdefault(_UID_ENV, short_id())
     if not OmegaConf.has_resolver("gs_uid"):
         OmegaConf.register_new_resolver("gs_uid", lambda: os.environ[_UID_ENV])
 
@@ -48,29 +48,78 @@ def launch_id() -> str | None:
 
 # -- 1. argument checks ------------------------------------------------------------------------
 def check_overrides(argv: list[str], conf_dir: Path) -> str | None:
-    """The one-line error for the first override naming an unknown group option or key, else None."""
+    """The one-line error for the first override naming an unknown group option or key, else None.
+
+    Overrides are read with Hydra's own parser, so its sweep grammar (``a,b``, ``choice(a,b)``,
+    ``glob(*cup)``, ``range(...)``) is understood. Group options are checked against the files of
+    ``conf/<group>/``; dotted keys (``mode.lambda=``) against the config composed with the first
+    value of every sweep, which is what the jobs will compose.
+    """
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+    from hydra.errors import HydraException
+
     groups = {p.name for p in conf_dir.iterdir() if p.is_dir()}
     top_keys = set(OmegaConf.load(conf_dir / "config.yaml").keys()) | groups
-    for arg in argv:
-        if arg.startswith("-") or "=" not in arg:
+    lines = [a for a in argv if not a.startswith("-") and "=" in a]
+    try:
+        overrides = OverridesParser.create().parse_overrides(lines)
+    except HydraException as err:
+        return f"{_first_line(err)} (expected key=value overrides in Hydra's grammar)"
+    firsts, nested = [], []
+    for override, line in zip(overrides, lines):
+        if override.is_hydra_override():
             continue
-        key, value = arg.split("=", 1)
-        if key.startswith(("+", "~")) or key.startswith("hydra"):
-            continue
-        group = key.split("@", 1)[0]
-        if group in groups:
-            options = sorted(p.stem for p in (conf_dir / group).glob("*.yaml"))
-            for choice in _sweep_values(value):
+        name, adds = override.key_or_group, override.is_add() or override.is_force_add()
+        values = _choices(override, conf_dir / name)
+        if name in groups and override.package is None and not override.is_delete():
+            options = sorted(p.stem for p in (conf_dir / name).glob("*.yaml"))
+            if not values:
+                return f"{line}: matches no {name} (expected one of: {', '.join(options)})"
+            for choice in values:
                 if choice not in options:
-                    return f"{group}={choice}: unknown {group} (expected one of: {', '.join(options)})"
-        elif key.split(".", 1)[0] not in top_keys:
-            return f"{key}: unknown setting (expected a group {sorted(groups)} or a key of conf/config.yaml)"
+                    return f"{name}={choice}: unknown {name} (expected one of: {', '.join(options)})"
+        elif not adds and name.split(".", 1)[0] not in top_keys:
+            return f"{name}: unknown setting (expected a group {sorted(groups)} or a key of conf/config.yaml)"
+        if "." in name and not adds:
+            nested.append(name)
+        firsts.append(line if not override.is_sweep_override()
+                      else f"{line.split('=', 1)[0]}={values[0] if values else ''}")
+    return _check_nested_keys(nested, firsts, conf_dir) if nested else None
+
+
+def _choices(override, group_dir: Path) -> list[str]:
+    """The values an override takes, as strings: one, or every value of its sweep."""
+    from hydra.core.override_parser.types import Glob
+
+    value = override.value()
+    if isinstance(value, Glob):
+        return list(value.filter(sorted(p.stem for p in group_dir.glob("*.yaml"))))
+    if override.is_sweep_override():
+        return list(override.sweep_string_iterator())
+    return [] if value is None else [str(value)]
+
+
+def _check_nested_keys(nested: list[str], firsts: list[str], conf_dir: Path) -> str | None:
+    """Compose the config as the first job would; name the first nested key that does not exist."""
+    from hydra import compose, initialize_config_dir
+    from hydra.errors import HydraException
+
+    register_resolvers()
+    try:
+        with initialize_config_dir(config_dir=str(conf_dir.resolve()), version_base="1.3"):
+            compose(config_name="config", overrides=firsts)
+    except HydraException as err:
+        for key in nested:
+            if f"'{key}'" in str(err):
+                group = key.split(".", 1)[0]
+                return (f"{key}: unknown setting (no such key under {group}; "
+                        f"`+{key}=...` adds a new one)")
+        return _first_line(err)
     return None
 
 
-def _sweep_values(value: str) -> list[str]:
-    """The choices of a (multirun) override value: ``a,b,c`` → [a, b, c]."""
-    return [v.strip() for v in value.split(",") if v.strip()]
+def _first_line(err: Exception) -> str:
+    return str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
 
 
 def exit_on_bad_overrides(argv: list[str], conf_dir: Path) -> None:
@@ -96,11 +145,7 @@ def run_job(cfg: DictConfig) -> dict | None:
         if _is_multirun():
             return _record_failure(cfg, err)
         if isinstance(err, UserError):
-            if cfg.get("debug"):
-                import traceback
-
-                traceback.print_exception(err, file=sys.stderr)
-            print(f"error: {err}", file=sys.stderr)
+            _print_error(f"error: {err}", err, cfg.get("debug"))
             sys.exit(2)
         raise
 
@@ -116,12 +161,14 @@ def _run(cfg: DictConfig) -> dict:
     started = time.perf_counter()
     if not isinstance(cfg.dry_run, bool):
         raise UserError(f"dry_run={cfg.dry_run}: expected true or false")
-    records = run_pipeline(cfg, PIPELINE, store, until=cfg.get("until"), dry_run=cfg.dry_run)
+    with store.in_use():
+        records = run_pipeline(cfg, PIPELINE, store, until=cfg.get("until"), dry_run=cfg.dry_run)
+        if not cfg.dry_run:
+            store.record_refs(run_config_hash(cfg), {r.name: r.key for r in records if r.key})
     if cfg.dry_run:
         for r in records:
             print(f"{r.name:<11} {r.status:<14} {r.key or '-'}")
         return {"dry_run": [r.as_json() for r in records]}
-    store.record_refs(run_config_hash(cfg), {r.name: r.key for r in records if r.key})
     record = {
         "task": OmegaConf.to_container(cfg.task),
         "overrides": list(hydra_cfg.overrides.task),
@@ -145,9 +192,8 @@ def _write_record(record: dict) -> Path:
 
     out_dir = Path(HydraConfig.get().runtime.output_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    tmp = out_dir / f".run.json.{uuid.uuid4().hex[:8]}"
-    tmp.write_text(json.dumps(record, indent=2, default=float))
-    os.replace(tmp, out_dir / "run.json")
+    text = json.dumps(record, indent=2, default=float)
+    write_atomically(out_dir / RUN_RECORD, lambda tmp: tmp.write_text(text))
     return out_dir
 
 
@@ -169,13 +215,18 @@ def _record_failure(cfg: DictConfig, err: Exception) -> dict:
                   "user_error": isinstance(err, UserError)},
     }
     out_dir = _write_record(record)
-    print(f"error: job {hydra_cfg.job.num} ({' '.join(overrides) or 'no overrides'}): {message}"
-          f" [{out_dir / 'run.json'}]", file=sys.stderr)
-    if cfg.get("debug"):
+    _print_error(f"error: job {hydra_cfg.job.num} ({' '.join(overrides) or 'no overrides'}): {message}"
+                 f" [{out_dir / RUN_RECORD}]", err, cfg.get("debug"))
+    return record
+
+
+def _print_error(line: str, err: Exception, debug: bool) -> None:
+    """The one error line on stderr; with ``debug=true`` the traceback before it (README)."""
+    if debug:
         import traceback
 
         traceback.print_exception(err, file=sys.stderr)
-    return record
+    print(line, file=sys.stderr)
 
 
 def _task_or_none(cfg: DictConfig) -> dict | None:
@@ -206,7 +257,7 @@ def run_config_hash(cfg: DictConfig) -> str:
     data = OmegaConf.to_container(cfg, resolve=False)
     for key in RUN_ONLY_KEYS:
         data.pop(key, None)
-    return sha256_json(data)[:16]
+    return sha256_json(data)[:KEY_HEX_CHARS]
 
 
 def _is_multirun() -> bool:

@@ -24,6 +24,8 @@ from dataclasses import dataclass
 from .errors import UserError, check_positive
 
 GAP = "*"
+#: How much of an unusable server answer an error message quotes.
+ANSWER_SNIPPET_CHARS = 80
 
 
 def parse_command(text: str, parser_cfg) -> dict:
@@ -237,7 +239,7 @@ def answer_content(body: str, cfg) -> str:
         return str(json.loads(body)["choices"][0]["message"]["content"])
     except (ValueError, KeyError, IndexError, TypeError) as exc:
         raise UserError(f"parser.base_url={cfg.base_url}: not a chat-completions response "
-                        f"({body[:80]!r})") from exc
+                        f"({body[:ANSWER_SNIPPET_CHARS]!r})") from exc
 
 
 def validate_answer(text: str, content: str, vocab) -> dict:
@@ -249,7 +251,7 @@ def validate_answer(text: str, content: str, vocab) -> dict:
         answer = None
     if not isinstance(answer, dict):
         raise UserError(f'parser=llm: the model\'s answer to command="{text}" is not a JSON '
-                        f"object ({content[:80]!r})")
+                        f"object ({content[:ANSWER_SNIPPET_CHARS]!r})")
     if answer.get("error"):
         raise UserError(f'command="{text}": {answer["error"]} '
                         f"(known objects: {known_objects(vocab)})")

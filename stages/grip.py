@@ -79,7 +79,8 @@ from .task import check_lambda
 from .workflow import Context, Stage
 
 STAGE = Stage(name="grip", reads=("select", "candidates", "forcemap", "asset"),
-              config=("grip", "hand", "task.lambda"), code_version=22, writes=("grip.mcap", "grip.json", "grip.png"))
+              config=("grip", "hand", "task.lambda"), code_version=22, writes=("grip.mcap", "grip.json", "grip.png"),
+              model_files=sh.hand_model_files)
 
 CONDITIONS = ("adaptive", "nominal", "under", "over")
 GRASPS = ("ours", "baseline")

@@ -29,9 +29,11 @@ import subprocess
 import sys
 from pathlib import Path
 
+from .multirun import RUN_RECORD
+from .store import write_atomically
+
 REPO = Path(__file__).resolve().parents[1]
 NOTEBOOK_DIR = REPO / "notebooks"
-RUN_RECORD = "run.json"
 SUMMARY_CSV = "summary.csv"
 SUMMARY_PARQUET = "summary.parquet"
 REPORT_DIR = "report"
@@ -168,8 +170,8 @@ def write_summary(sweep_dir: Path) -> tuple[Path, Path]:
     sweep_dir = Path(sweep_dir)
     table = sweep_summary(sweep_dir)
     csv_path, parquet_path = sweep_dir / SUMMARY_CSV, sweep_dir / SUMMARY_PARQUET
-    _write_atomically(csv_path, lambda tmp: table.to_csv(tmp, index=False))
-    _write_atomically(parquet_path, lambda tmp: _arrow_safe(table).to_parquet(tmp, index=False))
+    write_atomically(csv_path, lambda tmp: table.to_csv(tmp, index=False))
+    write_atomically(parquet_path, lambda tmp: _arrow_safe(table).to_parquet(tmp, index=False))
     return csv_path, parquet_path
 
 
@@ -187,16 +189,6 @@ def _is_nan(value) -> bool:
     return isinstance(value, float) and math.isnan(value)
 
 
-def _write_atomically(path: Path, write) -> None:
-    import os
-    import uuid
-
-    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}")
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
 
 
 # -- 2. reading artifacts of a row ---------------------------------------------------------------

@@ -66,7 +66,7 @@ import numpy as np
 from .artifact_io import json_number
 from .candidates import SQUEEZE_CONTACT_KEYS, enveloping_rows
 from .errors import UserError, check_choice
-from .shadow_hand import FINGERS, rotation_from_r6d
+from .shadow_hand import FINGERS, hand_model_files, rotation_from_r6d
 from .task import check_lambda
 from .workflow import Context, Stage
 
@@ -80,7 +80,7 @@ STAGE = Stage(name="select", reads=("candidates", "forcemap", "asset"),
                       *(f"grip.approach.{k}" for k in APPROACH_PLANNER_KEYS),
                       "grip.contact.planned_tolerance_m", "grip.impedance.ik_damping_m"),
               code_version=16,
-              writes=("rankings.csv", "selection.json"))
+              writes=("rankings.csv", "selection.json"), model_files=hand_model_files)
 
 FLOAT_FORMAT = "{:.6g}"  # rankings.csv: fixed formatting keeps the bytes deterministic
 

@@ -22,7 +22,7 @@ Conventions (every stage uses these):
 * **Fingers** :data:`FINGERS` = thumb, first, middle, ring, little; arrays with a finger axis
   (tip positions, contact forces) use this order.
 
-Functions: :func:`hand_asset_dir`, :func:`hand_spec`, :func:`grasp_scene_spec`, :func:`compile_scene`,
+Functions: :func:`hand_asset_dir`, :func:`hand_model_files`, :func:`hand_spec`, :func:`grasp_scene_spec`, :func:`compile_scene`,
 :func:`pose_matrix`, :func:`rotation_from_r6d`, :func:`set_grasp`, :func:`actuator_targets`;
 :class:`HandKinematics` is batched torch forward kinematics read from the compiled MuJoCo model
 (the same model the simulation runs), with the hand's collision geoms and contact points.
@@ -94,6 +94,22 @@ def hand_asset_dir() -> Path:
     return folder
 
 
+def hand_model_files() -> dict[str, Path]:
+    """{name: path} of every file the hand model is built from: the MJCF's XML and its meshes.
+
+    The stages that simulate the hand key their artifacts by these files' bytes, so another
+    release of gymnasium-robotics with a changed hand recomputes them.
+    """
+    folder = hand_asset_dir()
+    files = {name: folder / name for name in _MJCF_FILES}
+    files.update({f"stls/{p.name}": p for p in sorted(_hand_mesh_dir(folder).glob("*.stl"))})
+    return files
+
+
+def _hand_mesh_dir(folder: Path) -> Path:
+    return (folder.parent / "stls" / "hand").resolve()
+
+
 def hand_spec(hand_cfg: Any) -> "mujoco.MjSpec":
     """The Shadow Hand as an MjSpec: the MJCF's hand below a mocap root at the wrist.
 
@@ -111,7 +127,7 @@ def hand_spec(hand_cfg: Any) -> "mujoco.MjSpec":
     import mujoco
 
     folder = hand_asset_dir()
-    meshdir = (folder.parent / "stls" / "hand").resolve()
+    meshdir = _hand_mesh_dir(folder)
     wrapper = f"""<mujoco model="shadow_hand">
   <compiler angle="radian" coordinate="local" meshdir="{meshdir}"/>
   <include file="shared.xml"/>

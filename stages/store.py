@@ -5,6 +5,7 @@ Layout (DESIGN §2)::
     ROOT/<stage>/<key>/            the stage's files + manifest.json
     ROOT/<stage>/<key>.tmp-<id>/   a build in progress (never read)
     ROOT/.locks/<stage>-<key>.lock one flock per key, so racing processes build once
+    ROOT/.locks/store.lock         shared by every running pipeline, exclusive for `clean`
     ROOT/.refs/<run-config>.json   the keys the latest run of each configuration used (for `clean`)
 
 A folder is complete only once it holds a manifest whose file hashes match; it appears by one
@@ -31,6 +32,24 @@ log = logging.getLogger(__name__)
 
 MANIFEST = "manifest.json"
 _CHUNK = 1 << 20
+#: Hex digits of a cache key (of its sha256).
+KEY_HEX_CHARS = 16
+
+
+def short_id() -> str:
+    """8 random hex digits: names a temporary file or folder uniquely among concurrent writers."""
+    return uuid.uuid4().hex[:8]
+
+
+def write_atomically(path: Path, write: Callable[[Path], object]) -> None:
+    """``write(tmp)`` a sibling temporary file, then rename it onto ``path`` in one step, so a
+    reader sees the old file or the whole new one; the temporary file never outlives a failure."""
+    tmp = path.with_name(f".{path.name}.{short_id()}")
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
 
 
 def sha256_file(path: Path) -> str:
@@ -104,7 +123,7 @@ class ArtifactStore:
             if existing is not None:
                 return existing, False
             final = self.folder(stage, key)
-            tmp = final.parent / f"{key}.tmp-{os.getpid()}-{uuid.uuid4().hex[:8]}"
+            tmp = final.parent / f"{key}.tmp-{os.getpid()}-{short_id()}"
             tmp.mkdir(parents=True)
             try:
                 extra = write(tmp)
@@ -135,8 +154,37 @@ class ArtifactStore:
             finally:
                 fcntl.flock(handle, fcntl.LOCK_UN)
 
+    @contextlib.contextmanager
+    def in_use(self) -> Iterator[None]:
+        """Held (shared) by a pipeline run from its first lookup to its references, so that
+        ``stages.clean`` cannot remove what the run has built but not yet recorded."""
+        with self._store_lock(fcntl.LOCK_SH) as held:
+            assert held
+            yield
+
+    @contextlib.contextmanager
+    def exclusive(self) -> Iterator[bool]:
+        """Yields True with the store to itself (no pipeline is running), else False at once."""
+        with self._store_lock(fcntl.LOCK_EX | fcntl.LOCK_NB) as held:
+            yield held
+
+    @contextlib.contextmanager
+    def _store_lock(self, operation: int) -> Iterator[bool]:
+        path = self.root / ".locks" / "store.lock"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with open(path, "a+") as handle:
+            try:
+                fcntl.flock(handle, operation)
+            except BlockingIOError:
+                yield False
+                return
+            try:
+                yield True
+            finally:
+                fcntl.flock(handle, fcntl.LOCK_UN)
+
     def _discard(self, path: Path) -> None:
-        trash = self.root / ".trash" / f"{path.parent.name}-{path.name}-{uuid.uuid4().hex[:8]}"
+        trash = self.root / ".trash" / f"{path.parent.name}-{path.name}-{short_id()}"
         trash.parent.mkdir(parents=True, exist_ok=True)
         with contextlib.suppress(OSError):
             path.rename(trash)
@@ -154,9 +202,8 @@ class ArtifactStore:
             previous = {}
             with contextlib.suppress(OSError, ValueError, KeyError, TypeError):
                 previous = dict(json.loads(final.read_text())["keys"])
-            tmp = refs / f".{run_config_hash}.{uuid.uuid4().hex[:8]}"
-            tmp.write_text(json.dumps({"keys": {**previous, **keys}, "time": time.time()}, sort_keys=True))
-            os.replace(tmp, final)
+            text = json.dumps({"keys": {**previous, **keys}, "time": time.time()}, sort_keys=True)
+            write_atomically(final, lambda tmp: tmp.write_text(text))
 
     def building(self, stage: str, key: str) -> bool:
         """Whether a process holds (stage, key)'s lock now (an artifact being built)."""
@@ -173,13 +220,28 @@ class ArtifactStore:
 
     def reachable(self, max_age_s: float | None = None) -> set[tuple[str, str]]:
         """(stage, key) pairs named by a configuration's latest run (younger than max_age_s)."""
-        now, keep = time.time(), set()
-        for ref in (self.root / ".refs").glob("*.json"):
-            with contextlib.suppress(OSError, ValueError):
-                data = json.loads(ref.read_text())
-                if max_age_s is None or now - data["time"] <= max_age_s:
-                    keep.update(data["keys"].items())
+        keep = set()
+        for _, refs in self._refs(max_age_s):
+            keep.update((refs or {}).items())
         return keep
+
+    def forget_refs(self, max_age_s: float) -> None:
+        """Delete the references of configurations not run for max_age_s, and unreadable ones."""
+        for path, refs in self._refs(max_age_s):
+            if refs is None:
+                path.unlink(missing_ok=True)
+
+    def _refs(self, max_age_s: float | None) -> Iterator[tuple[Path, dict | None]]:
+        """(ref file, its {stage: key}) per configuration; None for one that is unreadable or
+        whose latest run is older than max_age_s."""
+        now = time.time()
+        for path in sorted((self.root / ".refs").glob("*.json")):
+            try:
+                data = json.loads(path.read_text())
+                fresh = max_age_s is None or now - float(data["time"]) <= max_age_s
+                yield path, dict(data["keys"]) if fresh else None
+            except (OSError, ValueError, KeyError, TypeError):
+                yield path, None
 
     def artifact_folders(self) -> Iterator[tuple[str, str, Path]]:
         """Every (stage, key, folder) on disk, complete or not, bookkeeping folders excluded."""

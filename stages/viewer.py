@@ -26,8 +26,10 @@ from pathlib import Path
 
 import numpy as np
 
+from .multirun import RUN_RECORD
+from .store import write_atomically
+
 PAGE = "view.html"
-RUN_RECORD = "run.json"
 GRASPS = ("baseline", "ours")
 GRASP_COLORS = {"baseline": "#ff8c00", "ours": "#00a050"}   # orange / green, as in the notebooks
 LEGEND_STOPS = 9                 # colour-bar samples taken from the map's own displayColor
@@ -180,7 +182,8 @@ def write_page(run_dir: Path) -> Path:
     """Write ``view.html`` into a run folder; return its path."""
     run_dir = Path(run_dir)
     target = run_dir / PAGE
-    target.write_text(render_html(page_data(run_dir)))
+    text = render_html(page_data(run_dir))
+    write_atomically(target, lambda tmp: tmp.write_text(text))
     return target
 
 

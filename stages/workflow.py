@@ -21,18 +21,19 @@ from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
 from types import ModuleType
-from typing import Any
+from typing import Any, Callable
 
 from omegaconf import DictConfig, OmegaConf
 
 from .errors import UserError
-from .store import Artifact, ArtifactStore, sha256_file, sha256_json
+from .store import KEY_HEX_CHARS, Artifact, ArtifactStore, sha256_file, sha256_json
 
 log = logging.getLogger(__name__)
 
 _MISSING = object()
 # Packages whose versions each manifest records.
-RECORDED_PACKAGES = ("numpy", "trimesh", "usd-core", "mujoco", "torch", "pytorch-kinematics",
+RECORDED_PACKAGES = ("numpy", "scipy", "trimesh", "embreex", "coacd", "opencv-python-headless",
+                     "usd-core", "mujoco", "gymnasium-robotics", "torch", "pytorch-kinematics",
                      "hydra-core", "omegaconf", "mcap", "pandas")
 
 
@@ -47,6 +48,10 @@ class Stage:
     writes:        files it promises (checked after ``run``)
     user_files:    dotted config keys holding paths of user files; keyed by their bytes, and left
                    out of the config hash (a path is not content)
+    run_only:      dotted config keys the stage sees but that cannot change what it writes
+                   (a progress bar); given to ``run``, left out of the key
+    model_files:   a function returning {name: path} of installed files the output depends on
+                   (the robot hand's MJCF and meshes); keyed by their bytes like user files
     """
 
     name: str
@@ -55,6 +60,8 @@ class Stage:
     code_version: int
     writes: tuple[str, ...] = ()
     user_files: tuple[str, ...] = ()
+    run_only: tuple[str, ...] = ()
+    model_files: Callable[[], dict[str, Path]] | None = None
 
 
 @dataclass
@@ -133,8 +140,10 @@ def stage_key(stage: Stage, cfg: DictConfig, upstream: dict[str, Artifact],
         _drop_path(view, dotted)
     inputs = {name: art.content_hash for name, art in upstream.items()}
     inputs.update({f"file:{k}": sha256_file(p) for k, p in user_paths.items()})
+    if stage.model_files is not None:
+        inputs.update({f"model:{k}": sha256_file(p) for k, p in sorted(stage.model_files().items())})
     key = sha256_json({"stage": stage.name, "code_version": stage.code_version,
-                       "config": view, "inputs": inputs})[:16]
+                       "config": view, "inputs": inputs})[:KEY_HEX_CHARS]
     return key, view, inputs
 
 
@@ -214,7 +223,7 @@ RESULT_FILE = "result.json"
 def _compute(stage: Stage, module: ModuleType, cfg: DictConfig, view: dict, inputs: dict,
              tmp: Path, upstream: dict[str, Artifact], user_paths: dict[str, Path]) -> dict:
     started = time.perf_counter()
-    ctx = Context(stage=stage, cfg=OmegaConf.create(select_config(cfg, stage.config)), out=tmp,
+    ctx = Context(stage=stage, cfg=OmegaConf.create(select_config(cfg, stage.config + stage.run_only)), out=tmp,
                   upstream={n: a.path for n, a in upstream.items()}, user_paths=user_paths)
     OmegaConf.set_readonly(ctx.cfg, True)
     result = module.run(ctx)

@@ -19,7 +19,6 @@ def _cfg(**overrides):
     cfg = OmegaConf.create({"candidates": OmegaConf.load(CONF / "candidates" / "default.yaml"),
                             "hand": OmegaConf.load(CONF / "hand" / "shadow.yaml"),
                             "material": {"friction_static": CUP["friction"]}})
-    cfg.candidates.progress = False
     cfg.merge_with_dotlist([f"candidates.{k}={v}" for k, v in overrides.items()])
     return cfg
 

@@ -31,6 +31,10 @@ def run_cli(*args: str, cwd: Path) -> subprocess.CompletedProcess:
         (["objekt=paper_cup"], ["objekt"]),
         (["command="], ["command=''", "expected a command"]),
         (["dry_run=no"], ["dry_run=no", "true or false"]),
+        (["mode.lamda=0.5"], ["mode.lamda", "unknown setting"]),
+        (["-m", "grip.sim.timestep_s=0.001,0.002", "grip.sim.tmestep_s=0.001"], ["grip.sim.tmestep_s"]),
+        (["-m", "object=glob(*banana)"], ["glob(*banana)", "paper_cup"]),
+        (["-m", "mode=choice(gently,rough)"], ["mode=rough", "firmly"]),
     ],
 )
 def test_bad_input_is_one_line_and_nonzero(tmp_path, args, names):
@@ -56,6 +60,11 @@ def test_debug_shows_the_traceback_of_bad_input_and_still_exits_2(tmp_path):
 def test_check_overrides_accepts_valid_sweeps():
     assert cli.check_overrides(["object=paper_cup,glass_goblet", "mode.lambda=0.2",
                                 "hydra/launcher=joblib", "+extra=1"], REPO / "conf") is None
+    # Hydra's sweep grammar, and nested keys that exist in the option a sweep picks
+    assert cli.check_overrides(["-m", "mode=choice(gently,firmly)", "object=glob(*cup)",
+                                "mode.lambda=range(0.1,0.5,0.2)", "object.rim_bead_diameter_m=0.003",
+                                "++forcemap.new_key=1", "~grip.approach.directions"],
+                               REPO / "conf") is None
 
 
 @pytest.mark.parametrize("value", [-0.1, 1.01, "abc", None, float("nan")])

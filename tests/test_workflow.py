@@ -143,6 +143,38 @@ def test_user_file_keyed_by_bytes_not_path(tmp_path, compose):
     assert statuses(edited)["perceive"] == "computed"
 
 
+def test_run_only_keys_reach_the_stage_but_not_its_key(tmp_path, compose):
+    seen = []
+    module = types.ModuleType("standin_run_only")
+    module.STAGE = Stage("perceive", (), ("object",), 1, ("out.json",), run_only=("progress",))
+
+    def run(ctx):
+        seen.append(ctx.cfg.progress)
+        (ctx.out / "out.json").write_text("{}")
+
+    module.run = run
+    store = ArtifactStore(tmp_path / "art")
+    first = run_pipeline(compose(BASE + ["progress=false"]), [module], store)
+    again = run_pipeline(compose(BASE + ["progress=true"]), [module], store)
+    assert seen == [False]
+    assert statuses(first)["perceive"] == "computed" and statuses(again)["perceive"] == "reused"
+
+
+def test_model_files_are_keyed_by_their_bytes(tmp_path, compose):
+    hand = tmp_path / "robot.xml"
+    hand.write_text("<mujoco/>")
+    module = standin("perceive", (), ("object",))
+    module.STAGE = Stage("perceive", (), ("object",), 1, ("out.json",),
+                         model_files=lambda: {"robot.xml": hand})
+    store = ArtifactStore(tmp_path / "art")
+    first = run_pipeline(compose(BASE), [module], store)
+    same = run_pipeline(compose(BASE), [module], store)
+    hand.write_text("<mujoco model='another hand'/>")
+    changed = run_pipeline(compose(BASE), [module], store)
+    assert [statuses(r)["perceive"] for r in (first, same, changed)] == ["computed", "reused", "computed"]
+    assert changed[0].key != first[0].key
+
+
 def test_damaged_artifact_is_detected_and_recomputed(tmp_path, compose, caplog):
     store = ArtifactStore(tmp_path / "art")
     first = run_pipeline(compose(BASE), pipeline(), store)
@@ -193,6 +225,20 @@ def test_a_short_run_keeps_the_references_of_the_stages_it_did_not_reach(tmp_pat
     assert [p.name for p in unreachable(store, None)] == ["a0"]
     store.record_refs("cfg", {"perceive": "p2"})
     assert store.reachable() == {("perceive", "p2"), ("asset", "a1")}
+
+
+def test_clean_refuses_while_a_pipeline_holds_the_store(tmp_path, capsys):
+    """A running job's finished upstream artifacts are not yet in its references: clean waits."""
+    from stages.clean import main as clean_main
+
+    store = ArtifactStore(tmp_path / "art")
+    store.build("perceive", "p1", lambda tmp: (tmp / "f").write_text("x") and {})   # no refs yet
+    with store.in_use():
+        assert clean_main(["--root", str(store.root)]) == 2
+        assert "in use" in capsys.readouterr().err
+        assert store.folder("perceive", "p1").is_dir()
+    assert clean_main(["--root", str(store.root)]) == 0
+    assert not store.folder("perceive", "p1").exists()
 
 
 def test_clean_leaves_a_build_in_progress_alone(tmp_path):
@@ -314,3 +360,11 @@ def test_real_stage_declarations_follow_the_design():
         assert set(stage.config) == set(config), name
     assert not any(k.startswith("material") for k in declared["perceive"].config)
     assert {"object.path", "object.image", "object.mask"} <= set(declared["perceive"].user_files)
+    # the stages that simulate the Shadow Hand are keyed by its MJCF and meshes, not only its config
+    from stages.shadow_hand import hand_model_files
+
+    hand_stages = {n for n, s in declared.items() if s.model_files is not None}
+    assert hand_stages == {"candidates", "select", "grip"}
+    files = hand_model_files()
+    assert "robot.xml" in files and any(name.endswith(".stl") for name in files)
+    assert declared["candidates"].run_only == ("progress",)

@@ -4,7 +4,6 @@ num_candidates: 50          # K, the paper's setting
 seed: 0                     # seeds initialisation (its claw and section-wrap streams too), the object's
                             # surface samples, contact switching and Metropolis acceptance
 device: cpu                 # cpu | cuda (cuda falls back to cpu, with a warning, without a GPU)
-progress: true              # tqdm bar with the current energies
 torch_threads: 1            # batch 50 is too small to gain from threads on 2 shared cores
 
 object:

@@ -61,7 +61,6 @@ def main() -> None:
             cfg = OmegaConf.create({"candidates": OmegaConf.load(REPO / "conf/candidates/default.yaml"),
                                     "hand": OmegaConf.load(REPO / "conf/hand/shadow.yaml")})
             cfg.candidates.num_candidates = args.k
-            cfg.candidates.progress = False
             cfg.candidates.optimiser.iterations = iterations
             rows = []
             for _ in range(args.repeats):

@@ -45,7 +45,7 @@ def run_until_select(obj: str, seed: int) -> dict:
     """The run record of run.py object=obj candidates.seed=seed until=select."""
     with tempfile.TemporaryDirectory() as run_dir:
         subprocess.run([sys.executable, "run.py", f"object={obj}", f"candidates.seed={seed}", "until=select",
-                        "progress=false", "candidates.progress=false", f"hydra.run.dir={run_dir}"],
+                        "progress=false", f"hydra.run.dir={run_dir}"],
                        cwd=REPO, check=True, capture_output=True)
         return json.loads((Path(run_dir) / "run.json").read_text())
 
