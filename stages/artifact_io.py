@@ -34,3 +34,27 @@ def json_number(x) -> float | None:
     """x as a float for a JSON file, None for NaN and +-inf (JSON has neither)."""
     x = float(x)
     return x if np.isfinite(x) else None
+
+
+def load_object_glb(path: Path):
+    """perceive's ``object.glb`` as one ``trimesh.Trimesh``, unprocessed (process=False), so the
+    file's vertex order is kept: the force map's vertex primvars and the asset's USD mesh use it.
+
+    Returns
+    -------
+    trimesh.Trimesh  vertices (V, 3) float64 metres, faces (F, 3) int; a UserError naming the
+    file when it is unreadable, empty, non-finite or of zero area.
+    """
+    import trimesh
+
+    from .errors import UserError
+
+    try:
+        mesh = trimesh.load(str(path), force="mesh", process=False)
+    except Exception as exc:  # trimesh raises many types on a bad file
+        raise UserError(f"perceive object.glb={path}: unreadable mesh ({exc})") from exc
+    if (not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0
+            or not np.isfinite(mesh.vertices).all() or not float(mesh.area) > 0):
+        raise UserError(f"perceive object.glb={path}: expected a non-empty triangle surface with "
+                        "finite vertices and a positive area")
+    return mesh

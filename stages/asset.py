@@ -31,6 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .artifact_io import load_object_glb
 from .errors import UserError, check_integer, check_positive
 from .workflow import Stage
 
@@ -48,7 +49,7 @@ SDF_RESOLUTION_ATTR = "physxSDFMeshCollision:sdfResolution"
 def run(ctx) -> dict:
     material, cfg = ctx.cfg.material, ctx.cfg.asset
     check_config(cfg)
-    mesh = load_object_mesh(ctx.input("perceive", "object.glb"))
+    mesh = load_object_glb(ctx.input("perceive", "object.glb"))
     info = json.loads(ctx.input("perceive", "object.json").read_text())
 
     mass_kg = object_mass(info, material.density_kg_m3)
@@ -75,25 +76,6 @@ def run(ctx) -> dict:
 # ------------------------------------------------------------------------------------------------
 # Inputs and mass properties
 # ------------------------------------------------------------------------------------------------
-
-def load_object_mesh(path: Path):
-    """object.glb as one ``trimesh.Trimesh``, unprocessed: the vertex order of the file is kept.
-
-    Returns
-    -------
-    trimesh.Trimesh  vertices (V, 3) float64 metres, faces (F, 3) int
-    """
-    import trimesh
-
-    try:
-        mesh = trimesh.load(str(path), force="mesh", process=False)
-    except Exception as exc:  # trimesh raises many types on a bad file
-        raise UserError(f"perceive object.glb={path}: unreadable mesh ({exc})") from exc
-    if len(mesh.faces) == 0 or not np.isfinite(mesh.vertices).all():
-        raise UserError(f"perceive object.glb={path}: expected a non-empty mesh with finite "
-                        "vertices")
-    return mesh
-
 
 def object_mass(info: dict, density_kg_m3: float) -> float:
     """Mass = material density x the solid's volume from object.json (never a constant per object).

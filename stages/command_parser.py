@@ -46,8 +46,25 @@ def parse_command(text: str, parser_cfg) -> dict:
 
 def words(text: str) -> list[str]:
     """Lower-case word stems: apostrophes dropped ("don't" -> dont), other punctuation splits."""
-    text = re.sub(r"['\u2019]", "", text.lower())
-    return [stem(w) for w in re.findall(r"[a-z0-9]+", text)]
+    return [stem(w) for w in re.findall(r"[a-z0-9]+", _plain(text))]
+
+
+def clause_numbers(text: str, clause_words) -> list[int]:
+    """The clause of each of ``words(text)``: a clause ends at , ; : . ! ? or a dash, and
+    before each of ``clause_words`` (stemmed like the command)."""
+    breaks = {stem(w) for w in clause_words}
+    numbers, clause = [], 0
+    for token in re.finditer(r"[a-z0-9]+|[,;:.!?\u2013\u2014]|(?<!\w)-+(?!\w)", _plain(text)):
+        word = token.group()
+        if not word[0].isalnum() or stem(word) in breaks:
+            clause += 1
+        if word[0].isalnum():
+            numbers.append(clause)
+    return numbers
+
+
+def _plain(text: str) -> str:
+    return re.sub(r"['\u2019]", "", text.lower())
 
 
 def stem(word: str) -> str:
@@ -126,7 +143,7 @@ def parse_rules(text: str, vocab) -> dict:
     gap = int(vocab.max_gap_words)
     return {"object": resolve_object(text, tokens, vocab, gap),
             "action": resolve_action(tokens, vocab, gap),
-            "mode": resolve_mode(text, tokens, vocab, gap)}
+            "mode": resolve_mode(text, tokens, clause_numbers(text, vocab.clause_words), vocab, gap)}
 
 
 def known_objects(vocab) -> str:
@@ -167,11 +184,15 @@ def resolve_action(tokens: list[str], vocab, gap: int) -> str:
     return str(vocab.default_action)
 
 
-def resolve_mode(text: str, tokens: list[str], vocab, gap: int) -> str:
-    negations = set(vocab.negations)
-    window = int(vocab.negation_window_words)
-    matches = [m for m in phrase_matches(tokens, vocab.modes, gap)
-               if negations.isdisjoint(tokens[max(0, m.positions[0] - window):m.positions[0]])]
+def resolve_mode(text: str, tokens: list[str], clauses: list[int], vocab, gap: int) -> str:
+    """The mode the command asks for; a phrase after a negation in its clause does not count."""
+    negations = {stem(w) for w in vocab.negations}
+
+    def negated(m: Match) -> bool:
+        first = m.positions[0]
+        return any(tokens[i] in negations for i in range(first) if clauses[i] == clauses[first])
+
+    matches = [m for m in phrase_matches(tokens, vocab.modes, gap) if not negated(m)]
     named = {m.label for m in matches}
     if len(named) > 1:
         found = ", ".join(f'"{m.phrase}" ({m.label})' for m in matches)

@@ -37,7 +37,7 @@ import numpy as np
 
 from . import symmetry
 from .asset import GEOM_PRIM as GEOM_PATH   # the asset contract: the mesh prim of object.usda
-from .artifact_io import save_npz_deterministic
+from .artifact_io import load_object_glb, save_npz_deterministic
 from .errors import UserError, check_integer, check_positive
 from .workflow import Context, Stage
 
@@ -54,7 +54,7 @@ _GOLDEN = 0.6180339887498949     # golden-ratio conjugate: deterministic low-dis
 def run(ctx: Context) -> dict:
     cfg, material = ctx.cfg.forcemap, ctx.cfg.material
     check_config(cfg, material)
-    mesh = load_mesh(ctx.input("perceive", "object.glb"))
+    mesh = load_object_glb(ctx.input("perceive", "object.glb"))
     info = json.loads(ctx.input("perceive", "object.json").read_text())
     frame = principal_frame(mesh, cfg)
     probes = probe_rays(frame, cfg)
@@ -109,18 +109,6 @@ def check_config(cfg, material) -> None:
 
     if str(cfg.colormap) not in matplotlib.colormaps:
         raise UserError(f"forcemap.colormap={cfg.colormap}: expected a matplotlib colormap name (e.g. RdYlBu)")
-
-
-def load_mesh(path: Path):
-    """The perceive surface as one trimesh.Trimesh, vertex order kept (process=False)."""
-    import trimesh
-
-    mesh = trimesh.load(path, force="mesh", process=False)
-    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
-        raise UserError(f"{path}: expected a triangle surface with at least one face")
-    if not float(mesh.area) > 0:
-        raise UserError(f"{path}: the surface has zero area (expected a triangle surface)")
-    return mesh
 
 
 # --------------------------------------------------------------------------------------------

@@ -15,6 +15,7 @@ import pytest
 from omegaconf import OmegaConf
 
 from stages import asset
+from stages.artifact_io import load_object_glb
 from stages.errors import UserError
 from stages.workflow import Context
 
@@ -337,7 +338,7 @@ def test_revolved_profile_gives_tilted_boxes_on_the_outer_surface_and_solid_cyli
     mesh = goblet_mesh()
     out, result = run_asset(tmp_path, mesh, axisymmetric=True, material="soda_lime_glass")
     cfg = stage_config().asset
-    glb = asset.load_object_mesh(tmp_path / "perceive" / "object.glb")
+    glb = load_object_glb(tmp_path / "perceive" / "object.glb")
     geoms = asset.collision_model(glb, {"axisymmetric": True}, cfg).geoms
     assert result["collision_geoms"] == len(geoms)
     cylinders = [g for g in geoms if g.type == "cylinder"]
@@ -411,7 +412,7 @@ def test_an_unreadable_glb_is_a_user_error(tmp_path):
     bad = tmp_path / "object.glb"
     bad.write_bytes(b"not a glb")
     with pytest.raises(UserError, match="object.glb"):
-        asset.load_object_mesh(bad)
+        load_object_glb(bad)
 
 
 def test_an_unknown_collision_kind_is_a_user_error():

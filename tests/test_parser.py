@@ -58,6 +58,10 @@ PHRASINGS = [
     ("don't squeeze it - lift the plastic cup, not too tightly", "plastic_cup", "pick_up",
      "default"),
     ("Hand the champagne glass over, firmly please.", "glass_goblet", "hand_over", "firmly"),
+    # a negation reaches to the end of its clause, not a fixed number of words
+    ("don't squeeze the paper cup too tightly", "paper_cup", "pick_up", "default"),
+    ("don't spill it and hold the goblet firmly", "glass_goblet", "pick_up", "firmly"),
+    ("never drop the plastic cup; grip it securely", "plastic_cup", "pick_up", "firmly"),
     ("relocate the takeaway cup to the counter gently", "paper_cup", "pick_and_place", "gently"),
     ("Gently, gently: the goblet, pick it up", "glass_goblet", "pick_up", "gently"),
     ("glass goblet made of glass, lift it", "glass_goblet", "pick_up", "default"),

@@ -32,7 +32,8 @@ modes:
   firmly: [firmly, firm, tightly, tight, securely, secure, strongly, forcefully, solidly,
            firm grip, strong grip]   # not "hard": "hard plastic cup"
 default_mode: default
-# A mode phrase right after one of these (within `negation_window_words`) is not counted
-# ("not too tightly" does not ask for firmly).
+# A mode phrase after one of these in the same clause is not counted: "don't squeeze the cup
+# too tightly" does not ask for firmly. A clause ends at , ; : . ! ? or a dash, or before one of
+# `clause_words` ("don't spill it and hold it firmly" still asks for firmly).
 negations: [not, dont, never, without]   # apostrophes are dropped: "don't" -> dont
-negation_window_words: 2
+clause_words: [and, but, then, so]
