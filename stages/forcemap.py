@@ -625,13 +625,19 @@ def zone_table(force_n: np.ndarray, heights_m: np.ndarray, zones: dict) -> dict:
         z_min, z_max = (float(v) for v in zones[label])
         if not z_max >= z_min:
             raise UserError(f"object.json zones.{label}={zones[label]}: expected [z_min_m, z_max_m]")
-        rows = np.flatnonzero((heights_m >= z_min) & (heights_m <= z_max))
-        if len(rows) == 0:
-            rows = np.array([int(np.argmin(np.abs(heights_m - 0.5 * (z_min + z_max))))])
-        cells = force_n[rows]
+        cells = force_n[zone_layers(heights_m, z_min, z_max)]
         table[label] = {"force_n": float(np.median(cells)), "min_n": float(cells.min()),
                         "max_n": float(cells.max()), "z_min_m": z_min, "z_max_m": z_max}
     return table
+
+
+def zone_layers(heights_m: np.ndarray, z_min_m: float, z_max_m: float) -> np.ndarray:
+    """Indices of the map's layers (L,) in the zone [z_min_m, z_max_m]: those whose centre lies
+    inside it, or the nearest one for a zone narrower than a layer."""
+    rows = np.flatnonzero((heights_m >= z_min_m) & (heights_m <= z_max_m))
+    if len(rows) == 0:
+        rows = np.array([int(np.argmin(np.abs(heights_m - 0.5 * (z_min_m + z_max_m))))])
+    return rows
 
 
 def mid_wall_thickness(thickness_m: np.ndarray) -> float:

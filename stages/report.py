@@ -257,8 +257,11 @@ def grip_rows(table, *, grasp: str | None = None, condition: str | None = None,
 
 
 def zone_thickness_mm(row, zone: str) -> float | None:
-    """Median measured wall thickness (mm) over the force map's cells inside one zone."""
+    """Median wall thickness (mm) of the force map's field T (measured, then smoothed and
+    completed) over the cells of one zone: the cells its force in Table I aggregates."""
     import numpy as np
+
+    from .forcemap import zone_layers
 
     npz, zones = artifact(row, "forcemap", "forcemap.npz"), read_json(row, "forcemap", "zones.json")
     if npz is None or not zones or zone not in zones.get("zones", {}):
@@ -266,8 +269,7 @@ def zone_thickness_mm(row, zone: str) -> float | None:
     z = zones["zones"][zone]
     with np.load(npz) as data:
         height, thickness = data["height_m"], data["thickness_m"]
-    inside = (height >= z["z_min_m"]) & (height <= z["z_max_m"])
-    cells = thickness[inside]
+    cells = thickness[zone_layers(height, z["z_min_m"], z["z_max_m"])]
     cells = cells[np.isfinite(cells) & (cells > 0)]
     return None if cells.size == 0 else float(np.median(cells) * 1e3)
 
