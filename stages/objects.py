@@ -19,8 +19,18 @@ from __future__ import annotations
 
 import numpy as np
 
+from .errors import UserError
+
 # A meridian point with r below this (metres) lies on the axis and becomes one pole vertex.
 AXIS_TOL_M = 1e-9
+# Fixed-point steps of a cup's wall slope (cup_meridian). The slope's angle enters the rim end
+# point only through wall and bead sizes × cos(angle), tiny beside the height: each step shrinks
+# the change about 1000-fold (0.1 rad, 1e-5, 1e-8, 1e-12, 1e-15 on the built-in cups), so 5 steps
+# reach double precision.
+WALL_SLOPE_STEPS = 5
+# Heights at which a goblet's PCHIP bowl curve is evaluated before its arc-length resampling at the
+# meridian step: 2000 over a 0.1 m bowl is 50 µm apart, far finer than that step.
+BOWL_CURVE_SAMPLES = 2000
 
 
 # --------------------------------------------------------------------------------------------
@@ -122,7 +132,7 @@ def cup_meridian(obj, step_m: float, arc_segments: int) -> np.ndarray:
     # The mid-wall line runs from the standing ring to where the rim takes over; its slope angle
     # alpha and that end point depend on each other: a few fixed-point steps settle both.
     alpha = 0.0
-    for _ in range(5):
+    for _ in range(WALL_SLOPE_STEPS):
         if curl:   # the mid-wall enters the curl tangentially
             top = center + curl_radius * np.array([-np.cos(alpha), np.sin(alpha)])
         else:      # the inner wall meets the solid bead's inner edge at its centre height
@@ -165,13 +175,18 @@ def cup_meridian(obj, step_m: float, arc_segments: int) -> np.ndarray:
     return counter_clockwise(drop_repeats(np.concatenate([np.asarray(p, float) for p in parts])))
 
 
-def vessel_meridian(outer: np.ndarray, wall_thickness_m: float, floor_z_m: float) -> np.ndarray:
+def vessel_meridian(outer: np.ndarray, wall_thickness_m: float, floor_z_m: float,
+                    key: str = "wall_thickness_m") -> np.ndarray:
     """Close an outer profile into a vessel: inner wall offset inward along the normal, a floor.
 
     outer: (n, 2) [r, z] metres, from its lowest point (r > 0, z = 0) up to the rim (last point).
     The inner wall is the outer profile moved ``wall_thickness_m`` along its inward normal, kept
-    where it lies above ``floor_z_m``; the floor joins it to the axis at ``floor_z_m``; the rim is
-    the flat face between the outer and the inner wall's top points.
+    where it lies above ``floor_z_m`` and off the axis (r > 0). Where that leaves several runs (a
+    neck narrower than the wall cuts the cavity in two), only the last one, up to the rim, is the
+    cavity: the runs below it are dropped and the floor rises to that run's lowest point, so the
+    body under it is solid. The floor joins the inner wall to the axis; the rim is the flat face
+    between the outer and the inner wall's top points. No inner point kept: a UserError naming
+    ``key`` (the input that set the wall).
 
     Returns (N, 2) float64 [r, z] metres, counter-clockwise.
     """
@@ -179,11 +194,22 @@ def vessel_meridian(outer: np.ndarray, wall_thickness_m: float, floor_z_m: float
     inner = outer + wall_thickness_m * left_normals(outer)
     inner[-1, 1] = outer[-1, 1]                     # flat rim at the full height
     keep = (inner[:, 1] > floor_z_m) & (inner[:, 0] > 0)
-    first = int(np.argmax(keep))                    # inner wall = the last contiguous run kept
-    keep[:first] = False
-    inner = inner[keep]
-    meridian = np.concatenate([[(0.0, 0.0)], outer, inner[::-1], [(0.0, floor_z_m)]])
+    if not keep.any():
+        raise UserError(f"{key}={wall_thickness_m}: leaves no inner wall above the floor at "
+                        f"z = {floor_z_m:.4g} m (expected a wall thinner than the object's radius "
+                        "and a floor below the rim)")
+    run = last_run(keep)
+    if keep[:run.start].any():                      # runs below dropped: a solid body under them
+        floor_z_m = float(inner[run.start, 1])
+    meridian = np.concatenate([[(0.0, 0.0)], outer, inner[run][::-1], [(0.0, floor_z_m)]])
     return counter_clockwise(drop_repeats(meridian))
+
+
+def last_run(mask: np.ndarray) -> slice:
+    """The last contiguous run of True in a 1-D bool mask holding at least one True."""
+    stop = int(np.flatnonzero(mask)[-1]) + 1
+    gaps = np.flatnonzero(~mask[:stop])
+    return slice(int(gaps[-1]) + 1 if len(gaps) else 0, stop)
 
 
 def solid_meridian(outer: np.ndarray) -> np.ndarray:
@@ -209,7 +235,7 @@ def goblet_meridian(obj, step_m: float, arc_segments: int) -> np.ndarray:
     r_stem, fillet = float(obj.stem_diameter_m) / 2, float(obj.stem_fillet_radius_m)
     z_stem_top = t_foot + float(obj.stem_height_m)
     bowl = np.asarray(obj.bowl_profile, float)
-    bowl_z = np.linspace(0.0, bowl[-1, 0], 2000)
+    bowl_z = np.linspace(0.0, bowl[-1, 0], BOWL_CURVE_SAMPLES)
     bowl_r = PchipInterpolator(bowl[:, 0], bowl[:, 1])(bowl_z)
     bowl_curve = resample_polyline(np.stack([bowl_r, z_stem_top + bowl_z], axis=1), step_m)
 
@@ -221,7 +247,8 @@ def goblet_meridian(obj, step_m: float, arc_segments: int) -> np.ndarray:
         bowl_curve,
     ])
     return vessel_meridian(outer, float(obj.bowl_wall_thickness_m),
-                           z_stem_top + float(obj.bowl_bottom_thickness_m))
+                           z_stem_top + float(obj.bowl_bottom_thickness_m),
+                           key="object.bowl_wall_thickness_m")
 
 
 PARAMETRIC_MODELS = {"cup": cup_meridian, "goblet": goblet_meridian}
@@ -280,8 +307,9 @@ def meridian_volume_m3(meridian: np.ndarray) -> float:
 def radius_profile(meridian: np.ndarray, heights_m: np.ndarray) -> list[list[float | None]]:
     """[z, r_outer, r_inner or None] per height: where a horizontal line crosses the meridian.
 
-    Two or more crossings off the axis: a wall between the innermost and outermost one (r_inner
-    is the second-largest crossing); one crossing: a solid layer from the axis out (None).
+    Two or more crossings off the axis: the outermost wall, r_outer the largest crossing and
+    r_inner the second-largest (its inner face; crossings further in, such as a skirt's or a
+    second wall's, are left out); one crossing: a solid layer from the axis out (None).
     """
     m = counter_clockwise(meridian)
     r0, z0 = m.T

@@ -21,12 +21,14 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from . import objects, symmetry
+from .artifact_io import json_number
 from .errors import UserError, check_choice, check_integer, check_positive
 from .workflow import Context, Stage
 
@@ -49,14 +51,14 @@ class ObjectModel:
     axisymmetric: bool = True
     profile: list | None = None      # [[z_m, r_outer_m, r_inner_m | None], ...]
     extra: dict = field(default_factory=dict)           # source-specific facts (units, frame, ...)
-    mask: np.ndarray | None = None   # (H, W) uint8 0/255, images only
+    mask: np.ndarray | None = None   # (H, W) bool, True: object (images only; mask.png 0/255)
 
 
 def run(ctx: Context) -> dict:
     obj, params = ctx.cfg.object, ctx.cfg.perceive
     kind = str(obj.get("kind", "parametric"))
     if kind == "parametric":
-        model = parametric_model(obj, params.revolve)
+        model = parametric_model(obj, params)
     elif kind == "mesh":
         model = mesh_model(obj, params, ctx.user_file("object.path"))
     elif kind == "image":
@@ -70,14 +72,21 @@ def run(ctx: Context) -> dict:
 # Built-in parametric models
 # --------------------------------------------------------------------------------------------
 
-def parametric_model(obj, res) -> ObjectModel:
-    """A built-in model revolved from its meridian (dimensions: conf/object/<name>.yaml)."""
+def parametric_model(obj, params) -> ObjectModel:
+    """A built-in model revolved from its meridian (dimensions: conf/object/<name>.yaml), of a
+    hand-held size (``check_size``: its meridian's largest extent, before revolving)."""
     if str(obj.model) not in objects.PARAMETRIC_MODELS:
         raise UserError(f"object.model={obj.model}: expected one of "
                         f"{', '.join(sorted(objects.PARAMETRIC_MODELS))}")
     check_dimensions(obj)
+    res = params.revolve
     meridian = objects.PARAMETRIC_MODELS[str(obj.model)](obj, float(res.meridian_step_m),
                                                          int(res.arc_segments))
+    size_m = max(float(np.ptp(meridian[:, 1])), 2 * float(meridian[:, 0].max()))
+    if "height_m" in obj:
+        check_size("object.height_m", obj.height_m, size_m, params)
+    else:   # a model whose height is the sum of its parts (the goblet's foot, stem and bowl)
+        check_size("object", obj.name, size_m, params)
     return revolved_model(str(obj.name), "parametric", meridian, res,
                           zones=object_zones(obj),
                           wall_thickness_m=mid_wall_thickness_m(obj),
@@ -118,15 +127,15 @@ def mesh_model(obj, params, path: Path | None) -> ObjectModel:
     mesh, cleanup = clean_mesh(trimesh.Trimesh(vertices, faces, process=False), cfg, path)
     check_not_flat(mesh, cfg, path)
     frame = object_frame(mesh, cfg, up=obj.get("up"))
-    transform, scale, units = to_object_frame(mesh, frame["transform"], cfg, obj.get("scale"))
-    wall = obj.get("wall_thickness_m")
+    transform, scale, units = to_object_frame(mesh, frame["transform"], params, obj.get("scale"))
+    wall = None if obj.get("wall_thickness_m") is None else positive_m(obj, "wall_thickness_m")
     if not mesh.is_watertight:
         if wall is None:
             raise UserError(f"object.path={path}: the mesh is open ({cleanup['open_edges']} "
                             "boundary edges after hole filling) and encloses no volume "
                             "(expected a closed surface, or object.wall_thickness_m=... to give "
                             "its surface a wall)")
-        mesh = solidify(mesh, float(wall))
+        mesh = solidify(mesh, wall)
     check_volume(mesh, cfg, path)
     radial = np.linalg.norm(mesh.vertices[:, :2], axis=1)
     height = float(mesh.bounds[1, 2])
@@ -134,7 +143,7 @@ def mesh_model(obj, params, path: Path | None) -> ObjectModel:
         name=str(obj.name), source="mesh", vertices=np.asarray(mesh.vertices),
         faces=np.asarray(mesh.faces), zones=object_zones(obj),
         dimensions={"height_m": height, "max_diameter_m": 2 * float(radial.max())},
-        wall_thickness_m=None if wall is None else float(wall),
+        wall_thickness_m=wall,
         axisymmetric=bool(frame["roundness"] <= float(cfg.roundness_max)),
         extra={"units": units, "scale": scale, "up": frame["up"],
                "transform": [[float(x) for x in row] for row in transform],
@@ -192,18 +201,21 @@ def clean_mesh(mesh, cfg, path: Path):
     mesh = trimesh.util.concatenate(keep) if len(keep) > 1 else keep[0]
     filled = fill_holes(mesh, float(cfg.max_hole_size) * diagonal)
     trimesh.repair.fix_normals(mesh, multibody=True)
-    open_edges = len(trimesh.grouping.group_rows(mesh.edges_sorted, require_count=1))
     return mesh, {"components_dropped": len(parts) - len(keep), "holes_filled": filled,
-                  "open_edges": open_edges}
+                  "open_edges": len(boundary_edges(mesh))}
+
+
+def boundary_edges(mesh) -> np.ndarray:
+    """Indices into ``mesh.edges`` of the edges used by one face only (the surface's boundary)."""
+    import trimesh
+
+    return trimesh.grouping.group_rows(mesh.edges_sorted, require_count=1)
 
 
 def boundary_loops(mesh) -> list[np.ndarray]:
     """Closed loops of boundary edges, each (n,) vertex indices in the faces' winding order."""
-    import trimesh
-
-    single = trimesh.grouping.group_rows(mesh.edges_sorted, require_count=1)
     following = {}
-    for a, b in mesh.edges[single]:
+    for a, b in mesh.edges[boundary_edges(mesh)]:
         following.setdefault(int(a), []).append(int(b))
     loops = []
     while following:
@@ -254,6 +266,8 @@ def check_not_flat(mesh, cfg, path: Path) -> None:
 
 
 UP_AXES = {"x": 0, "y": 1, "z": 2}
+#: ``object.up``: one axis letter, optionally signed ('x', '-y', '+z'; not '+-z' or '--z').
+UP_PATTERN = re.compile(r"^[+-]?[xyz]$")
 
 
 def parse_up(up) -> np.ndarray | None:
@@ -261,11 +275,10 @@ def parse_up(up) -> np.ndarray | None:
     if up is None:
         return None
     text = str(up).strip().lower()
-    sign = -1.0 if text.startswith("-") else 1.0
-    axis = text.lstrip("+-")
-    if axis not in UP_AXES:
+    if not UP_PATTERN.match(text):
         raise UserError(f"object.up={up}: expected the file's up axis: x, y, z, -x, -y or -z")
-    return sign * np.eye(3)[UP_AXES[axis]]
+    sign = -1.0 if text.startswith("-") else 1.0
+    return sign * np.eye(3)[UP_AXES[text[-1]]]
 
 
 def object_frame(mesh, cfg, up=None) -> dict:
@@ -299,13 +312,17 @@ def open_end(cfg) -> symmetry.OpenEnd:
                             start_margin=float(cfg.start_margin), min_depth=float(cfg.min_depth))
 
 
-def to_object_frame(mesh, frame: np.ndarray, cfg, scale) -> tuple[np.ndarray, float, str]:
-    """Move the mesh (in place) by the rigid ``frame`` (4, 4), into metres, base at z = 0.
+def to_object_frame(mesh, frame: np.ndarray, params, scale) -> tuple[np.ndarray, float, str]:
+    """Move the mesh (in place) by the rigid ``frame`` (4, 4), into metres, base at z = 0; its
+    largest extent in metres must be a hand-held size (``check_size``, naming object.scale).
 
     Returns (transform (4, 4): file → object frame, scale: file units → m, unit name).
     """
     mesh.apply_transform(frame)
-    scale, units = mesh_units(mesh, cfg, scale)
+    given = scale
+    scale, units = mesh_units(mesh, params.mesh, scale)
+    check_size("object.scale", f"null (detected: {units})" if given is None else given,
+               float(mesh.extents.max()) * scale, params)
     place = np.diag([scale, scale, scale, 1.0])
     place[2, 3] = -scale * mesh.bounds[0, 2]                            # base at z = 0
     mesh.apply_transform(place)
@@ -313,23 +330,39 @@ def to_object_frame(mesh, frame: np.ndarray, cfg, scale) -> tuple[np.ndarray, fl
 
 
 def mesh_units(mesh, cfg, scale) -> tuple[float, str]:
-    """File units → metres: ``object.scale`` when given, else the unit of ``cfg.units`` that makes
-    the largest extent closest (in log) to ``cfg.typical_size_m`` (16 → cm, 95 → mm)."""
-    if scale is not None:
-        return check_positive("object.scale", scale, "file units → m"), "given"
-    size = float(mesh.extents.max())
+    """File units → metres: ``object.scale`` when given (``given_scale``), else the unit of
+    ``cfg.units`` that makes the largest extent closest (in log) to ``cfg.typical_size_m``
+    (16 → cm, 95 → mm)."""
     units = {str(k): float(v) for k, v in cfg.units.items()}
+    if scale is not None:
+        return given_scale(scale, units)
+    size = float(mesh.extents.max())
     name = min(units, key=lambda k: abs(np.log(size * units[k] / float(cfg.typical_size_m))))
     return units[name], name
 
 
+def given_scale(scale, units: dict) -> tuple[float, str]:
+    """``object.scale`` as (file units → m, unit name): a unit name of ``units`` ('mm': 0.001,
+    named so) or a positive number ('given'); anything else (a list, a bool, 'inch') a UserError
+    naming object.scale and the accepted values."""
+    name = scale.strip() if isinstance(scale, str) else None
+    if name in units:
+        return units[name], name
+    if not isinstance(scale, bool):             # float(True) would be a scale of 1
+        try:
+            return check_positive("object.scale", scale), "given"
+        except UserError:
+            pass
+    raise UserError(f"object.scale={scale}: expected a positive number (file units → m) or a "
+                    f"unit: {', '.join(units)}")
+
+
 def solidify(mesh, thickness_m: float):
-    """Give an open single-surface mesh a wall: an inner copy moved ``thickness_m`` against the
-    (outward, away from the axis) vertex normals, reversed, stitched to it along the boundary."""
+    """Give an open single-surface mesh a wall: an inner copy moved ``thickness_m`` (> 0, checked
+    by the caller) against the (outward, away from the axis) vertex normals, reversed, stitched
+    to it along the boundary."""
     import trimesh
 
-    if not np.isfinite(thickness_m) or thickness_m <= 0:
-        raise UserError(f"object.wall_thickness_m={thickness_m}: expected a positive thickness (m)")
     radial = mesh.vertices.copy()
     radial[:, 2] = 0
     if np.sum(mesh.vertex_normals * radial) < 0:        # normals away from the axis
@@ -377,25 +410,47 @@ def image_model(obj, params, image_path: Path | None, mask_path: Path | None) ->
         raise UserError("object.mask=null: expected a mask file or object.prompt_point=[u,v] "
                         "(a pixel inside the object) with object=image")
     mask = main_region(mask, obj.get("prompt_point"))
-    height_m = float(obj.height_m)
-    if not np.isfinite(height_m) or height_m <= 0:
-        raise UserError(f"object.height_m={obj.height_m}: expected the object's height in metres")
+    height_m = positive_m(obj, "height_m")
+    pixel_m = pixel_size_m(mask, height_m)
+    check_size("object.height_m", obj.height_m, pixel_m * extent_px(mask), params)
     z, radius = silhouette_profile(mask, height_m, params.image)
     outer = objects.resample_polyline(np.stack([radius, z], axis=1),
                                       float(params.revolve.meridian_step_m))
-    wall = float(obj.wall_thickness_m)
-    if bool(obj.hollow):
-        meridian = objects.vessel_meridian(outer, wall, cavity_floor_m(z, radius, obj))
+    wall = image_wall_m(obj, radius) if bool(obj.hollow) else None
+    if wall is not None:
+        floor_m = cavity_floor_m(z, radius, obj)
+        meridian = objects.vessel_meridian(outer, wall, floor_m, key="object.wall_thickness_m")
     else:
         meridian = objects.solid_meridian(outer)
     model = revolved_model(str(obj.name), "image", meridian, params.revolve,
-                           zones=object_zones(obj),
-                           wall_thickness_m=wall if bool(obj.hollow) else None,
+                           zones=object_zones(obj), wall_thickness_m=wall,
                            dimensions={"height_m": height_m,
                                        "max_diameter_m": 2 * float(radius.max()),
-                                       "pixel_m": height_m / int(mask.any(axis=1).sum())})
+                                       "pixel_m": pixel_m})
     model.mask = mask
     return model
+
+
+def image_wall_m(obj, radius: np.ndarray) -> float:
+    """The prior ``object.wall_thickness_m`` of a hollow image model: a positive length thinner
+    than the silhouette's largest radius (``radius`` (n,) m), else a UserError."""
+    wall = positive_m(obj, "wall_thickness_m")
+    if wall >= float(radius.max()):
+        raise UserError(f"object.wall_thickness_m={obj.wall_thickness_m}: expected a wall thinner "
+                        f"than the silhouette's largest radius ({float(radius.max()):.4g} m)")
+    return wall
+
+
+def pixel_size_m(mask: np.ndarray, height_m: float) -> float:
+    """Metres per pixel of a side view whose object rows (top to bottom) span ``height_m``."""
+    rows = np.flatnonzero(mask.any(axis=1))
+    return height_m / int(rows.max() - rows.min() + 1)
+
+
+def extent_px(mask: np.ndarray) -> int:
+    """The silhouette's largest extent, pixels: its rows or its columns spanned, the more."""
+    rows, cols = np.nonzero(mask)
+    return int(max(np.ptp(rows), np.ptp(cols))) + 1
 
 
 def read_image(path: Path) -> np.ndarray:
@@ -427,10 +482,10 @@ def grabcut_mask(image: np.ndarray, point, cfg) -> np.ndarray:
     """(H, W) bool: GrabCut segmentation seeded by a pixel inside the object (u = column, v = row).
 
     Seeds: a disc of ``prompt_radius_px`` around the point is foreground; the region flood-filled
-    from it within ``flood_tolerance`` (per channel, of the smoothed image) probable foreground, so
-    that GrabCut's colour model of the object starts from the object; an image border of
-    ``border_px`` background; the rest probable background. OpenCV's RNG is seeded
-    (deterministic output).
+    from it within ``flood_tolerance`` (per channel, of the image smoothed by a Gaussian of
+    ``flood_blur_px``) probable foreground, so that GrabCut's colour model of the object starts
+    from the object; an image border of ``border_px`` background; the rest probable background.
+    OpenCV's RNG is seeded (deterministic output).
     """
     import cv2
 
@@ -439,7 +494,10 @@ def grabcut_mask(image: np.ndarray, point, cfg) -> np.ndarray:
     seeds = np.full((h, w), cv2.GC_PR_BGD, np.uint8)
     flood = np.zeros((h + 2, w + 2), np.uint8)
     tolerance = (float(cfg.flood_tolerance),) * 3
-    cv2.floodFill(cv2.GaussianBlur(image, (5, 5), 0), flood, (u, v), (0, 0, 0), tolerance,
+    blur = check_integer("perceive.image.flood_blur_px", cfg.flood_blur_px, 1)
+    if blur % 2 == 0:
+        raise UserError(f"perceive.image.flood_blur_px={blur}: expected an odd kernel size (px)")
+    cv2.floodFill(cv2.GaussianBlur(image, (blur, blur), 0), flood, (u, v), (0, 0, 0), tolerance,
                   tolerance, 4 | cv2.FLOODFILL_MASK_ONLY | cv2.FLOODFILL_FIXED_RANGE | (1 << 8))
     seeds[flood[1:-1, 1:-1] > 0] = cv2.GC_PR_FGD
     b = check_integer("perceive.image.border_px", cfg.border_px, 1)
@@ -504,7 +562,7 @@ def silhouette_profile(mask: np.ndarray, height_m: float, cfg) -> tuple[np.ndarr
     half_px = np.where(filled, np.clip(half_px, 0, None), 0.0)
     half_px = ndimage.median_filter(half_px, size=int(cfg.median_rows), mode="nearest")
     half_px = ndimage.gaussian_filter1d(half_px, float(cfg.smoothing_sigma_rows), mode="nearest")
-    pixel_m = height_m / len(band)
+    pixel_m = pixel_size_m(mask, height_m)
     z_rows = (len(band) - 0.5 - np.arange(len(band))) * pixel_m       # row centres, bottom = 0
     z = np.concatenate([[0.0], z_rows[::-1], [height_m]])
     r = np.concatenate([[half_px[-1]], half_px[::-1], [half_px[0]]]) * pixel_m
@@ -514,12 +572,12 @@ def silhouette_profile(mask: np.ndarray, height_m: float, cfg) -> tuple[np.ndarr
 def cavity_floor_m(z: np.ndarray, radius: np.ndarray, obj) -> float:
     """Height of a vessel's inner floor, metres: the cavity is the run of heights, down from the
     rim, whose outer radius is at least ``cavity_min_radius`` of the largest; its floor lies at
-    the run's lower end, at least ``bottom_thickness_m`` above the base."""
+    the run's lower end, at least ``bottom_thickness_m`` (a positive length) above the base."""
     wide = radius >= float(obj.cavity_min_radius) * radius.max()
     lowest = len(wide) - 1
     while lowest > 0 and wide[lowest - 1]:
         lowest -= 1
-    return max(float(z[lowest]), float(obj.bottom_thickness_m))
+    return max(float(z[lowest]), positive_m(obj, "bottom_thickness_m"))
 
 
 # --------------------------------------------------------------------------------------------
@@ -545,14 +603,29 @@ def write_model(model: ObjectModel, out: Path) -> dict:
     }
     if model.profile is not None:
         info["profile"] = model.profile
-    (out / "object.json").write_text(json.dumps(info, indent=1, sort_keys=True) + "\n")
+    (out / "object.json").write_text(json.dumps(finite_json(info), indent=1, sort_keys=True,
+                                                allow_nan=False) + "\n")
     if model.mask is not None:
         import cv2
 
-        ok, png = cv2.imencode(".png", model.mask.astype(np.uint8) * 255)
+        ok, png = cv2.imencode(".png", np.where(model.mask, 255, 0).astype(np.uint8))
+        if not ok:
+            raise RuntimeError("cv2.imencode could not encode mask.png")
         (out / "mask.png").write_bytes(png.tobytes())
     return {"name": model.name, "source": model.source, "height_m": height, "volume_m3": volume,
             "faces": int(len(model.faces)), "watertight": watertight}
+
+
+def finite_json(value):
+    """``value`` (nested dicts and lists) with every float through ``json_number``: NaN and ±inf
+    (a roundness no slice could fit) become None, as JSON has neither."""
+    if isinstance(value, dict):
+        return {k: finite_json(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [finite_json(v) for v in value]
+    if isinstance(value, (float, np.floating)):
+        return json_number(value)
+    return value
 
 
 #: Dimensions that may be 0 (a flat-bottomed cup, a stem without a fillet).
@@ -571,7 +644,7 @@ def check_dimensions(obj) -> None:
             continue
         if key in MAY_BE_ZERO_M and value == 0:
             continue
-        check_positive(f"object.{key}", value, "metres")
+        positive_m(obj, key)
     if "rim_bead" in obj:
         check_choice("object.rim_bead", obj.rim_bead, RIM_BEADS)
     if "bowl_profile" in obj:
@@ -583,6 +656,21 @@ def check_dimensions(obj) -> None:
         if not (len(heights) >= 2 and np.all(np.diff(heights) > 0) and np.all(radii > 0)):
             raise UserError(f"object.bowl_profile={profile}: expected [height_m, radius_m] points "
                             "with rising heights and positive radii")
+
+
+def positive_m(obj, key: str) -> float:
+    """``object.<key>`` as a finite length > 0 in metres, else a UserError naming it (null too)."""
+    return check_positive(f"object.{key}", obj.get(key), "metres")
+
+
+def check_size(key: str, value, size_m: float, params) -> None:
+    """UserError naming ``key``=``value`` (what set the scale) unless the object's largest extent
+    ``size_m`` is a hand-held size: ``perceive.min_size_m`` to ``perceive.max_size_m``."""
+    least, most = float(params.min_size_m), float(params.max_size_m)
+    if not least <= size_m <= most:
+        raise UserError(f"{key}={value}: makes the object {size_m:.3g} m across (its largest "
+                        f"extent); expected a hand-held object of {least:g} to {most:g} m "
+                        "(perceive.min_size_m, perceive.max_size_m)")
 
 
 def object_zones(obj) -> dict:

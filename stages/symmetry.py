@@ -22,6 +22,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+# A slice's out-of-roundness needs points in at least this share of its angular sectors: fewer
+# (a slice through a handle only, or a few faces of a low-poly box) tell nothing about roundness.
+MIN_FILLED_SECTORS = 0.75
+
 
 @dataclass(frozen=True)
 class AxisFit:
@@ -187,14 +191,15 @@ def robust_circle(xy: np.ndarray, w: np.ndarray, outlier_radius_fraction: float,
 
 def sector_roundness(xy: np.ndarray, sectors: int) -> float:
     """Out-of-roundness of one slice: (max − min) / mean of the outermost radius per angular
-    sector, over the sectors holding points (inf when fewer than 3/4 of them do). Inner walls and
-    sloped walls do not count, only variation with angle. xy: (n, 2) metres about the centre."""
+    sector, over the sectors holding points (inf when fewer than a share ``MIN_FILLED_SECTORS``
+    of them do). Inner walls and sloped walls do not count, only variation with angle.
+    xy: (n, 2) metres about the centre."""
     angle = np.arctan2(xy[:, 1], xy[:, 0])
     sector = np.minimum(((angle + np.pi) / (2 * np.pi) * sectors).astype(int), sectors - 1)
     outer = np.full(sectors, -np.inf)
     np.maximum.at(outer, sector, np.linalg.norm(xy, axis=1))
     outer = outer[np.isfinite(outer)]
-    if len(outer) < 0.75 * sectors:
+    if len(outer) < MIN_FILLED_SECTORS * sectors:
         return float("inf")
     return float((outer.max() - outer.min()) / outer.mean())
 

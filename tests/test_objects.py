@@ -6,6 +6,7 @@ import trimesh
 from omegaconf import OmegaConf
 
 from stages import objects
+from stages.errors import UserError
 
 
 def test_revolved_tube_is_watertight_with_its_exact_volume():
@@ -64,3 +65,50 @@ def test_cup_meridian_is_a_simple_polygon_with_the_given_size(bead):
     z, r_out, r_in = objects.radius_profile(meridian, [0.045])[0]
     slope = (0.04 - 0.0275) / 0.09
     assert (r_out - r_in) / np.hypot(1, slope) == pytest.approx(3.5e-4, rel=0.05)
+
+
+def necked_outer():
+    """An outer profile with a 3 mm neck at z = 45 mm between two 30 mm bulbs, 90 mm tall."""
+    return objects.resample_polyline(np.array(
+        [[0.03, 0.0], [0.03, 0.03], [0.003, 0.045], [0.03, 0.06], [0.03, 0.09]]), 0.001)
+
+
+def test_a_neck_narrower_than_the_wall_keeps_only_the_cavity_up_to_the_rim():
+    """The offset wall vanishes at the neck: the upper cavity is kept, its floor rises to the
+    neck, and the bulb below is solid (not a second cavity joined through the neck)."""
+    wall, outer = 0.005, necked_outer()
+    meridian = objects.vessel_meridian(outer, wall, 0.004)
+    floor = meridian[(meridian[:, 0] == 0.0) & (meridian[:, 1] > 0.0), 1]
+    assert len(floor) == 1 and 0.045 < floor[0] < 0.055                    # raised to the neck
+    on_outer = (np.abs(meridian[:, None] - outer[None]).max(axis=2) < 1e-12).any(axis=1)
+    inner = meridian[~on_outer & (meridian[:, 0] > 0.0)]
+    assert inner[:, 1].min() == pytest.approx(floor[0])                    # a flat floor
+    rows = {round(z, 3): ri for z, _, ri in objects.radius_profile(meridian, [0.02, 0.075])}
+    assert rows[0.02] is None                                              # the lower bulb: solid
+    assert 0.03 - rows[0.075] == pytest.approx(wall, rel=1e-6)             # the upper cavity
+    mesh = trimesh.Trimesh(*objects.revolve(meridian, 64), process=False)
+    assert mesh.is_watertight and mesh.volume > 0
+
+
+def test_a_single_run_keeps_the_given_floor():
+    outer = objects.resample_polyline(np.array([[0.03, 0.0], [0.03, 0.09]]), 0.001)
+    meridian = objects.vessel_meridian(outer, 0.002, 0.004)
+    assert meridian[(meridian[:, 0] == 0.0) & (meridian[:, 1] > 0.0), 1].tolist() == [0.004]
+
+
+def test_a_wall_that_leaves_no_cavity_is_a_one_line_error_naming_its_input():
+    outer = objects.resample_polyline(np.array([[0.03, 0.0], [0.03, 0.09]]), 0.001)
+    message = r"^object.wall_thickness_m=0.05: leaves no inner wall"
+    with pytest.raises(UserError, match=message) as error:
+        objects.vessel_meridian(outer, 0.05, 0.004, key="object.wall_thickness_m")
+    assert "\n" not in str(error.value)
+
+
+@pytest.mark.parametrize("mask, run", [
+    ([1, 1, 0, 0, 1, 1, 1, 0], (4, 7)),
+    ([0, 1, 1, 1], (1, 4)),
+    ([1, 0, 1], (2, 3)),
+    ([1], (0, 1))])
+def test_last_run_is_the_last_contiguous_true_run(mask, run):
+    found = objects.last_run(np.array(mask, bool))
+    assert (found.start, found.stop) == run

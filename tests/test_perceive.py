@@ -211,6 +211,78 @@ def test_scale_and_up_overrides(tmp_path):
     assert info["units"] == "mm" and info["height_m"] == pytest.approx(0.080, abs=1e-5)
     with pytest.raises(UserError, match="object.up=w"):
         mesh_run(tmp_path, path, up="w")
+    result, info = mesh_run(tmp_path, path, scale="mm")                   # a unit name
+    assert info["units"] == "mm" and info["scale"] == 0.001
+    assert info["height_m"] == pytest.approx(0.080, abs=1e-5)
+
+
+def test_up_is_one_optionally_signed_axis():
+    assert perceive.parse_up(" +Z ") == pytest.approx([0, 0, 1])
+    assert perceive.parse_up("-y") == pytest.approx([0, -1, 0])
+    assert perceive.parse_up("x") == pytest.approx([1, 0, 0])
+    assert perceive.parse_up(None) is None
+    for bad in ("+-z", "--z", "-+x", "zz", "", "up"):
+        with pytest.raises(UserError) as error:
+            perceive.parse_up(bad)
+        assert str(error.value) == (f"object.up={bad}: expected the file's up axis: "
+                                    "x, y, z, -x, -y or -z")
+
+
+@pytest.fixture(scope="module")
+def box_path(tmp_path_factory):
+    """A closed 50 × 50 × 80 mm box in metres (a low-poly mesh no circle fits)."""
+    path = tmp_path_factory.mktemp("box") / "box.stl"
+    trimesh.creation.box([0.05, 0.05, 0.08]).export(path)
+    return path
+
+
+@pytest.mark.parametrize("scale, message", [
+    ("inch", r"object.scale=inch: expected a positive number \(file units → m\) or a unit: "
+             "m, cm, mm$"),
+    ([1, 2], r"object.scale=\[1, 2\]: expected a positive number .* or a unit: m, cm, mm"),
+    (True, "object.scale=True: expected a positive number"),
+    (-1.0, "object.scale=-1.0: expected a positive number"),
+    (float("nan"), "object.scale=nan: expected a positive number"),
+    (1.0e6, r"object.scale=1000000.0: makes the object 8e\+04 m across .*perceive.max_size_m"),
+    (1.0e-3, r"object.scale=0.001: makes the object 8e-05 m across .*perceive.min_size_m"),
+    ("km", "object.scale=km: expected .* or a unit: m, cm, mm"),
+])
+def test_a_bad_scale_is_a_one_line_error_naming_it(tmp_path, box_path, scale, message):
+    with pytest.raises(UserError, match=f"^{message}") as error:
+        mesh_run(tmp_path, box_path, scale=scale)
+    assert "\n" not in str(error.value)
+    assert not (tmp_path / "out" / "object.glb").exists()
+
+
+def test_a_detected_unit_that_is_not_hand_held_is_refused_naming_object_scale(tmp_path):
+    path = tmp_path / "huge.stl"
+    trimesh.creation.box([5.0e5, 5.0e5, 8.0e5]).export(path)              # 800 m even in mm
+    with pytest.raises(UserError, match=r"^object.scale=null \(detected: mm\): makes the object "
+                                        r"800 m across"):
+        mesh_run(tmp_path, path)
+
+
+@pytest.mark.parametrize("wall, shown", [("abc", "abc"), (-0.001, "-0.001"), (float("nan"), "nan"),
+                                         (0, "0")])
+def test_a_bad_mesh_wall_prior_is_refused_even_on_a_closed_mesh(tmp_path, box_path, wall, shown):
+    with pytest.raises(UserError) as error:
+        mesh_run(tmp_path, box_path, wall_thickness_m=wall)
+    assert str(error.value) == (f"object.wall_thickness_m={shown}: "
+                                "expected a positive number (metres)")
+    assert not (tmp_path / "out" / "object.json").exists()
+
+
+def test_object_json_holds_no_infinity_or_nan(tmp_path, box_path):
+    """No circle fits a 12-triangle box: its roundness is infinite, written as null (JSON has no
+    Infinity), and the box is not axisymmetric."""
+    result, info = mesh_run(tmp_path, box_path)
+    text = (tmp_path / "out" / "object.json").read_text()
+    assert "Infinity" not in text and "NaN" not in text
+    assert info["roundness"] is None and info["axisymmetric"] is False
+    assert info["units"] == "m" and result["watertight"]
+    assert perceive.finite_json({"a": [float("inf"), 1.5, np.float64("nan")], "b": 2, "c": True,
+                                 "d": None}) == {"a": [None, 1.5, None], "b": 2, "c": True,
+                                                 "d": None}
 
 
 def test_bowl_axis_is_the_apart_moment_not_the_longest(tmp_path):
@@ -355,8 +427,9 @@ def test_image_reconstruction_radius_profile_within_5_percent(tmp_path, name):
     assert np.median(errors) < 0.01
     assert result["watertight"] and info["source"] == "image"
     assert result["height_m"] == pytest.approx(reference.bounds[1, 2], abs=1e-9)
-    written = cv2.imread(str(tmp_path / "out" / "mask.png"), cv2.IMREAD_GRAYSCALE) > 127
-    assert np.array_equal(written, mask)
+    raw = cv2.imread(str(tmp_path / "out" / "mask.png"), cv2.IMREAD_UNCHANGED)
+    assert raw.dtype == np.uint8 and set(np.unique(raw)) == {0, 255}      # 0/255, one channel
+    assert np.array_equal(raw == 255, mask)
     # a hollow shell: the prior's wall, and the vessel is open at the top
     top = [row for row in info["profile"] if row[0] > 0.8 * result["height_m"]]
     assert all(row[2] is not None for row in top)
@@ -412,6 +485,68 @@ def test_bad_images_raise_one_line_errors(tmp_path, case, message):
     with pytest.raises(UserError, match=message) as error:
         run_stage(tmp_path, "image", paths, **overrides)
     assert "\n" not in str(error.value)
+
+
+def write_square_view(tmp_path) -> dict:
+    """A 20 × 16 px black image and its mask, an 8 × 8 px white square: the user paths."""
+    image, mask = np.zeros((16, 20, 3), np.uint8), np.zeros((16, 20), np.uint8)
+    mask[4:12, 6:14] = 255
+    cv2.imwrite(str(tmp_path / "view.png"), image)
+    cv2.imwrite(str(tmp_path / "mask.png"), mask)
+    return {"object.image": tmp_path / "view.png", "object.mask": tmp_path / "mask.png"}
+
+
+@pytest.mark.parametrize("override, message", [
+    ({"height_m": None}, "object.height_m=None: expected a positive number (metres)"),
+    ({"height_m": "tall"}, "object.height_m=tall: expected a positive number (metres)"),
+    ({"height_m": -0.09}, "object.height_m=-0.09: expected a positive number (metres)"),
+    ({"height_m": float("nan")}, "object.height_m=nan: expected a positive number (metres)"),
+    ({"height_m": 1.0e4}, "object.height_m=10000.0: makes the object 1e+04 m across (its largest "
+                          "extent); expected a hand-held object of 0.005 to 0.5 m "
+                          "(perceive.min_size_m, perceive.max_size_m)"),
+    ({"height_m": 0.001}, "object.height_m=0.001: makes the object 0.001 m across"),
+    ({"wall_thickness_m": None}, "object.wall_thickness_m=None: expected a positive number"),
+    ({"wall_thickness_m": "thin"}, "object.wall_thickness_m=thin: expected a positive number"),
+    ({"wall_thickness_m": 0}, "object.wall_thickness_m=0: expected a positive number"),
+    ({"wall_thickness_m": 0.05}, "object.wall_thickness_m=0.05: expected a wall thinner than the "
+                                 "silhouette's largest radius (0.046 m)"),
+    ({"bottom_thickness_m": None}, "object.bottom_thickness_m=None: expected a positive number"),
+    ({"bottom_thickness_m": -1}, "object.bottom_thickness_m=-1: expected a positive number"),
+])
+def test_bad_image_priors_raise_one_line_errors(tmp_path, override, message):
+    """The 8-row square spans height_m = 0.092 m: 11.5 mm a pixel, a radius of 4 px = 46 mm."""
+    with pytest.raises(UserError) as error:
+        run_stage(tmp_path, "image", write_square_view(tmp_path), **override)
+    assert str(error.value).startswith(message) and "\n" not in str(error.value)
+    assert not (tmp_path / "out" / "object.json").exists()
+
+
+def test_a_solid_image_model_needs_no_wall_prior(tmp_path):
+    result, info = run_stage(tmp_path, "image", write_square_view(tmp_path), hollow=False,
+                             wall_thickness_m=None, bottom_thickness_m=None)
+    assert result["watertight"] and info["wall_thickness_m"] is None
+    assert info["height_m"] == pytest.approx(0.092)
+    assert info["dimensions"]["pixel_m"] == pytest.approx(0.092 / 8)
+    assert all(row[2] is None for row in info["profile"])                  # solid throughout
+
+
+def test_an_even_flood_blur_kernel_is_refused_in_one_line():
+    image = np.zeros((16, 20, 3), np.uint8)
+    cfg = perceive_conf(image={"flood_blur_px": 4}).image
+    with pytest.raises(UserError) as error:
+        perceive.grabcut_mask(image, [10, 8], cfg)
+    assert str(error.value) == "perceive.image.flood_blur_px=4: expected an odd kernel size (px)"
+
+
+@pytest.mark.parametrize("name, override, message", [
+    ("paper_cup", {"height_m": 2.0}, "object.height_m=2.0: makes the object 2 m across"),
+    ("glass_goblet", {"stem_height_m": 1.0}, "object=glass_goblet: makes the object 1.11 m across"),
+])
+def test_a_built_in_model_out_of_hand_held_size_is_refused_before_revolving(tmp_path, name,
+                                                                            override, message):
+    with pytest.raises(UserError) as error:
+        run_stage(tmp_path, name, **override)
+    assert str(error.value).startswith(message) and "perceive.max_size_m" in str(error.value)
 
 
 @pytest.mark.parametrize("zones, named", [

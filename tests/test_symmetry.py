@@ -133,3 +133,13 @@ def test_given_up_direction_is_kept_and_only_positioned():
     frame = symmetry.symmetry_frame(moved, fit, probe, float(spread), up=np.array([0, 0, -1.0]))
     np.testing.assert_allclose(frame.axes[2], [0, 0, -1.0])
     np.testing.assert_allclose(frame.origin_m[:2], [0.01, -0.02], atol=1e-6)
+
+
+@pytest.mark.parametrize("filled, finite", [(16, True), (12, True), (11, False), (3, False)])
+def test_roundness_needs_points_in_three_quarters_of_the_sectors(filled, finite):
+    """A circle of radius 0.04 m sampled in ``filled`` of 16 sectors: round (0) when at least
+    symmetry.MIN_FILLED_SECTORS of them hold points, else unknown (inf)."""
+    angle = -np.pi + (np.arange(filled) + 0.5) * 2 * np.pi / 16           # sector centres
+    xy = 0.04 * np.stack([np.cos(angle), np.sin(angle)], axis=1)
+    roundness = symmetry.sector_roundness(xy, 16)
+    assert roundness == (pytest.approx(0.0, abs=1e-12) if finite else float("inf"))

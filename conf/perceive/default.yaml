@@ -1,4 +1,9 @@
 # Parameters of stages/perceive.py: the object model in the object frame (paper §III-B).
+# A hand-held object: its largest extent (height or width, metres) must lie in this range, checked
+# before a model is revolved or a mesh scaled (object.height_m / object.scale set it; an absurd
+# one would otherwise build a mesh that exhausts memory).
+min_size_m: 0.005            # 5 mm: below this no two fingertips can pinch it
+max_size_m: 0.5              # 0.5 m: above this the Shadow Hand can neither hold nor wrap it
 revolve:                     # built-in models and image reconstructions (stages/objects.py)
   segments: 192              # angular divisions: chord sag r(1-cos(pi/192)) = 5 µm at r = 40 mm, smooth to a ray caster
   meridian_step_m: 0.001     # largest spacing of meridian points along walls (a ring of vertices per step)
@@ -12,9 +17,11 @@ mesh:                        # user meshes (object=mesh)
                              # larger openings (a single-sheet cup's rim) stay open: object.wall_thickness_m solidifies them
   min_thickness: 1.0e-3      # smallest / largest principal spread below this: a flat mesh, no volume
   min_volume: 1.0e-6         # enclosed volume below this × the bounding box's: no volume
-  # Unit rule (object.scale unset): the unit below that brings the largest extent closest, on a log
-  # scale, to typical_size_m. A cup 16 units tall -> cm (0.16 m); 95 units -> mm (0.095 m); 0.12 -> m.
-  # Ambiguous sizes (about 30 units: 30 cm or 30 mm) resolve to the nearer; pass object.scale to be sure.
+  # Unit rule (object.scale unset): the unit below that brings the mesh's largest extent (its
+  # height or its width, whichever is larger; not the height alone) closest, on a log scale, to
+  # typical_size_m. Largest extent 16 units -> cm (0.16 m); 95 units -> mm (0.095 m); 0.12 -> m.
+  # Ambiguous sizes (about 30 units: 30 cm or 30 mm) resolve to the nearer; pass object.scale to be
+  # sure: a number (file units -> m) or one of the unit names below (object.scale=mm).
   units: {m: 1.0, cm: 0.01, mm: 0.001}
   typical_size_m: 0.1        # a hand-held object
   roundness_max: 0.02        # axisymmetric: true when the side walls' out-of-roundness (max-min)/mean outer radius over sectors is below this
@@ -40,5 +47,6 @@ image:                       # image + mask / prompt point (object=image)
   grabcut_iterations: 5      # cv2.grabCut iterations with a prompt point
   prompt_radius_px: 5        # foreground seed disc around the prompt point
   flood_tolerance: 40       # colour distance (per channel, 0-255) of the flood fill that seeds GrabCut's object model
+  flood_blur_px: 5           # odd Gaussian kernel (px) smoothing the image before the flood fill (pixel noise)
   border_px: 2               # image border seeded as background
   seed: 0                    # OpenCV RNG seed: GrabCut's GMM initialisation is random
