@@ -6,6 +6,7 @@ defaults:
   - hand: shadow
   - parser: rules
   - perceive: default
+  - symmetry: default
   - asset: default
   - forcemap: default
   - candidates: default

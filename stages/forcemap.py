@@ -14,7 +14,8 @@ Writes  forcemap.npz   thickness_m (L, A) the field T, force_n (L, A), height_m 
                        primvars:displayColor (vertex; blue high, red low) on /Object/Geom
         object.usda    a copy of the asset's, so the artifact stands alone
         forcemap.png   the thickness and force maps (L × A) and a rendering of the coloured mesh
-Config  forcemap.* · material.* (strength_pa, brittle, safety_factor, k_m, poisson_ratio)
+Config  forcemap.* · material.* (strength_pa, brittle, safety_factor, k_m, poisson_ratio) ·
+        symmetry.* (the frame, perceive's settings)
 
 Steps (paper §III-C):
     principal_frame(mesh)          1. symmetry frame (c, e_u, e_v, e_h): stages/symmetry.py
@@ -41,7 +42,7 @@ from .artifact_io import load_object_glb, save_npz_deterministic
 from .errors import UserError, check_integer, check_positive
 from .workflow import Context, Stage
 
-STAGE = Stage(name="forcemap", reads=("perceive", "asset"), config=("forcemap", "material"),
+STAGE = Stage(name="forcemap", reads=("perceive", "asset"), config=("forcemap", "material", "symmetry"),
               code_version=3, writes=("forcemap.npz", "zones.json", "forcemap.usda", "object.usda",
                                       "forcemap.png"))
 
@@ -56,7 +57,7 @@ def run(ctx: Context) -> dict:
     check_config(cfg, material)
     mesh = load_object_glb(ctx.input("perceive", "object.glb"))
     info = json.loads(ctx.input("perceive", "object.json").read_text())
-    frame = principal_frame(mesh, cfg)
+    frame = principal_frame(mesh, cfg, ctx.cfg.symmetry)
     probes = probe_rays(frame, cfg)
     sections = measure_sections(mesh, frame, probes, cfg)
     raw_m, radius_m = cell_thickness(probes, sections, cfg)
@@ -166,42 +167,23 @@ class Frame:
         return np.cos(angle_rad)[:, None] * self.axes[0] + np.sin(angle_rad)[:, None] * self.axes[1]
 
 
-def principal_frame(mesh, cfg) -> Frame:
+def principal_frame(mesh, cfg, symmetry_cfg) -> Frame:
     """The force map's frame (paper §III-C.1): the surface's symmetry-axis frame (DESIGN §6).
 
     stages/symmetry.py: e_h the principal axis of the exact surface moments whose moment stands
     apart (or a principal axis clearly rounder than it: a mug's handle can tilt the moments),
     refitted through robust circle centres per height slice, oriented so the open (or top) end
-    is +e_h; e_u the in-plane direction of largest spread (a handle on +e_u). The parameters are
-    forcemap's own keys (``axis_*``, ``orient_*``, ``occluder_radius_tol``,
-    ``frame_isotropic_spread``); on perceive's output the frame is perceive's object frame.
+    is +e_h; e_u the in-plane direction of largest spread (a handle on +e_u). The settings are
+    perceive's (the ``symmetry`` node), so on perceive's output the frame is perceive's object
+    frame; ``cfg`` (forcemap) gives the layers and angles of the map.
     """
-    sym = symmetry.symmetry_frame(mesh, axis_fit(cfg), open_end(cfg),
-                                  float(cfg.frame_isotropic_spread))
+    sym = symmetry.symmetry_frame(mesh, *symmetry.frame_settings(symmetry_cfg))
     origin, e_h = sym.origin_m, sym.axes[2]
     rel = np.asarray(mesh.vertices, float) - origin
     w = rel @ e_h
     radius = np.linalg.norm(rel - np.outer(w, e_h), axis=1)
     return Frame(center_m=origin, axes=sym.axes, w_min_m=float(w.min()), w_max_m=float(w.max()),
                  r_max_m=float(radius.max()), layers=int(cfg.layers), angles=int(cfg.angles))
-
-
-def axis_fit(cfg) -> symmetry.AxisFit:
-    """forcemap's axis keys as the symmetry module's parameters (occluder_radius_tol: the same
-    off-the-circle tolerance that rejects a handle in front of the wall)."""
-    return symmetry.AxisFit(
-        iterations=int(cfg.axis_refine_iterations), slices=int(cfg.axis_roundness_slices),
-        min_points=int(cfg.axis_min_points), lateral_max_cos=float(cfg.axis_lateral_max_cos),
-        outlier_radius_fraction=float(cfg.occluder_radius_tol),
-        trim_iterations=int(cfg.axis_trim_iterations), sectors=int(cfg.axis_sectors),
-        rounder_factor=float(cfg.axis_rounder_factor))
-
-
-def open_end(cfg) -> symmetry.OpenEnd:
-    """forcemap's orient_* keys as the symmetry module's parameters."""
-    return symmetry.OpenEnd(rays=int(cfg.orient_rays), probe_radius=float(cfg.orient_probe_radius),
-                            start_margin=float(cfg.orient_start_margin),
-                            min_depth=float(cfg.orient_tie_rel))
 
 
 # --------------------------------------------------------------------------------------------

@@ -32,7 +32,7 @@ from .artifact_io import json_number
 from .errors import UserError, check_choice, check_integer, check_positive
 from .workflow import Context, Stage
 
-STAGE = Stage(name="perceive", reads=(), config=("object", "perceive"), code_version=1,
+STAGE = Stage(name="perceive", reads=(), config=("object", "perceive", "symmetry"), code_version=1,
               writes=("object.glb", "object.json"),
               user_files=("object.path", "object.image", "object.mask"))
 
@@ -60,7 +60,7 @@ def run(ctx: Context) -> dict:
     if kind == "parametric":
         model = parametric_model(obj, params)
     elif kind == "mesh":
-        model = mesh_model(obj, params, ctx.user_file("object.path"))
+        model = mesh_model(obj, params, ctx.user_file("object.path"), ctx.cfg.symmetry)
     elif kind == "image":
         model = image_model(obj, params, ctx.user_file("object.image"), ctx.user_file("object.mask"))
     else:
@@ -114,7 +114,7 @@ def revolved_model(name: str, source: str, meridian: np.ndarray, res, **fields) 
 # User meshes: load, clean up like a scan, find the object frame, detect units
 # --------------------------------------------------------------------------------------------
 
-def mesh_model(obj, params, path: Path | None) -> ObjectModel:
+def mesh_model(obj, params, path: Path | None, symmetry_cfg) -> ObjectModel:
     """A user's mesh file in the object frame, metres (DESIGN §6)."""
     import trimesh
 
@@ -126,7 +126,7 @@ def mesh_model(obj, params, path: Path | None) -> ObjectModel:
     cfg = params.mesh
     mesh, cleanup = clean_mesh(trimesh.Trimesh(vertices, faces, process=False), cfg, path)
     check_not_flat(mesh, cfg, path)
-    frame = object_frame(mesh, cfg, up=obj.get("up"))
+    frame = object_frame(mesh, symmetry_cfg, up=obj.get("up"))
     transform, scale, units = to_object_frame(mesh, frame["transform"], params, obj.get("scale"))
     wall = None if obj.get("wall_thickness_m") is None else positive_m(obj, "wall_thickness_m")
     if not mesh.is_watertight:
@@ -281,7 +281,7 @@ def parse_up(up) -> np.ndarray | None:
     return sign * np.eye(3)[UP_AXES[text[-1]]]
 
 
-def object_frame(mesh, cfg, up=None) -> dict:
+def object_frame(mesh, symmetry_cfg, up=None) -> dict:
     """The rigid transform taking the file's frame to the object frame (DESIGN §6).
 
     z: the symmetry axis (stages/symmetry.py: the apart principal axis, or a clearly rounder one,
@@ -290,26 +290,9 @@ def object_frame(mesh, cfg, up=None) -> dict:
 
     Returns {"transform": (4, 4), "up": [3 floats, file frame], "roundness": float}.
     """
-    frame = symmetry.symmetry_frame(mesh, axis_fit(cfg.axis), open_end(cfg.open_end),
-                                    float(cfg.isotropic_spread), up=parse_up(up))
+    frame = symmetry.symmetry_frame(mesh, *symmetry.frame_settings(symmetry_cfg), up=parse_up(up))
     return {"transform": frame.transform(), "up": [float(x) for x in frame.axes[2]],
             "roundness": frame.roundness}
-
-
-def axis_fit(cfg) -> symmetry.AxisFit:
-    """perceive.mesh.axis as the symmetry module's parameters."""
-    return symmetry.AxisFit(
-        iterations=int(cfg.iterations), slices=int(cfg.layers), min_points=int(cfg.min_points),
-        lateral_max_cos=float(cfg.lateral_max_cos),
-        outlier_radius_fraction=float(cfg.outlier_radius_fraction),
-        trim_iterations=int(cfg.trim_iterations), sectors=int(cfg.sectors),
-        rounder_factor=float(cfg.rounder_factor))
-
-
-def open_end(cfg) -> symmetry.OpenEnd:
-    """perceive.mesh.open_end as the symmetry module's parameters."""
-    return symmetry.OpenEnd(rays=int(cfg.rays), probe_radius=float(cfg.probe_radius),
-                            start_margin=float(cfg.start_margin), min_depth=float(cfg.min_depth))
 
 
 def to_object_frame(mesh, frame: np.ndarray, params, scale) -> tuple[np.ndarray, float, str]:

@@ -11,8 +11,8 @@ One idea, in small steps:
                                oriented open end up (``open_end_sign``), x the in-plane direction
                                of largest spread (``in_plane_x``): a rigid frame
 
-The parameters come from each stage's own config (perceive.mesh.axis/open_end, forcemap.axis_*,
-orient_*), passed in as ``AxisFit`` / ``OpenEnd``. Pure numpy; trimesh meshes are only read
+The parameters are the ``symmetry`` config node (conf/symmetry/default.yaml), one set for perceive
+and forcemap, read by ``frame_settings`` into ``AxisFit`` / ``OpenEnd``. Pure numpy; trimesh meshes are only read
 (their ``ray`` attribute uses embree when embreex is installed).
 """
 
@@ -49,6 +49,20 @@ class OpenEnd:
     probe_radius: float              # within this × the largest radius of the axis
     start_margin: float              # rays start this × the height outside the object
     min_depth: float                 # depths must differ by this × the height, else the file's sense
+
+
+def frame_settings(cfg) -> tuple[AxisFit, OpenEnd, float]:
+    """The ``symmetry`` config node (conf/symmetry/default.yaml) as (AxisFit, OpenEnd,
+    isotropic_spread): the one set of frame settings of perceive and forcemap."""
+    axis, probe = cfg.axis, cfg.open_end
+    fit = AxisFit(iterations=int(axis.iterations), slices=int(axis.slices),
+                  min_points=int(axis.min_points), lateral_max_cos=float(axis.lateral_max_cos),
+                  outlier_radius_fraction=float(axis.outlier_radius_fraction),
+                  trim_iterations=int(axis.trim_iterations), sectors=int(axis.sectors),
+                  rounder_factor=float(axis.rounder_factor))
+    end = OpenEnd(rays=int(probe.rays), probe_radius=float(probe.probe_radius),
+                  start_margin=float(probe.start_margin), min_depth=float(probe.min_depth))
+    return fit, end, float(cfg.isotropic_spread)
 
 
 @dataclass(frozen=True)

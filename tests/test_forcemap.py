@@ -106,7 +106,8 @@ def upstream(root: Path, mesh, zones=None, wall=None) -> dict[str, Path]:
 
 def config(material="paperboard", **overrides):
     cfg = OmegaConf.create({"forcemap": OmegaConf.load(CONF / "forcemap" / "default.yaml"),
-                            "material": OmegaConf.load(CONF / "material" / f"{material}.yaml")})
+                            "material": OmegaConf.load(CONF / "material" / f"{material}.yaml"),
+                            "symmetry": OmegaConf.load(CONF / "symmetry" / "default.yaml")})
     for key, value in overrides.items():
         OmegaConf.update(cfg, key, value)
     OmegaConf.set_readonly(cfg, True)
@@ -129,7 +130,7 @@ def run_stage(root: Path, mesh, zones=None, cfg=None, key="key0") -> tuple[Path,
 def field_of(mesh, cfg=None):
     """Frame, raw map, field T and force for a mesh (the stage's computation, no files)."""
     cfg = cfg or config()
-    frame = forcemap.principal_frame(mesh, cfg.forcemap)
+    frame = forcemap.principal_frame(mesh, cfg.forcemap, cfg.symmetry)
     probes = forcemap.probe_rays(frame, cfg.forcemap)
     sections = forcemap.measure_sections(mesh, frame, probes, cfg.forcemap)
     raw, radius = forcemap.cell_thickness(probes, sections, cfg.forcemap)

@@ -34,7 +34,8 @@ def perceive_conf(**overrides):
 def run_stage(tmp_path: Path, name: str, user_paths: dict | None = None, **object_overrides):
     """Run the stage through a Context, as the workflow does; returns (result, object.json)."""
     cfg = OmegaConf.create({"object": object_conf(name, **object_overrides),
-                            "perceive": perceive_conf()})
+                            "perceive": perceive_conf(),
+                            "symmetry": OmegaConf.load(CONF_DIR / "symmetry" / "default.yaml")})
     OmegaConf.set_readonly(cfg, True)
     out = tmp_path / "out"
     out.mkdir(exist_ok=True)

@@ -14,22 +14,24 @@ import trimesh
 from omegaconf import OmegaConf
 from scipy.spatial.transform import Rotation
 
-from stages import forcemap, objects, perceive, symmetry
+from stages import objects, symmetry
 
 CONF = Path(__file__).resolve().parents[1] / "conf"
 
 
-def perceive_params():
-    cfg = OmegaConf.load(CONF / "perceive" / "default.yaml").mesh
-    return perceive.axis_fit(cfg.axis), perceive.open_end(cfg.open_end), cfg.isotropic_spread
+def conf_params():
+    """conf/symmetry/default.yaml: the settings both perceive and forcemap find the frame with."""
+    return symmetry.frame_settings(OmegaConf.load(CONF / "symmetry" / "default.yaml"))
 
 
-def forcemap_params():
-    cfg = OmegaConf.load(CONF / "forcemap" / "default.yaml")
-    return forcemap.axis_fit(cfg), forcemap.open_end(cfg), cfg.frame_isotropic_spread
+def fine_params():
+    """More refits and slices than the defaults: the frame must not hinge on them."""
+    cfg = OmegaConf.load(CONF / "symmetry" / "default.yaml")
+    cfg.axis.iterations, cfg.axis.slices, cfg.open_end.min_depth = 3, 24, 0.1
+    return symmetry.frame_settings(cfg)
 
 
-PARAMS = {"perceive": perceive_params, "forcemap": forcemap_params}
+PARAMS = {"conf": conf_params, "fine": fine_params}
 
 
 def cup(radius=0.035, height=0.09, wall=0.001, base=0.002, sections=96):
@@ -129,7 +131,7 @@ def test_rotated_copy_gets_the_rotated_frame(stage):
 def test_given_up_direction_is_kept_and_only_positioned():
     moved = cup()
     moved.apply_translation([0.01, -0.02, 0.0])
-    fit, probe, spread = perceive_params()
+    fit, probe, spread = conf_params()
     frame = symmetry.symmetry_frame(moved, fit, probe, float(spread), up=np.array([0, 0, -1.0]))
     np.testing.assert_allclose(frame.axes[2], [0, 0, -1.0])
     np.testing.assert_allclose(frame.origin_m[:2], [0.01, -0.02], atol=1e-6)

@@ -25,9 +25,9 @@ REPO = Path(__file__).resolve().parents[1]
 
 # name: (reads, config keys) — the table of DESIGN §1
 DECLARED = {
-    "perceive": ((), ("object", "perceive")),
+    "perceive": ((), ("object", "perceive", "symmetry")),
     "asset": (("perceive",), ("material", "asset")),
-    "forcemap": (("perceive", "asset"), ("forcemap", "material")),
+    "forcemap": (("perceive", "asset"), ("forcemap", "material", "symmetry")),
     "candidates": (("perceive", "asset"), ("hand", "candidates", "material.friction_static")),
     # select also plans the approach of the grasps it would pick with the grip stage's planner
     # (select.approach_check): the collision model and the planner's settings (beyond DESIGN §1)

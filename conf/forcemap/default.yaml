@@ -53,22 +53,7 @@ f_clamp_n: 1000.0           # F_clamp: hard ceiling on any admissible force (the
                             #   trusted beyond it; far above what a hand can push, ~15 N a finger)
 
 # -- frame (paper §III-C.1, DESIGN §6) ----------------------------------------------------------------
-# The frame is stages/symmetry.py's (shared with perceive.mesh.axis / open_end, same meaning):
-axis_refine_iterations: 2   # refits of the axis line through robust slice centres
-axis_rounder_factor: 0.5    # another principal axis overrules the apart moment when the side walls'
-                            #   out-of-roundness about it is below this × (a handle can tilt the moments)
-axis_roundness_slices: 16   # height slices for the circle fits and their roundness
-axis_min_points: 12         # faces a slice needs for a circle fit
-axis_lateral_max_cos: 0.5   # faces with |normal · axis| >= this (within 60°) are caps, not side walls
-axis_trim_iterations: 3     # refits per slice without the points off the circle by more than
-                            #   occluder_radius_tol × its radius (a handle)
-axis_sectors: 16            # angular sectors for a slice's out-of-roundness (max-min)/mean outer radius
-frame_isotropic_spread: 0.05  # in-plane spread anisotropy below this: round, e_u from the input's axes
-orient_rays: 64             # axial probe rays from each end (the open end: they travel deep)
-orient_probe_radius: 0.3    # … within this × the largest radius of the axis
-orient_start_margin: 0.01   # … starting this × the height outside the object
-orient_tie_rel: 0.05        # top/bottom depth difference (× height) under which the open end is
-                            #   undecided; the input's own up sense is kept (perceive's frame)
+# The frame is stages/symmetry.py's, with perceive's settings: conf/symmetry/default.yaml.
 
 # -- outputs ----------------------------------------------------------------------------------------------
 picture:

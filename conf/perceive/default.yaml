@@ -25,21 +25,7 @@ mesh:                        # user meshes (object=mesh)
   units: {m: 1.0, cm: 0.01, mm: 0.001}
   typical_size_m: 0.1        # a hand-held object
   roundness_max: 0.02        # axisymmetric: true when the side walls' out-of-roundness (max-min)/mean outer radius over sectors is below this
-  isotropic_spread: 0.05     # in-plane spread anisotropy below this: round, x from the file's axes
-  axis:                      # symmetry axis through the body (circle fits in height slices)
-    iterations: 3            # refits of the axis line
-    layers: 24               # height slices
-    min_points: 12           # faces a slice needs for a circle fit
-    lateral_max_cos: 0.5     # faces with |normal · axis| >= this (within 60°) are caps, not side walls
-    outlier_radius_fraction: 0.15   # points farther than this × radius off the circle (a handle) are refit without
-    trim_iterations: 3       # refits without outliers per slice
-    sectors: 16              # angular sectors for the out-of-roundness of a slice
-    rounder_factor: 0.5      # another principal axis wins over the apart one only when its roundness is below this ×
-  open_end:                  # which end of the axis is up: the open one
-    rays: 64                 # rays parallel to the axis from each end
-    probe_radius: 0.3        # within this × the largest radius of the axis
-    start_margin: 0.01       # rays start this × the height outside the object
-    min_depth: 0.1           # the two ends' first-hit depths must differ by this × the height, else keep the file's sense
+  # the object frame (symmetry axis, open end, in-plane x): conf/symmetry/default.yaml
 
 image:                       # image + mask / prompt point (object=image)
   median_rows: 5             # median filter over rows of the radius profile (removes ragged mask rows)

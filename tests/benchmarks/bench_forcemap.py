@@ -57,7 +57,8 @@ def big_cup(target_faces: int = 100_000):
 
 def stage_cfg():
     cfg = OmegaConf.create({"forcemap": OmegaConf.load(REPO / "conf/forcemap/default.yaml"),
-                            "material": OmegaConf.load(REPO / "conf/material/paperboard.yaml")})
+                            "material": OmegaConf.load(REPO / "conf/material/paperboard.yaml"),
+                            "symmetry": OmegaConf.load(REPO / "conf/symmetry/default.yaml")})
     OmegaConf.set_readonly(cfg, True)
     return cfg
 
@@ -65,7 +66,7 @@ def stage_cfg():
 def compute(mesh, cfg):
     """The stage's computation from a mesh in memory to vertex forces; returns (rays, ray seconds)."""
     fm = cfg.forcemap
-    frame = forcemap.principal_frame(mesh, fm)
+    frame = forcemap.principal_frame(mesh, fm, cfg.symmetry)
     probes = forcemap.probe_rays(frame, fm)
     started = time.perf_counter()
     sections = forcemap.measure_sections(mesh, frame, probes, fm)
