@@ -20,7 +20,10 @@ On the cups every grasp is a fingertip grasp, so there executed = planned; on th
 one is enveloping, so there executed = squeeze.
 
     python tests/benchmarks/bench_stability_vs_grip.py [--objects paper_cup,plastic_cup]
-        [--seeds 0,1,2] [--top-m 5]
+        [--seeds 0,1,2] [--top-m 5] [--override KEY=VALUE ...]
+
+``--override`` passes run.py overrides to every run (a what-if: ``material.friction_static=0.35``,
+``object.rim_bead_diameter_m=0.003``); the cached artifacts of the plain runs stay as they are.
 
 Roughly 2-3 s of simulation per validated grasp on 2 cores (about a minute per run).
 """
@@ -41,11 +44,11 @@ sys.path.insert(0, str(REPO))
 import numpy as np  # noqa: E402
 
 
-def run_until_select(obj: str, seed: int) -> dict:
-    """The run record of run.py object=obj candidates.seed=seed until=select."""
+def run_until_select(obj: str, seed: int, overrides: list[str]) -> dict:
+    """The run record of run.py object=obj candidates.seed=seed until=select (plus overrides)."""
     with tempfile.TemporaryDirectory() as run_dir:
         subprocess.run([sys.executable, "run.py", f"object={obj}", f"candidates.seed={seed}", "until=select",
-                        "progress=false", f"hydra.run.dir={run_dir}"],
+                        *overrides, "progress=false", f"hydra.run.dir={run_dir}"],
                        cwd=REPO, check=True, capture_output=True)
         return json.loads((Path(run_dir) / "run.json").read_text())
 
@@ -189,14 +192,17 @@ def main() -> None:
     ap.add_argument("--objects", default="paper_cup,plastic_cup")
     ap.add_argument("--seeds", default="0,1,2")
     ap.add_argument("--top-m", type=int, default=5)
+    ap.add_argument("--override", action="append", default=[], metavar="KEY=VALUE",
+                    help="a run.py override for every run (repeatable)")
     args = ap.parse_args()
     pooled = []
     for obj in args.objects.split(","):
         for seed in [int(s) for s in args.seeds.split(",")]:
-            record = run_until_select(obj, seed)
+            record = run_until_select(obj, seed, args.override)
             with initialize_config_dir(str(REPO / "conf"), version_base=None):
                 cfg = compose("config", overrides=[f"object={obj}", f"candidates.seed={seed}",
-                                                   "grip.grasp=ours", "grip.condition=nominal"])
+                                                   "grip.grasp=ours", "grip.condition=nominal",
+                                                   *args.override])
             with open_dict(cfg):
                 cfg.task = record["task"]
             dirs = {s["name"]: Path(s["dir"]) for s in record["stages"]}
