@@ -62,13 +62,13 @@ import numpy as np
 
 from .artifact_io import save_npz_deterministic
 from .errors import UserError, check_choice, check_integer, check_positive
-from .shadow_hand import hand_model_files
+from . import shadow_hand as sh
 from .workflow import Stage
 
 STAGE = Stage(name="candidates", reads=("perceive", "asset"),
               config=("hand", "candidates", "material.friction_static"), code_version=21,
               writes=("candidates.npz", "candidates.csv", "protocol.json", "best.png"),
-              run_only=("progress",), model_files=hand_model_files)
+              run_only=("progress",), model_files=sh.hand_model_files)
 
 log = logging.getLogger("graspsense.candidates")
 
@@ -144,8 +144,6 @@ def check_config(cfg) -> None:
     """Settings no run could work with -> UserError naming the key, before anything is built."""
     from omegaconf import OmegaConf
 
-    from . import shadow_hand as sh
-
     check_choice("candidates.device", cfg.device, DEVICES)
     for key in ("num_candidates", "torch_threads", "validation.threads", "optimiser.stepsize_period",
                 "optimiser.annealing_period", "init.claw_iterations", "report.best_count",
@@ -197,8 +195,6 @@ def validation_model(collision_xml: Path, physics: dict, hand_cfg, vcfg):
     ``eq_active`` (:func:`protocol_schedule`). Returns the compiled MjModel."""
     import mujoco
 
-    from . import shadow_hand as sh
-
     sim = {**dict(vcfg.sim), "gravity": False}
     spec = sh.grasp_scene_spec(collision_xml, physics, hand_cfg, sim)
     # weld data: anchor (3), relative pose pos (3) + quat (4), torque scale: the object at the
@@ -215,7 +211,6 @@ def build_problem(mesh, info: dict, collision_xml: Path, physics: dict, hand_cfg
     import torch
 
     from . import grasp_energy as ge
-    from . import shadow_hand as sh
 
     device = resolve_device(str(cfg.device))
     torch.set_num_threads(int(cfg.torch_threads))
@@ -288,8 +283,6 @@ def force_share_bounds(energy_cfg):
 def coupled(problem: Problem, theta):
     """(B,24) with each J0 where the MJCF's tendon coupling puts it when J1 closes the finger:
     max(0, ratio * J1 - slack_rad), the extension end of the tendon's slack (conf/hand)."""
-    from . import shadow_hand as sh
-
     theta = theta.clone()
     theta[:, problem.j0] = sh.coupled_j0(theta[:, problem.j1], problem.ratio, problem.slack_rad)
     return theta
@@ -317,7 +310,6 @@ def contact_points(problem: Problem, frames, index):
 def energy(problem: Problem, pose, index):
     """Total energy (B,) and its terms {name: (B,)} plus contacts, for pose (B,33) = (t, r6d, θ)."""
     from . import grasp_energy as ge
-    from . import shadow_hand as sh
 
     t, r6d, theta = pose[:, :3], pose[:, 3:9], coupled(problem, pose[:, 9:])
     frames = problem.kin.forward(t, sh.rotation_from_r6d(r6d), theta)
@@ -371,8 +363,6 @@ def initial_grasps(problem: Problem, mesh, cfg) -> dict:
     or section_wrap}.
     """
     import torch
-
-    from . import shadow_hand as sh
 
     k = int(cfg.num_candidates)
     init = cfg.init
@@ -507,8 +497,6 @@ def _rim_claw(problem: Problem, hull, pose, z_m, init, opt):
     rim. Returns (pose (n,33), index (n,S))."""
     import torch
 
-    from . import shadow_hand as sh
-
     pose = pose.clone()
     rot = sh.rotation_from_r6d(pose[:, 3:9])
     c = problem.kin.contacts
@@ -621,8 +609,6 @@ def _section_wrap_poses(problem: Problem, hull, band_m, thumb_side, init, rng):
     height, jittered by ``init.wrap_section_jitter_m``, at a uniform azimuth, the hull point
     ``init.wrap_palm_along_m`` toward the knuckles and ``init.wrap_gap_m`` off the palm as in
     :func:`_wrap_poses`, the thumb side up or down (thumb_side (n,) rad), untilted."""
-    from . import shadow_hand as sh
-
     n = len(thumb_side)
     tips = _preshape_tips(problem, init.theta_mu_rad)
     stack = (tips[sh.FINGERS.index("ff")] + tips[sh.FINGERS.index("lf")]) / 2
@@ -680,8 +666,6 @@ def _pinch_geometry(problem: Problem, shape_rad, pads: bool = False):
     ``pads``, the centres of their contact candidates: where the pads, not the tips, meet the
     object), the frame ``local`` (3,3) whose columns are the opening (thumb -> fingers), the palm
     normal made orthogonal to it and their cross product, and the opening's length (m)."""
-    from . import shadow_hand as sh
-
     tips = _preshape_tips(problem, shape_rad, pads)
     th, ff, mf = (tips[sh.FINGERS.index(f)] for f in ("th", "ff", "mf"))
     pinch_point = (th + (ff + mf) / 2) / 2
@@ -699,8 +683,6 @@ def _preshape_tips(problem: Problem, shape_rad, pads: bool = False) -> np.ndarra
     :data:`shadow_hand.FINGERS` order; with ``pads``, the centres of each finger's contact
     candidates instead (where the pads, not the tips, meet the object)."""
     import torch
-
-    from . import shadow_hand as sh
 
     dt = problem.kin.contacts["local"].dtype
     theta = torch.as_tensor(np.asarray(shape_rad, dtype=np.float64)[None], dtype=dt,
@@ -918,8 +900,6 @@ def seat_wraps(problem: Problem, init: dict, cfg) -> dict:
     import torch
     from mujoco import rollout
 
-    from . import shadow_hand as sh
-
     w = cfg.wrap
     model = problem.model_hold
     pose = init["pose"].detach().cpu().numpy().astype(np.float64)
@@ -954,8 +934,6 @@ def _auto_grasp_controls(model, t, rot, start, closed, w):
     back along its palm normal, the control sequences (K,n,·) -- servo targets, the hold weld, the
     root's mocap pose -- and their mjtState spec."""
     import mujoco
-
-    from . import shadow_hand as sh
 
     k = len(t)
     back = t + rot[:, :, 1] * float(w.approach_m)             # the palm normal is the root's -y
@@ -992,8 +970,6 @@ def _relative_to_object(model, final, t, rot):
     states final (K, nstate)): (t (K,3) m, rot (K,3,3))."""
     import mujoco
 
-    from . import shadow_hand as sh
-
     adr = 1 + model.jnt_qposadr[model.joint(sh.OBJECT_JOINT).id]          # state = [time, qpos, ...]
     seated_t, seated_rot = np.empty_like(t), np.empty_like(rot)
     for i in range(len(t)):
@@ -1020,7 +996,6 @@ def settle_contacts(problem: Problem, pose, index, opt):
     import torch
 
     from . import grasp_energy as ge
-    from . import shadow_hand as sh
 
     rot = sh.rotation_from_r6d(pose[:, 3:9]).detach()
 
@@ -1073,8 +1048,6 @@ def clear_penetration(problem: Problem, pose, opt):
     import mujoco
     import torch
 
-    from . import shadow_hand as sh
-
     model = problem.model_hold
     data = mujoco.MjData(model)
     j0, j1 = problem.j0.cpu().numpy(), problem.j1.cpu().numpy()
@@ -1126,8 +1099,6 @@ def penetration_rows(model, data, free, j0, j1, ratio: float, slack_rad: float, 
     rests at its limit). Returns ((N, F), (N,))."""
     import mujoco
 
-    from . import shadow_hand as sh
-
     rows, object_second = hand_object_contacts(model, data)
     dist = data.contact.dist[rows] if len(rows) else np.zeros(0)
     deep = dist < -target_m
@@ -1166,8 +1137,6 @@ def refine(problem: Problem, pose, index, opt):
     on the surface (the annealing leaves them millimetres off, and the squeeze starts from there).
     pose (B,33) -> (B,33)."""
     import dataclasses
-
-    import torch
 
     weights = dict(problem.weights)
     weights["dis"] *= float(opt.refine_dis_factor)
@@ -1221,7 +1190,6 @@ def finish(problem: Problem, pose, index) -> dict:
     import torch
 
     from . import grasp_energy as ge
-    from . import shadow_hand as sh
 
     pose = pose.detach().clone()
     pose[:, 9:] = within_limits(problem, pose[:, 9:])
@@ -1272,8 +1240,6 @@ def squeeze_plan(problem: Problem, grasps: dict, vcfg) -> dict:
       min_force_n.
     """
     import torch
-
-    from . import shadow_hand as sh
 
     kin = problem.kin
     dev, dt = problem.device, torch.float32
@@ -1436,8 +1402,6 @@ def grip_update(press_m, force_n, plan: dict, vcfg) -> np.ndarray:
 
 def finger_forces(model, sensordata) -> np.ndarray:
     """(..., 5) N: the net contact force of each finger on the object from sensordata (..., nsensor)."""
-    from . import shadow_hand as sh
-
     return sh.contact_sensor_force_n(sensordata, sh.contact_sensor_addresses(model))
 
 
@@ -1460,8 +1424,6 @@ def validate(problem: Problem, grasps: dict, vcfg) -> dict:
     """
     import mujoco
     from mujoco import rollout
-
-    from . import shadow_hand as sh
 
     k = len(grasps["t_m"])
     plan = squeeze_plan(problem, grasps, vcfg)
@@ -1560,8 +1522,6 @@ def squeeze_contacts(model, data, state, control, control_spec: int, count: int)
     """
     import mujoco
 
-    from . import shadow_hand as sh
-
     full = mujoco.mjtState.mjSTATE_FULLPHYSICS
     mujoco.mj_setState(model, data, state, full)
     mujoco.mj_setState(model, data, control, control_spec)
@@ -1588,8 +1548,6 @@ def protocol_schedule(model, mass_kg: float, vcfg) -> dict:
     """Per-step protocol: ramp (n,) 0..1 grasp->squeeze targets, eq_active (n, neq) the hold weld
     on (1) during squeeze and settle, off after; xfrc (n, nbody, 6) the disturbance m g on the
     object; phase (n,) int: -2 squeeze (held), -1 released, d >= 0 disturbance direction d."""
-    from . import shadow_hand as sh
-
     dt = model.opt.timestep
     steps = lambda seconds: int(round(float(seconds) / dt))
     n_ramp, n_settle, n_release = max(1, steps(vcfg.squeeze_ramp_s)), steps(vcfg.settle_s), steps(vcfg.release_s)
@@ -1632,8 +1590,6 @@ def hand_object_contacts(model, data) -> tuple[np.ndarray, np.ndarray]:
     """The contacts in data between the hand (any body of the hand root's tree) and the object:
     their indices into data.contact (N,) int and whether the object is geom2 (N,) bool (MuJoCo's
     contact frame normal points from geom1 to geom2)."""
-    from . import shadow_hand as sh
-
     obj, root = model.body(sh.OBJECT_BODY).id, model.body(sh.ROOT_BODY).id
     rows, object_second = [], []
     for j, c in enumerate(data.contact[:data.ncon]):
@@ -1646,8 +1602,6 @@ def hand_object_contacts(model, data) -> tuple[np.ndarray, np.ndarray]:
 
 def object_pose(model, states) -> np.ndarray:
     """(..., 7) the object's centre of mass + quaternion from FULLPHYSICS states (..., nstate)."""
-    from . import shadow_hand as sh
-
     adr = model.jnt_qposadr[model.joint(sh.OBJECT_JOINT).id]
     return centre_of_mass_pose(model, states[..., 1 + adr:1 + adr + 7])  # state = [time, qpos, ...]
 
@@ -1657,8 +1611,6 @@ def centre_of_mass_pose(model, pose) -> np.ndarray:
     moved to the centre of mass. The validation judges how far the object moves there: the frame's
     origin is wherever the mesh put it (a cup's or goblet's is its base, 7-10 cm below a grip on
     the rim or bowl), so a turn within the 15 deg bound would otherwise read as centimetres."""
-    from . import shadow_hand as sh
-
     pose = np.array(pose, dtype=np.float64)
     com = model.body_ipos[model.body(sh.OBJECT_BODY).id]                        # body frame
     quat = pose[..., 3:7] / np.linalg.norm(pose[..., 3:7], axis=-1, keepdims=True)
@@ -1706,8 +1658,6 @@ def replay(problem: Problem, grasp: dict, vcfg, model=None) -> dict:
     in a freshly compiled model; returns {"penetration_m", "max_displacement_m",
     "max_rotation_deg", "passed", "reason"}."""
     import mujoco
-
-    from . import shadow_hand as sh
 
     model = model or problem.model_hold
     plan = squeeze_plan(problem, {k: np.asarray(v)[None] for k, v in grasp.items()}, vcfg)
@@ -1762,8 +1712,6 @@ def zone_of(contacts_m, zones: dict) -> str:
 
 def write_candidates(out: Path, grasps: dict, outcome: dict, zones: list) -> None:
     """candidates.npz (byte-deterministic zip) and candidates.csv."""
-    from . import shadow_hand as sh
-
     arrays = {k: v for k, v in grasps.items()}
     arrays.update({k: outcome[k] for k in ("passed", "penetration_m", "max_displacement_m",
                                            "max_rotation_deg", "squeeze_theta_rad")
@@ -1819,8 +1767,6 @@ def draw_best(path: Path, mesh, problem: Problem, grasps: dict, outcome: dict, c
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     import torch
-
-    from . import shadow_hand as sh
 
     order = np.argsort(grasps["energy"])
     chosen = [i for i in order if outcome["passed"][i]][:count] or list(order[:count])

@@ -32,7 +32,8 @@ def parse_command(text: str, parser_cfg) -> dict:
     """The command's {object, action, mode}, by the parser ``parser_cfg.name`` (rules | llm)."""
     name = str(parser_cfg.get("name"))
     if not str(text or "").strip():
-        raise UserError('command="": expected a command such as "gently hand over the wine glass"')
+        raise UserError(f"command={str(text or '')!r}: expected a command such as "
+                        "\"gently hand over the wine glass\" (or no command= at all)")
     if name == "rules":
         return parse_rules(str(text), parser_cfg.vocabulary)
     if name == "llm":

@@ -65,7 +65,7 @@ import numpy as np
 
 from .artifact_io import json_number
 from .candidates import SQUEEZE_CONTACT_KEYS, enveloping_rows
-from .errors import UserError, check_choice
+from .errors import UserError, check_choice, check_integer
 from .shadow_hand import FINGERS, hand_model_files, rotation_from_r6d
 from .task import check_lambda
 from .workflow import Context, Stage
@@ -161,7 +161,7 @@ def run(ctx: Context) -> dict:
     evaluator = GeometricTaskAffordance(cfg.functional)
     evaluator.check_action(action)
     check_stability_contacts(cfg.utility.stability.contacts)
-    check_min_count(cfg.contacts.min_count)
+    check_integer("select.contacts.min_count", cfg.contacts.min_count, 1)   # no contact, no F* to score
     if bool(cfg.approach_check):
         from .grip import check_planner_config
 
@@ -652,17 +652,6 @@ def stability_epsilon(contacts: str, eps_planned: np.ndarray, eps_squeeze: np.nd
     if contacts == "executed":
         return np.where(enveloping, eps_squeeze, eps_planned)
     raise ValueError(f"stability contacts {contacts!r}: expected one of {', '.join(STABILITY_CONTACTS)}")
-
-
-def check_min_count(min_count) -> int:
-    """``select.contacts.min_count``, at least 1: a grasp with no contact has no F* to score."""
-    try:
-        count = int(min_count)
-    except (TypeError, ValueError):
-        count = 0
-    if count < 1 or count != float(min_count):
-        raise UserError(f"select.contacts.min_count={min_count}: expected a whole number >= 1")
-    return count
 
 
 def check_stability_contacts(contacts) -> str:

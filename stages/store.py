@@ -145,43 +145,21 @@ class ArtifactStore:
 
     @contextlib.contextmanager
     def _lock(self, stage: str, key: str) -> Iterator[None]:
-        path = self._lock_path(stage, key)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        with open(path, "a+") as handle:
-            fcntl.flock(handle, fcntl.LOCK_EX)  # released by the kernel even on SIGKILL
-            try:
-                yield
-            finally:
-                fcntl.flock(handle, fcntl.LOCK_UN)
+        with _flock(self._lock_path(stage, key), fcntl.LOCK_EX):
+            yield
 
     @contextlib.contextmanager
     def in_use(self) -> Iterator[None]:
         """Held (shared) by a pipeline run from its first lookup to its references, so that
         ``stages.clean`` cannot remove what the run has built but not yet recorded."""
-        with self._store_lock(fcntl.LOCK_SH) as held:
-            assert held
+        with _flock(self.root / ".locks" / "store.lock", fcntl.LOCK_SH):
             yield
 
     @contextlib.contextmanager
     def exclusive(self) -> Iterator[bool]:
         """Yields True with the store to itself (no pipeline is running), else False at once."""
-        with self._store_lock(fcntl.LOCK_EX | fcntl.LOCK_NB) as held:
+        with _flock(self.root / ".locks" / "store.lock", fcntl.LOCK_EX | fcntl.LOCK_NB) as held:
             yield held
-
-    @contextlib.contextmanager
-    def _store_lock(self, operation: int) -> Iterator[bool]:
-        path = self.root / ".locks" / "store.lock"
-        path.parent.mkdir(parents=True, exist_ok=True)
-        with open(path, "a+") as handle:
-            try:
-                fcntl.flock(handle, operation)
-            except BlockingIOError:
-                yield False
-                return
-            try:
-                yield True
-            finally:
-                fcntl.flock(handle, fcntl.LOCK_UN)
 
     def _discard(self, path: Path) -> None:
         trash = self.root / ".trash" / f"{path.parent.name}-{path.name}-{short_id()}"
@@ -210,13 +188,8 @@ class ArtifactStore:
         lock = self._lock_path(stage, key)
         if not lock.exists():
             return False
-        with open(lock, "a+") as handle:
-            try:
-                fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except BlockingIOError:
-                return True
-            fcntl.flock(handle, fcntl.LOCK_UN)
-            return False
+        with _flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB) as free:
+            return not free
 
     def reachable(self, max_age_s: float | None = None) -> set[tuple[str, str]]:
         """(stage, key) pairs named by a configuration's latest run (younger than max_age_s)."""
@@ -252,6 +225,23 @@ class ArtifactStore:
                 for folder in sorted(stage_dir.iterdir()):
                     if folder.is_dir():
                         yield stage_dir.name, folder.name, folder
+
+
+@contextlib.contextmanager
+def _flock(path: Path, operation: int) -> Iterator[bool]:
+    """flock ``path`` (created if need be) for the block; yields False, holding nothing, where a
+    non-blocking ``operation`` (LOCK_NB) finds it taken. The kernel releases it even on SIGKILL."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "a+") as handle:
+        try:
+            fcntl.flock(handle, operation)
+        except BlockingIOError:
+            yield False
+            return
+        try:
+            yield True
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
 
 
 def _verify(path: Path) -> str | None:

@@ -24,9 +24,6 @@ def parse(cfg: DictConfig) -> dict[str, str] | None:
     """Group choices named by ``cfg.command``, or None when there is no command (null)."""
     if cfg.get("command") is None:
         return None
-    if not str(cfg.command).strip():
-        raise UserError(f"command={cfg.command!r}: expected a command such as "
-                        "\"gently hand over the wine glass\" (or no command= at all)")
     from .command_parser import parse_command
 
     return parse_command(str(cfg.command), cfg.parser)

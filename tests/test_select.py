@@ -540,10 +540,9 @@ def test_a_contact_count_below_one_is_refused_before_anything_is_written(tmp_pat
     cfg["select"]["contacts"]["min_count"] = min_count
     ctx = Context(stage=ctx.stage, cfg=OmegaConf.create(cfg), out=ctx.out, upstream=ctx.upstream,
                   user_paths=ctx.user_paths)
-    with pytest.raises(UserError, match=f"select.contacts.min_count={min_count}: expected a whole number >= 1"):
+    with pytest.raises(UserError, match=f"select.contacts.min_count={min_count}: expected an integer >= 1"):
         select.run(ctx)
     assert not any(ctx.out.iterdir())
-    assert select.check_min_count(2) == 2
 
 
 def test_a_bad_approach_planner_setting_is_refused_not_counted_as_every_picks_refusal(tmp_path):
