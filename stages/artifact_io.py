@@ -1,5 +1,5 @@
-"""Byte-deterministic artifact writers shared by stages (stages/README.md: identical inputs give
-identical files)."""
+"""Artifact readers and writers shared by stages: byte-deterministic writers (stages/README.md:
+identical inputs give identical files), perceive's mesh, USD mesh points."""
 
 from __future__ import annotations
 
@@ -58,3 +58,17 @@ def load_object_glb(path: Path):
         raise UserError(f"perceive object.glb={path}: expected a non-empty triangle surface with "
                         "finite vertices and a positive area")
     return mesh
+
+
+def usd_mesh_points_m(prim, frame_prim=None) -> np.ndarray:
+    """The points (V, 3) float64 of a UsdGeom.Mesh prim, through its transforms, in the world
+    frame or in ``frame_prim``'s (an Xformable above it: e.g. the /Object root)."""
+    from pxr import Usd, UsdGeom
+
+    time = Usd.TimeCode.Default()
+    points = np.asarray(UsdGeom.Mesh(prim).GetPointsAttr().Get(), dtype=np.float64).reshape(-1, 3)
+    to_frame = np.asarray(UsdGeom.Xformable(prim).ComputeLocalToWorldTransform(time))
+    if frame_prim is not None:
+        to_frame = to_frame @ np.linalg.inv(np.asarray(
+            UsdGeom.Xformable(frame_prim).ComputeLocalToWorldTransform(time)))
+    return points @ to_frame[:3, :3] + to_frame[3, :3]           # USD matrices act on row vectors

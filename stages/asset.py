@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .artifact_io import load_object_glb
+from .artifact_io import load_object_glb, usd_mesh_points_m
 from .errors import UserError, check_integer, check_positive
 from .workflow import Stage
 
@@ -687,13 +687,11 @@ def check_placement(scene_path: Path, cfg) -> float:
     -------
     float  the gap between the object's lowest point and the table, metres (raises if wrong)
     """
-    from pxr import Usd, UsdGeom
+    from pxr import Usd
 
     stage = Usd.Stage.Open(str(scene_path))
     geom = stage.GetPrimAtPath("/World" + GEOM_PRIM)
-    points = np.asarray(UsdGeom.Mesh(geom).GetPointsAttr().Get(), float)
-    to_world = np.asarray(UsdGeom.XformCache().GetLocalToWorldTransform(geom), float)
-    world = points @ to_world[:3, :3] + to_world[3, :3]  # USD matrices act on row vectors
+    world = usd_mesh_points_m(geom)
     gap = float(world[:, 2].min() - cfg.table_height_m)
     half = float(cfg.table_size_m) / 2
     slack = float(cfg.placement_tolerance_m)

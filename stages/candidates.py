@@ -43,7 +43,7 @@ Steps:
                         throughout and initial penetration < max_penetration_m; the contacts
                         carrying force at the end of the held squeeze are kept for select's
                         force-closure score (``squeeze_contacts``)
-5. ``zone_of``          reporting only: the zone (object.json) holding most of a grasp's contacts,
+5. ``grasp_zone``       reporting only: the zone (object.json) holding most of a grasp's contacts,
                         ties to the lowest contact's zone. The force map and zone labels never enter
                         generation or validation.
 """
@@ -63,10 +63,12 @@ import numpy as np
 from .artifact_io import save_npz_deterministic
 from .errors import UserError, check_choice, check_integer, check_positive
 from . import shadow_hand as sh
+from .symmetry import plane_basis
 from .workflow import Stage
+from .zones import zone_of
 
 STAGE = Stage(name="candidates", reads=("perceive", "asset"),
-              config=("hand", "candidates", "material.friction_static"), code_version=21,
+              config=("hand", "candidates", "material.friction_static"), code_version=22,
               writes=("candidates.npz", "candidates.csv", "protocol.json", "best.png"),
               run_only=("progress",), model_files=sh.hand_model_files)
 
@@ -103,7 +105,7 @@ def run(ctx) -> dict:
     outcome = validate(problem, grasps, cfg.validation)
     seconds_validate = time.perf_counter() - started
 
-    zones = [zone_of(c, info.get("zones") or {}) for c in grasps["contact_pos_m"]]
+    zones = [grasp_zone(c, info.get("zones") or {}) for c in grasps["contact_pos_m"]]
     write_candidates(ctx.out, grasps, outcome, zones)
     (ctx.out / "protocol.json").write_text(json.dumps(protocol(cfg, physics, problem), indent=2,
                                                       sort_keys=True))
@@ -769,10 +771,7 @@ def _tilt(normals, max_angle, rng):
     k = len(normals)
     cos_a = rng.uniform(np.cos(max_angle), 1.0, size=k)
     phi = rng.uniform(0.0, 2 * np.pi, size=k)
-    helper = np.where(np.abs(normals[:, :1]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]])
-    u = np.cross(normals, helper)
-    u /= np.linalg.norm(u, axis=1, keepdims=True)
-    v = np.cross(normals, u)
+    u, v = plane_basis(normals)
     sin_a = np.sqrt(1 - cos_a ** 2)[:, None]
     return cos_a[:, None] * normals + sin_a * (np.cos(phi)[:, None] * u + np.sin(phi)[:, None] * v)
 
@@ -1688,22 +1687,17 @@ def replay(problem: Problem, grasp: dict, vcfg, model=None) -> dict:
 
 # -- 5. zones (reporting only) ---------------------------------------------------------------------
 
-def zone_of(contacts_m, zones: dict) -> str:
-    """The zone holding most of the contacts (S,3) by height; ties go to the lowest contact's zone;
-    '' where object.json has no zones or no contact falls in one."""
+def grasp_zone(contacts_m, zones: dict) -> str:
+    """The zone most of the contacts (S,3) lie in (each named by :func:`zones.zone_of`, the rule
+    every stage uses); ties go to the lowest contact's zone; '' where object.json has no zones.
+    Select names a grasp by its weakest contact instead: it has the force map, this stage not."""
     if not zones:
         return ""
-    labels = []
-    for z in contacts_m[:, 2]:
-        hit = [name for name, (lo, hi) in zones.items() if lo <= z <= hi]
-        labels.append(hit[0] if hit else "")
-    counts = {l: labels.count(l) for l in labels if l}
-    if not counts:
-        return ""
+    labels = [zone_of(float(z), zones) for z in contacts_m[:, 2]]
+    counts = {l: labels.count(l) for l in labels}
     best = max(counts.values())
-    tied = {l for l, c in counts.items() if c == best}
-    for i in np.argsort(contacts_m[:, 2]):
-        if labels[i] in tied:
+    for i in np.argsort(contacts_m[:, 2], kind="stable"):
+        if counts[labels[i]] == best:
             return labels[i]
     return ""
 

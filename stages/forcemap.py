@@ -38,12 +38,13 @@ import numpy as np
 
 from . import symmetry
 from .asset import GEOM_PRIM as GEOM_PATH   # the asset contract: the mesh prim of object.usda
-from .artifact_io import load_object_glb, save_npz_deterministic
+from .artifact_io import load_object_glb, save_npz_deterministic, usd_mesh_points_m
 from .errors import UserError, check_integer, check_positive
 from .workflow import Context, Stage
+from .zones import band_m
 
 STAGE = Stage(name="forcemap", reads=("perceive", "asset"), config=("forcemap", "material", "symmetry"),
-              code_version=3, writes=("forcemap.npz", "zones.json", "forcemap.usda", "object.usda",
+              code_version=4, writes=("forcemap.npz", "zones.json", "forcemap.usda", "object.usda",
                                       "forcemap.png"))
 
 FORCE_PRIMVAR = "graspsense:admissible_force_n"
@@ -76,7 +77,8 @@ def run(ctx: Context) -> dict:
               vertex_force_n)
     (ctx.out / "zones.json").write_text(json.dumps({"zones": zones, "f_max_n": f_max_n}, indent=2,
                                                    sort_keys=True))
-    write_force_usda(ctx.out / "forcemap.usda", ctx.input("asset", "object.usda"), vertex_force_n, cfg)
+    write_force_usda(ctx.out / "forcemap.usda", ctx.input("asset", "object.usda"), vertex_force_n, cfg,
+                     color_range(force.force_n))
     write_pictures(ctx.out / "forcemap.png", mesh, frame, thickness_m, force.force_n, cfg)
     mid = mid_wall_thickness(thickness_m)
     ctx.log.info("forcemap: %d rays, mid-wall %.3f mm, F_max %.1f N", sections.rays, mid * 1e3,
@@ -604,7 +606,7 @@ def zone_table(force_n: np.ndarray, heights_m: np.ndarray, zones: dict) -> dict:
     """
     table = {}
     for label in sorted(zones):
-        z_min, z_max = (float(v) for v in zones[label])
+        z_min, z_max = band_m(zones[label])
         if not z_max >= z_min:
             raise UserError(f"object.json zones.{label}={zones[label]}: expected [z_min_m, z_max_m]")
         cells = force_n[zone_layers(heights_m, z_min, z_max)]
@@ -653,20 +655,14 @@ def read_asset_mesh(usda_path: Path) -> tuple[np.ndarray, np.ndarray]:
 
 def _mesh_arrays(stage, path) -> tuple[np.ndarray, np.ndarray, object]:
     """(points (V, 3) in the /Object frame, triangles (F, 3), the Geom prim) of a composed stage."""
-    from pxr import Usd, UsdGeom
+    from pxr import UsdGeom
 
     prim = stage.GetPrimAtPath(GEOM_PATH)
     if not prim or not prim.IsA(UsdGeom.Mesh):
         raise UserError(f"{path}: expected a Mesh at {GEOM_PATH} (asset contract, stages/README.md)")
     mesh = UsdGeom.Mesh(prim)
-    points = np.asarray(mesh.GetPointsAttr().Get(), dtype=np.float64).reshape(-1, 3)
-    time = Usd.TimeCode.Default()
     root = stage.GetPrimAtPath("/Object")
-    to_root = np.asarray(UsdGeom.Xformable(prim).ComputeLocalToWorldTransform(time))
-    if root and root.IsA(UsdGeom.Xformable):
-        to_root = to_root @ np.linalg.inv(np.asarray(
-            UsdGeom.Xformable(root).ComputeLocalToWorldTransform(time)))
-    points = points @ to_root[:3, :3] + to_root[3, :3]            # USD: row vectors
+    points = usd_mesh_points_m(prim, root if root and root.IsA(UsdGeom.Xformable) else None)
     counts = np.asarray(mesh.GetFaceVertexCountsAttr().Get(), dtype=np.int64)
     indices = np.asarray(mesh.GetFaceVertexIndicesAttr().Get(), dtype=np.int64)
     return points, _triangulate(counts, indices), prim
@@ -682,18 +678,19 @@ def _triangulate(counts: np.ndarray, indices: np.ndarray) -> np.ndarray:
     return np.asarray(tris, dtype=np.int64).reshape(-1, 3)
 
 
-def force_colors(force_n: np.ndarray, cfg, log_range: tuple[float, float] | None = None) -> np.ndarray:
-    """Heat-map colours (N, 3) in [0, 1], log scale: red low, blue high (``colormap``).
-
-    log_range: (log10 low, log10 high) of the scale; default the values' own range."""
+def force_colors(force_n: np.ndarray, cfg, log_range: tuple[float, float]) -> np.ndarray:
+    """Heat-map colours (N, 3) in [0, 1] of forces (N,) N, log scale: red low, blue high
+    (``colormap``) over log_range = (log10 low, log10 high), :func:`color_range` of the map."""
     import matplotlib
 
-    low, high = log_range or _log_range(force_n)
+    low, high = log_range
     unit = (np.log10(np.maximum(force_n, 10 ** low)) - low) / (high - low)
     return np.asarray(matplotlib.colormaps[str(cfg.colormap)](np.clip(unit, 0, 1)))[:, :3]
 
 
-def _log_range(force_n: np.ndarray) -> tuple[float, float]:
+def color_range(force_n: np.ndarray) -> tuple[float, float]:
+    """(log10 low, log10 high) N: the range of the map's positive forces, one decade wide when
+    flat; the vertex colours, the force-map panel and the coloured mesh of forcemap.png use it."""
     positive = force_n[force_n > 0]
     if len(positive) == 0:
         return -3.0, 0.0
@@ -701,9 +698,10 @@ def _log_range(force_n: np.ndarray) -> tuple[float, float]:
     return (low, high) if high - low > 1e-6 else (low - 0.5, high + 0.5)
 
 
-def write_force_usda(path: Path, asset_usda: Path, vertex_force_n: np.ndarray, cfg) -> None:
+def write_force_usda(path: Path, asset_usda: Path, vertex_force_n: np.ndarray, cfg,
+                     log_range: tuple[float, float]) -> None:
     """forcemap.usda: a layer over a copy of the asset's object.usda (object.usda beside it) with
-    the force and colour primvars.
+    the force and colour primvars (colours over log_range, :func:`force_colors`).
 
     The copy makes the artifact self-contained: the forcemap's cache key hashes the asset's
     content, not its folder, so a reused force map may belong to an asset folder that
@@ -733,7 +731,7 @@ def write_force_usda(path: Path, asset_usda: Path, vertex_force_n: np.ndarray, c
     prim.GetAttribute(f"primvars:{FORCE_PRIMVAR}").SetDocumentation(
         "admissible lateral contact force at each vertex, newtons (GraspSense forcemap)")
     color = UsdGeom.Gprim(prim).CreateDisplayColorPrimvar(UsdGeom.Tokens.vertex)
-    color.Set(Vt.Vec3fArray.FromNumpy(force_colors(vertex_force_n, cfg).astype(np.float32)))
+    color.Set(Vt.Vec3fArray.FromNumpy(force_colors(vertex_force_n, cfg, log_range).astype(np.float32)))
     layer.Save()
 
 
@@ -783,7 +781,7 @@ def render_view(mesh, frame: Frame, force_n: np.ndarray, cfg) -> np.ndarray:
     hit = face >= 0
     if hit.any():
         points = origins[hit] + view * dist[hit, None]
-        colors = force_colors(project_to_vertices(force_n, frame, points), cfg, _log_range(force_n))
+        colors = force_colors(project_to_vertices(force_n, frame, points), cfg, color_range(force_n))
         shade = 0.35 + 0.65 * np.abs(mesh.face_normals[face[hit]] @ view)
         image[hit] = colors * shade[:, None]
     return image.reshape(n_px, n_px, 3)
@@ -797,7 +795,7 @@ def write_pictures(path: Path, mesh, frame: Frame, thickness_m, force_n, cfg) ->
     import matplotlib.pyplot as plt
     from matplotlib.colors import LogNorm
 
-    low, high = _log_range(force_n)
+    low, high = color_range(force_n)
     extent = (0, 360, 0, frame.height_m * 1e3)
     fig, axes = plt.subplots(1, 3, figsize=(15, 4.8), dpi=int(cfg.picture.dpi))
     im = axes[0].imshow(thickness_m * 1e3, origin="lower", aspect="auto", extent=extent,

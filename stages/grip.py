@@ -75,11 +75,12 @@ from .artifact_io import json_number
 from .asset import GRAVITY_M_S2
 from .candidates import enveloping_rows
 from .errors import UserError, check_choice
+from .symmetry import plane_basis
 from .task import check_lambda
 from .workflow import Context, Stage
 
 STAGE = Stage(name="grip", reads=("select", "candidates", "forcemap", "asset"),
-              config=("grip", "hand", "task.lambda"), code_version=22, writes=("grip.mcap", "grip.json", "grip.png"),
+              config=("grip", "hand", "task.lambda"), code_version=23, writes=("grip.mcap", "grip.json", "grip.png"),
               model_files=sh.hand_model_files)
 
 CONDITIONS = ("adaptive", "nominal", "under", "over")
@@ -1116,9 +1117,7 @@ def ik_step(model, data, index: SceneIndex, k: int, goal_w: np.ndarray, damping_
 def frame_from_normal(n: np.ndarray) -> np.ndarray:
     """(3, 3) rotation whose z column is the unit n; x, y a deterministic tangent basis."""
     n = _unit(n)
-    helper = np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    x = _unit(np.cross(helper, n))
-    return np.stack([x, np.cross(n, x), n], axis=1)
+    return np.stack([*plane_basis(n), n], axis=1)
 
 
 def smoothstep(s: float) -> float:

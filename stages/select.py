@@ -67,8 +67,10 @@ from .artifact_io import json_number
 from .candidates import SQUEEZE_CONTACT_KEYS, enveloping_rows
 from .errors import UserError, check_choice, check_integer
 from .shadow_hand import FINGERS, hand_model_files, rotation_from_r6d
+from .symmetry import plane_basis
 from .task import check_lambda
 from .workflow import Context, Stage
+from .zones import zone_of
 
 #: grip.approach's keys that grip.plan_pick and grip.approach_blocked read (select's approach check)
 APPROACH_PLANNER_KEYS = ("directions", "retreat_m", "backoff_fractions", "open_fractions", "samples",
@@ -432,16 +434,6 @@ def grasp_zones(finger_zones: list[list], weakest: np.ndarray) -> list:
     return [finger_zones[i][k] if k >= 0 else None for i, k in enumerate(weakest)]
 
 
-def zone_of(z_m: float, zones: dict) -> str | None:
-    """The label of the zone whose [z_min_m, z_max_m] holds z (the nearest one if none does)."""
-    if not zones:
-        return None
-    gaps = {label: max(float(z["z_min_m"]) - z_m, z_m - float(z["z_max_m"]), 0.0)
-            for label, z in zones.items()}
-    return min(gaps, key=lambda label: (gaps[label], float(zones[label]["z_max_m"])
-                                        - float(zones[label]["z_min_m"])))
-
-
 def contact_zone_labels(z_m: np.ndarray, in_contact: np.ndarray, zones: dict) -> list[list]:
     """(K, 5) zone labels of the contacts (None for fingers not in contact)."""
     return [[zone_of(float(z), zones) if touch else None for z, touch in zip(zs, touches)]
@@ -530,10 +522,7 @@ def ferrari_canny_epsilon(points_m: np.ndarray, normals_in: np.ndarray, center_m
 
     if len(points_m) == 0:
         return 0.0
-    helper = np.where(np.abs(normals_in[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
-    t1 = np.cross(normals_in, helper)
-    t1 /= np.linalg.norm(t1, axis=1, keepdims=True)
-    t2 = np.cross(normals_in, t1)
+    t1, t2 = plane_basis(normals_in)
     phi = 2.0 * np.pi * np.arange(cone_edges) / cone_edges
     forces = normals_in[:, None, :] + friction * (np.cos(phi)[None, :, None] * t1[:, None, :]
                                                   + np.sin(phi)[None, :, None] * t2[:, None, :])

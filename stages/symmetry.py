@@ -118,10 +118,14 @@ def apart_axes(second: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def plane_basis(axis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Two unit vectors (3,) completing ``axis`` to a right-handed orthonormal frame (u, v, axis)."""
-    helper = np.eye(3)[int(np.argmin(np.abs(axis)))]
-    u = np.cross(helper, axis)
-    u /= np.linalg.norm(u)
+    """Unit vectors u, v (..., 3) completing each unit ``axis`` (..., 3) to a right-handed
+    orthonormal frame (u, v, axis): u = axis x e normalised, e = e_x unless the axis lies within
+    acos 0.9 (26 deg) of it, then e_y; v = axis x u. The one tangent basis of the code base (the
+    object frame's plane, friction-cone edges, a fingertip's impedance frame)."""
+    axis = np.asarray(axis, np.float64)
+    helper = np.where(np.abs(axis[..., :1]) < 0.9, [1.0, 0.0, 0.0], [0.0, 1.0, 0.0])
+    u = np.cross(axis, helper)
+    u /= np.linalg.norm(u, axis=-1, keepdims=True)
     return u, np.cross(axis, u)
 
 

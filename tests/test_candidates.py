@@ -368,13 +368,15 @@ def test_a_validation_where_every_start_is_too_deep_still_gives_every_array(prob
 
 
 def test_zone_is_the_majority_of_contacts_ties_to_the_lowest():
-    from stages.candidates import zone_of
+    from stages.candidates import grasp_zone
 
     zones = {"base": [0.0, 0.01], "wall": [0.01, 0.08], "rim": [0.08, 0.09]}
     c = lambda *z: np.array([[0.0, 0.0, v] for v in z])
-    assert zone_of(c(0.085, 0.086, 0.087, 0.02), zones) == "rim"
-    assert zone_of(c(0.085, 0.086, 0.05, 0.02), zones) == "wall"  # 2 rim, 2 wall: lowest is wall
-    assert zone_of(c(0.085), {}) == ""
+    assert grasp_zone(c(0.085, 0.086, 0.087, 0.02), zones) == "rim"
+    assert grasp_zone(c(0.085, 0.086, 0.05, 0.02), zones) == "wall"  # 2 rim, 2 wall: lowest is wall
+    # contacts above every band are named by the nearest band, as select names them
+    assert grasp_zone(c(0.095, 0.094, 0.05), zones) == "rim"
+    assert grasp_zone(c(0.085), {}) == ""
 
 
 def test_npz_bytes_are_deterministic(tmp_path):

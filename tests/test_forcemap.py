@@ -325,9 +325,25 @@ def test_read_vertex_forces_round_trip_through_the_layered_usd(tmp_path):
 
 
 def test_display_colour_is_blue_high_red_low():
-    colors = forcemap.force_colors(np.array([0.3, 1000.0]), config().forcemap)
-    low, high = colors
+    forces = np.array([0.3, 1000.0])
+    low, high = forcemap.force_colors(forces, config().forcemap, forcemap.color_range(forces))
     assert low[0] > low[2] and high[2] > high[0]
+
+
+def test_vertex_colours_use_the_maps_range_as_the_picture_does(tmp_path):
+    from pxr import Usd, UsdGeom
+
+    final, _ = run_stage(tmp_path, cup_with_bead(sections=48))
+    data = np.load(final / "forcemap.npz")
+    stage = Usd.Stage.Open(str(final / "forcemap.usda"))
+    shown = np.asarray(UsdGeom.PrimvarsAPI(stage.GetPrimAtPath("/Object/Geom"))
+                       .GetPrimvar("displayColor").Get(), float)
+    expected = forcemap.force_colors(data["vertex_force_n"], config().forcemap,
+                                     forcemap.color_range(data["force_n"]))
+    np.testing.assert_allclose(shown, expected, atol=1e-6)
+    own = forcemap.force_colors(data["vertex_force_n"], config().forcemap,
+                                forcemap.color_range(data["vertex_force_n"]))
+    assert data["vertex_force_n"].min() > data["force_n"].min() and not np.allclose(shown, own, atol=1e-3)
 
 
 def test_outputs_are_byte_deterministic(tmp_path):
