@@ -309,6 +309,18 @@ def contact_points(problem: Problem, frames, index):
     return poss[rows, body] + (rots[rows, body] @ local.unsqueeze(-1)).squeeze(-1)
 
 
+def contact_axes(problem: Problem, frames, index):
+    """(B,S,3) unit: the capsule axes (proximal -> distal) of the chosen contact candidates' links
+    (index (B,S) into kin.contacts) in the object frame."""
+    import torch
+
+    rots, _ = frames
+    body = problem.kin.contacts["body"][index]
+    axis = problem.kin.contacts["axis"][index]
+    rows = torch.arange(index.shape[0], device=index.device)[:, None]
+    return (rots[rows, body] @ axis.unsqueeze(-1)).squeeze(-1)
+
+
 def energy(problem: Problem, pose, index):
     """Total energy (B,) and its terms {name: (B,)} plus contacts, for pose (B,33) = (t, r6d, θ)."""
     from . import grasp_energy as ge
@@ -543,15 +555,27 @@ def _rim_claw(problem: Problem, hull, pose, z_m, init, opt):
     def value_and_grad(q):
         q = q.detach().requires_grad_(True)
         _, terms, extra = energy(problem, q, index)
+        lean = claw_lean(problem, extra["frames"], index, target)
         e = (w["pen"] * terms["pen"] + w["self"] * terms["self"] + w["joint"] * terms["joint"]
              + w["table"] * terms["table"]
-             + float(init.claw_weight) * (extra["x"] - target).norm(dim=-1).sum(dim=1))
+             + float(init.claw_weight) * (extra["x"] - target).norm(dim=-1).sum(dim=1)
+             + float(init.claw_upright_weight) * (lean ** 2).sum(dim=1))
         (g,) = torch.autograd.grad(e.sum(), q)
         return e.detach(), g
 
     pose = descend(value_and_grad, pose, int(init.claw_descent_iterations),
                    lambda i: float(init.claw_step), opt)
     return pose, index
+
+
+def claw_lean(problem: Problem, frames, index, target):
+    """(n,S): sin of each contact link's lean from vertical in the radial plane of its target
+    (n,S,3) m -- 0 for a link upright beside the rim, whose straight side then touches a round bead
+    at its equator whatever its height, with a horizontal normal."""
+    import torch
+
+    outward = torch.nn.functional.normalize(target * target.new_tensor([1.0, 1.0, 0.0]), dim=-1)
+    return (contact_axes(problem, frames, index) * outward).sum(dim=-1)
 
 
 def claw_target_azimuths(azimuth, finger, thumb: int, spacing_rad):

@@ -596,13 +596,14 @@ class HandKinematics:
     def _contact_candidates(self, model, contacts_cfg) -> dict:
         """Contact candidate points on the finger pads (hand conf ``contacts``).
 
-        Returns {"body": (C,) long, "local": (C,3) m in the link frame, "finger": (C,) long index
-        into FINGERS}.
+        Returns {"body": (C,) long, "local": (C,3) m in the link frame, "axis": (C,3) unit, the
+        capsule's axis (proximal -> distal) in the link frame, "finger": (C,) long index into
+        FINGERS}.
         """
         import torch
 
         names = list(self.body_names)
-        body, local, finger = [], [], []
+        body, local, axis, finger = [], [], [], []
         for f_index, f in enumerate(FINGERS):
             pad = np.asarray(contacts_cfg["pad_axis"][f], dtype=np.float64)
             for geom_name in contacts_cfg["links"][f]:
@@ -622,10 +623,11 @@ class HandKinematics:
                         point = np.array([0.0, 0.0, -half + 2 * half * float(frac)]) + radius * direction
                         body.append(names.index(model.body(model.geom_bodyid[g]).name))
                         local.append(model.geom_pos[g] + rot @ point)
+                        axis.append(rot[:, 2])
                         finger.append(f_index)
-        return {"body": torch.as_tensor(body, device=self.device),
-                "local": torch.as_tensor(np.array(local), dtype=self.dtype, device=self.device),
-                "finger": torch.as_tensor(finger, device=self.device)}
+        as_float = lambda a: torch.as_tensor(np.array(a), dtype=self.dtype, device=self.device)
+        return {"body": torch.as_tensor(body, device=self.device), "local": as_float(local),
+                "axis": as_float(axis), "finger": torch.as_tensor(finger, device=self.device)}
 
     def _keypoints(self, model, keypoints_cfg) -> dict:
         """Penetration keypoint spheres (hand conf ``keypoints``) from the collision geoms.

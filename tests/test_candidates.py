@@ -605,6 +605,62 @@ def test_rim_claw_descent_lowers_the_penetration_and_keeps_the_pads_near_the_rim
     assert np.linalg.norm(x1 - x0, axis=-1).max() < 0.01
 
 
+def test_contact_axes_are_the_contact_links_capsule_axes_in_mujoco(problem):
+    """contact_axes: each chosen candidate's capsule axis, proximal to distal, as MuJoCo poses it."""
+    import mujoco
+    import torch
+
+    from stages import candidates as C
+    from stages import shadow_hand as sh
+
+    prob, _, cfg = problem
+    rng = np.random.default_rng(3)
+    lower, upper = prob.lower.numpy(), prob.upper.numpy()
+    theta = C.coupled(prob, torch.as_tensor(rng.uniform(lower, upper)[None], dtype=torch.float32))
+    rot = torch.as_tensor(sh.rotation_from_r6d(rng.normal(size=6))[None], dtype=torch.float32)
+    t = torch.tensor([[0.01, -0.02, 0.15]])
+    index = torch.stack([s[:1] for s in prob.slots], dim=1)                     # (1,S)
+    axes = C.contact_axes(prob, prob.kin.forward(t, rot, theta), index)[0].numpy()
+    model = prob.model_hold
+    data = mujoco.MjData(model)
+    sh.set_grasp(model, data, t[0].numpy(), sh.r6d_from_rotation(rot)[0].numpy(), theta[0].numpy(), forward=False)
+    for slot, axis in zip(index[0].tolist(), axes):
+        finger = sh.FINGERS[int(prob.kin.contacts["finger"][slot])]
+        geom = model.geom(str(cfg.hand.contacts.links[finger][0])).id
+        np.testing.assert_allclose(axis, data.geom_xmat[geom].reshape(3, 3)[:, 2], atol=1e-5)
+    tip = data.site_xpos[model.site(sh.TIP_SITES[sh.FINGERS[0]]).id]
+    thumb_geom = model.geom(str(cfg.hand.contacts.links["th"][0])).id
+    assert (tip - data.geom_xpos[thumb_geom]) @ axes[0] > 0                   # it points to the tip
+
+
+def test_claw_upright_weight_stands_the_contact_links_up_beside_the_rim(problem):
+    """The claw descent's upright term (init.claw_upright_weight) turns the contact links towards
+    vertical in their radial planes, the side of each link then facing the rim."""
+    import dataclasses
+
+    import torch
+
+    from stages import candidates as C
+    from stages import shadow_hand as sh
+
+    prob, mesh, _ = problem
+    prob = dataclasses.replace(prob, bead_z_m=None)
+
+    def mean_lean(weight: float) -> float:
+        cfg = _cfg(**{"init.top_fraction": 1.0, "init.pinch_fraction": 0.0, "init.top_section_fraction": 1.0,
+                      "init.claw_fraction": 1.0, "init.theta_sigma_rad": 0.0, "init.wrist_sigma_rad": 0.0,
+                      "init.claw_upright_weight": weight, "num_candidates": 4})
+        init = C.initial_grasps(prob, mesh, cfg.candidates)
+        pose = init["pose"]
+        with torch.no_grad():
+            frames = prob.kin.forward(pose[:, :3], sh.rotation_from_r6d(pose[:, 3:9]), C.coupled(prob, pose[:, 9:]))
+            x = C.contact_points(prob, frames, init["index"])
+            return float(C.claw_lean(prob, frames, init["index"], x).abs().mean())
+
+    free, upright = mean_lean(0.0), mean_lean(1000.0)
+    assert upright < 0.5 * free and upright < np.sin(np.radians(10.0))
+
+
 def _goblet_like_mesh():
     """A foot, a 1 cm stem and a bowl, from trimesh primitives (m)."""
     import trimesh

@@ -146,6 +146,16 @@ init:
   claw_descent_iterations: 150
   claw_step: 0.003           # RMSProp step of the descent (optimiser.mu, eps, bias_correction)
   claw_weight: 100.0         # per metre of pad-to-target distance, against E_pen's w_pen
+  # per sin^2 of each contact link's lean from vertical in its radial plane (candidates.claw_lean),
+  # in the claw descent. An upright link's straight side touches a round bead at its equator
+  # whatever its height, with a horizontal normal, so the squeeze does not push it off; a leaning
+  # one slides off unless its lean is inside the friction cone (atan mu = 14 deg for PET).
+  # Off by default. Measured at 1000 (bench_stability_vs_grip, nominal, seeds 0-2; the validated
+  # claws' median lean 19 -> 11 deg, plastic cup seed 0): rim grasps succeed far more often (paper
+  # cup 21 of 24 approachable; plastic cup held 16 of 19, 1 success; at 0: README), but their
+  # planned epsilon falls (horizontal normals at one height), no rim claw reaches the paper cup's
+  # top 5 by U, and ours there becomes a wall grasp at all three seeds
+  claw_upright_weight: 0.0
   profile_samples: 20000     # surface samples of the radius profile
   profile_bin_m: 0.005       # height bins of the radius profile
   stem_clearance_m: 0.005    # a pinched section leaves at least this between it and each pad
