@@ -507,8 +507,9 @@ def _rim_claw(problem: Problem, hull, pose, z_m, init, opt):
     outside it: the fingers in their order round the circle, ``init.claw_spacing_m`` apart about
     their mean azimuth, the thumb opposite -- pressing in from all sides, not a straight row on a
     chord. Then ``init.claw_descent_iterations`` descent steps on E_pen + E_self + E_joint +
-    E_table + claw_weight x the contacts' distance to those targets take the phalanges out of the
-    rim. Returns (pose (n,33), index (n,S))."""
+    E_table + claw_weight x the contacts' distance to those targets (+ claw_upright_weight x the
+    contact links' squared lean, :func:`claw_lean`) take the phalanges out of the rim. Returns
+    (pose (n,33), index (n,S))."""
     import torch
 
     pose = pose.clone()
@@ -1715,7 +1716,7 @@ def grasp_zone(contacts_m, zones: dict) -> str:
     """The zone most of the contacts (S,3) lie in (each named by :func:`zones.zone_of`, the rule
     every stage uses); ties go to the lowest contact's zone; '' where object.json has no zones.
     Select names a grasp by its weakest contact instead: it has the force map, this stage not."""
-    if not zones:
+    if not zones or len(contacts_m) == 0:
         return ""
     labels = [zone_of(float(z), zones) for z in contacts_m[:, 2]]
     counts = {l: labels.count(l) for l in labels}

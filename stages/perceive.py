@@ -32,7 +32,7 @@ from .artifact_io import json_number
 from .errors import UserError, check_choice, check_integer, check_positive
 from .workflow import Context, Stage
 
-STAGE = Stage(name="perceive", reads=(), config=("object", "perceive", "symmetry"), code_version=1,
+STAGE = Stage(name="perceive", reads=(), config=("object", "perceive", "symmetry"), code_version=2,
               writes=("object.glb", "object.json"),
               user_files=("object.path", "object.image", "object.mask"))
 

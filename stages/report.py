@@ -262,6 +262,7 @@ def zone_thickness_mm(row, zone: str) -> float | None:
     import numpy as np
 
     from .forcemap import zone_layers
+    from .zones import band_m
 
     npz, zones = artifact(row, "forcemap", "forcemap.npz"), read_json(row, "forcemap", "zones.json")
     if npz is None or not zones or zone not in zones.get("zones", {}):
@@ -269,7 +270,7 @@ def zone_thickness_mm(row, zone: str) -> float | None:
     z = zones["zones"][zone]
     with np.load(npz) as data:
         height, thickness = data["height_m"], data["thickness_m"]
-    cells = thickness[zone_layers(height, z["z_min_m"], z["z_max_m"])]
+    cells = thickness[zone_layers(height, *band_m(z))]
     cells = cells[np.isfinite(cells) & (cells > 0)]
     return None if cells.size == 0 else float(np.median(cells) * 1e3)
 

@@ -120,8 +120,9 @@ def apart_axes(second: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def plane_basis(axis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Unit vectors u, v (..., 3) completing each unit ``axis`` (..., 3) to a right-handed
     orthonormal frame (u, v, axis): u = axis x e normalised, e = e_x unless the axis lies within
-    acos 0.9 (26 deg) of it, then e_y; v = axis x u. The one tangent basis of the code base (the
-    object frame's plane, friction-cone edges, a fingertip's impedance frame)."""
+    acos 0.9 (26 deg) of it, then e_y; v = axis x u. The tangent basis wherever only the axis
+    matters (the object frame's plane, friction-cone edges, a start's tilt, a fingertip's impedance
+    frame); a hand's roll about its approach (candidates._palm_facing) is a choice, not a basis."""
     axis = np.asarray(axis, np.float64)
     helper = np.where(np.abs(axis[..., :1]) < 0.9, [1.0, 0.0, 0.0], [0.0, 1.0, 0.0])
     u = np.cross(axis, helper)

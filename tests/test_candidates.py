@@ -377,6 +377,7 @@ def test_zone_is_the_majority_of_contacts_ties_to_the_lowest():
     # contacts above every band are named by the nearest band, as select names them
     assert grasp_zone(c(0.095, 0.094, 0.05), zones) == "rim"
     assert grasp_zone(c(0.085), {}) == ""
+    assert grasp_zone(np.zeros((0, 3)), zones) == ""
 
 
 def test_npz_bytes_are_deterministic(tmp_path):
