@@ -1721,10 +1721,7 @@ def grasp_zone(contacts_m, zones: dict) -> str:
     labels = [zone_of(float(z), zones) for z in contacts_m[:, 2]]
     counts = {l: labels.count(l) for l in labels}
     best = max(counts.values())
-    for i in np.argsort(contacts_m[:, 2], kind="stable"):
-        if counts[labels[i]] == best:
-            return labels[i]
-    return ""
+    return next(labels[i] for i in np.argsort(contacts_m[:, 2], kind="stable") if counts[labels[i]] == best)
 
 
 # -- writing ---------------------------------------------------------------------------------------
