@@ -492,14 +492,17 @@ def initial_grasps(problem: Problem, mesh, cfg) -> dict:
             z_claw = problem.bead_z_m + claw_rng.uniform(*[float(d) for d in init.claw_bead_offset_m], size=k)
         else:
             z_claw = hull.bounds[1, 2] - claw_rng.uniform(*[float(d) for d in init.claw_depth_m], size=k)
+        upright = claw_rng.uniform(size=k) < float(init.claw_upright_fraction)
         rows = np.flatnonzero(claw)
-        pose[rows], index[rows] = _rim_claw(problem, hull, pose[rows], z_claw[rows], init, cfg.optimiser)
+        pose[rows], index[rows] = _rim_claw(problem, hull, pose[rows], z_claw[rows], upright[rows], init,
+                                            cfg.optimiser)
         kind[claw] = "rim_claw"
     return {"pose": pose, "index": index, "kind": kind}
 
 
-def _rim_claw(problem: Problem, hull, pose, z_m, init, opt):
-    """Top-section starts (pose (n,33)) bent into a claw round the rim at height z_m (n,) m.
+def _rim_claw(problem: Problem, hull, pose, z_m, upright, init, opt):
+    """Top-section starts (pose (n,33)) bent into a claw round the rim at height z_m (n,) m; the
+    ``upright`` (n,) bool ones with their contact links stood up beside it.
 
     Every contact slot takes its finger's pad point at the tip (nearest the tip site; of those the
     one facing the rim), and ``init.claw_iterations`` damped least-squares steps of the finger
@@ -507,9 +510,9 @@ def _rim_claw(problem: Problem, hull, pose, z_m, init, opt):
     outside it: the fingers in their order round the circle, ``init.claw_spacing_m`` apart about
     their mean azimuth, the thumb opposite -- pressing in from all sides, not a straight row on a
     chord. Then ``init.claw_descent_iterations`` descent steps on E_pen + E_self + E_joint +
-    E_table + claw_weight x the contacts' distance to those targets (+ claw_upright_weight x the
-    contact links' squared lean, :func:`claw_lean`) take the phalanges out of the rim. Returns
-    (pose (n,33), index (n,S))."""
+    E_table + claw_weight x the contacts' distance to those targets (+ for the upright ones
+    claw_upright_weight x the contact links' squared lean, :func:`claw_lean`) take the phalanges
+    out of the rim. Returns (pose (n,33), index (n,S))."""
     import torch
 
     pose = pose.clone()
@@ -553,6 +556,8 @@ def _rim_claw(problem: Problem, hull, pose, z_m, init, opt):
     # the IK leaves phalanges in the bead: descend on everything but E_fc and E_dis, the contacts
     # held to their targets instead
     w = problem.weights
+    upright_weight = float(init.claw_upright_weight) * torch.as_tensor(upright, dtype=pose.dtype, device=pose.device)
+
     def value_and_grad(q):
         q = q.detach().requires_grad_(True)
         _, terms, extra = energy(problem, q, index)
@@ -560,7 +565,7 @@ def _rim_claw(problem: Problem, hull, pose, z_m, init, opt):
         e = (w["pen"] * terms["pen"] + w["self"] * terms["self"] + w["joint"] * terms["joint"]
              + w["table"] * terms["table"]
              + float(init.claw_weight) * (extra["x"] - target).norm(dim=-1).sum(dim=1)
-             + float(init.claw_upright_weight) * (lean ** 2).sum(dim=1))
+             + upright_weight * (lean ** 2).sum(dim=1))
         (g,) = torch.autograd.grad(e.sum(), q)
         return e.detach(), g
 

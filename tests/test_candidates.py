@@ -635,8 +635,9 @@ def test_contact_axes_are_the_contact_links_capsule_axes_in_mujoco(problem):
 
 
 def test_claw_upright_weight_stands_the_contact_links_up_beside_the_rim(problem):
-    """The claw descent's upright term (init.claw_upright_weight) turns the contact links towards
-    vertical in their radial planes, the side of each link then facing the rim."""
+    """The claw descent's upright term (init.claw_upright_weight, on the init.claw_upright_fraction
+    share of the claws) turns the contact links towards vertical in their radial planes, the side
+    of each link then facing the rim."""
     import dataclasses
 
     import torch
@@ -647,10 +648,11 @@ def test_claw_upright_weight_stands_the_contact_links_up_beside_the_rim(problem)
     prob, mesh, _ = problem
     prob = dataclasses.replace(prob, bead_z_m=None)
 
-    def mean_lean(weight: float) -> float:
+    def mean_lean(fraction: float) -> float:
         cfg = _cfg(**{"init.top_fraction": 1.0, "init.pinch_fraction": 0.0, "init.top_section_fraction": 1.0,
                       "init.claw_fraction": 1.0, "init.theta_sigma_rad": 0.0, "init.wrist_sigma_rad": 0.0,
-                      "init.claw_upright_weight": weight, "num_candidates": 4})
+                      "init.claw_upright_weight": 1000.0, "init.claw_upright_fraction": fraction,
+                      "num_candidates": 4})
         init = C.initial_grasps(prob, mesh, cfg.candidates)
         pose = init["pose"]
         with torch.no_grad():
@@ -658,7 +660,7 @@ def test_claw_upright_weight_stands_the_contact_links_up_beside_the_rim(problem)
             x = C.contact_points(prob, frames, init["index"])
             return float(C.claw_lean(prob, frames, init["index"], x).abs().mean())
 
-    free, upright = mean_lean(0.0), mean_lean(1000.0)
+    free, upright = mean_lean(0.0), mean_lean(1.0)
     assert upright < 0.5 * free and upright < np.sin(np.radians(10.0))
 
 

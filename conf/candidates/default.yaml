@@ -146,16 +146,21 @@ init:
   claw_descent_iterations: 150
   claw_step: 0.003           # RMSProp step of the descent (optimiser.mu, eps, bias_correction)
   claw_weight: 100.0         # per metre of pad-to-target distance, against E_pen's w_pen
-  # per sin^2 of each contact link's lean from vertical in its radial plane (candidates.claw_lean),
-  # in the claw descent. An upright link's straight side touches a round bead at its equator
-  # whatever its height, with a horizontal normal, so the squeeze does not push it off; a leaning
-  # one slides off unless its lean is inside the friction cone (atan mu = 14 deg for PET).
-  # Off by default. Measured at 1000 (bench_stability_vs_grip, nominal, seeds 0-2; the validated
-  # claws' median lean 19 -> 11 deg, plastic cup seed 0): rim grasps succeed far more often (paper
-  # cup 21 of 24 approachable; plastic cup held 16 of 19, 1 success; at 0: README), but their
-  # planned epsilon falls (horizontal normals at one height), no rim claw reaches the paper cup's
-  # top 5 by U, and ours there becomes a wall grasp at all three seeds
-  claw_upright_weight: 0.0
+  # Upright claws. claw_upright_weight: per sin^2 of each contact link's lean from vertical in its
+  # radial plane (candidates.claw_lean), in the claw descent; claw_upright_fraction: the share of
+  # the claws that get it (a draw of the claw stream after the others, so the rest stay as they
+  # were). An upright link's straight side touches a round bead at its equator whatever its
+  # height, with a horizontal normal, so the squeeze does not push it off; a leaning one slides off
+  # unless its lean is inside the friction cone (atan mu = 14 deg for PET). Off (fraction 0) by
+  # default. Measured (bench_stability_vs_grip, nominal, seeds 0-2; README "upright claws"):
+  # fraction 1 (the validated claws' median lean 19 -> 11 deg, plastic cup seed 0): rim grasps
+  # succeed far more often (paper cup 21 of 24 approachable, plastic cup held 16 of 19), but
+  # their planned epsilon falls (horizontal normals at one height), no rim claw reaches the paper
+  # cup's top 5 by U and ours there is a wall grasp at all three seeds; fraction 0.5: ours is a
+  # rim grasp at 4 of 6 runs (3 at 0), held 6 of 6 (5), without a violation 3 of 6 (3), but the
+  # paper cup's seed-0 rim pick is lost and every plastic rim pick has a violation
+  claw_upright_weight: 1000.0
+  claw_upright_fraction: 0.0  # the share of the claws stood upright (own draw of the claw stream)
   profile_samples: 20000     # surface samples of the radius profile
   profile_bin_m: 0.005       # height bins of the radius profile
   stem_clearance_m: 0.005    # a pinched section leaves at least this between it and each pad
