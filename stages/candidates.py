@@ -561,11 +561,11 @@ def _rim_claw(problem: Problem, hull, pose, z_m, upright, init, opt):
     def value_and_grad(q):
         q = q.detach().requires_grad_(True)
         _, terms, extra = energy(problem, q, index)
-        lean = claw_lean(problem, extra["frames"], index, target)
         e = (w["pen"] * terms["pen"] + w["self"] * terms["self"] + w["joint"] * terms["joint"]
              + w["table"] * terms["table"]
-             + float(init.claw_weight) * (extra["x"] - target).norm(dim=-1).sum(dim=1)
-             + upright_weight * (lean ** 2).sum(dim=1))
+             + float(init.claw_weight) * (extra["x"] - target).norm(dim=-1).sum(dim=1))
+        if upright.any():
+            e = e + upright_weight * (claw_lean(problem, extra["frames"], index, target) ** 2).sum(dim=1)
         (g,) = torch.autograd.grad(e.sum(), q)
         return e.detach(), g
 

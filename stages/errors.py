@@ -24,10 +24,26 @@ def check_integer(key: str, value, least: int) -> int:
 
 def check_positive(key: str, value, unit: str = "") -> float:
     """value as a finite float > 0, else a UserError naming ``key`` (and the unit meant)."""
+    number = _finite_or_nan(value)
+    if not number > 0:
+        raise UserError(f"{key}={value}: expected a positive number" + (f" ({unit})" if unit else ""))
+    return number
+
+
+def check_non_negative(key: str, value) -> float:
+    """value as a finite float >= 0, else a UserError naming ``key``."""
+    number = _finite_or_nan(value)
+    if not number >= 0:
+        raise UserError(f"{key}={value}: expected a number >= 0")
+    return number
+
+
+def _finite_or_nan(value) -> float:
+    """float(value) when it is a finite number (not a bool), else NaN (which fails every bound)."""
+    if isinstance(value, bool):
+        return math.nan
     try:
         number = float(value)
     except (TypeError, ValueError):
-        number = math.nan
-    if not (math.isfinite(number) and number > 0):
-        raise UserError(f"{key}={value}: expected a positive number" + (f" ({unit})" if unit else ""))
-    return number
+        return math.nan
+    return number if math.isfinite(number) else math.nan

@@ -39,7 +39,7 @@ import numpy as np
 from . import symmetry
 from .asset import GEOM_PRIM as GEOM_PATH   # the asset contract: the mesh prim of object.usda
 from .artifact_io import load_object_glb, save_npz_deterministic, usd_mesh_points_m
-from .errors import UserError, check_integer, check_positive
+from .errors import UserError, check_integer, check_non_negative, check_positive
 from .workflow import Context, Stage
 from .zones import band_m
 
@@ -106,8 +106,7 @@ def check_config(cfg, material) -> None:
     if not -1.0 < float(material.poisson_ratio) <= 0.5:
         raise UserError(f"material.poisson_ratio={material.poisson_ratio}: expected a number in (-1, 0.5]")
     for key in ("reinforcement.gain", "occluder_radius_tol", "smoothing.height_fill_layers"):
-        if not float(OmegaConf.select(cfg, key)) >= 0:
-            raise UserError(f"forcemap.{key}={OmegaConf.select(cfg, key)}: expected a number >= 0")
+        check_non_negative(f"forcemap.{key}", OmegaConf.select(cfg, key))
     import matplotlib
 
     if str(cfg.colormap) not in matplotlib.colormaps:

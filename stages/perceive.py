@@ -302,14 +302,13 @@ def to_object_frame(mesh, frame: np.ndarray, params, scale) -> tuple[np.ndarray,
     Returns (transform (4, 4): file → object frame, scale: file units → m, unit name).
     """
     mesh.apply_transform(frame)
-    given = scale
-    scale, units = mesh_units(mesh, params.mesh, scale)
-    check_size("object.scale", f"null (detected: {units})" if given is None else given,
-               float(mesh.extents.max()) * scale, params)
-    place = np.diag([scale, scale, scale, 1.0])
-    place[2, 3] = -scale * mesh.bounds[0, 2]                            # base at z = 0
+    metres, units = mesh_units(mesh, params.mesh, scale)
+    check_size("object.scale", f"null (detected: {units})" if scale is None else scale,
+               float(mesh.extents.max()) * metres, params)
+    place = np.diag([metres, metres, metres, 1.0])
+    place[2, 3] = -metres * mesh.bounds[0, 2]                           # base at z = 0
     mesh.apply_transform(place)
-    return place @ frame, scale, units
+    return place @ frame, metres, units
 
 
 def mesh_units(mesh, cfg, scale) -> tuple[float, str]:
@@ -331,11 +330,10 @@ def given_scale(scale, units: dict) -> tuple[float, str]:
     name = scale.strip() if isinstance(scale, str) else None
     if name in units:
         return units[name], name
-    if not isinstance(scale, bool):             # float(True) would be a scale of 1
-        try:
-            return check_positive("object.scale", scale), "given"
-        except UserError:
-            pass
+    try:
+        return check_positive("object.scale", scale), "given"   # a bool is no scale
+    except UserError:
+        pass
     raise UserError(f"object.scale={scale}: expected a positive number (file units → m) or a "
                     f"unit: {', '.join(units)}")
 

@@ -189,8 +189,6 @@ def _is_nan(value) -> bool:
     return isinstance(value, float) and math.isnan(value)
 
 
-
-
 # -- 2. reading artifacts of a row ---------------------------------------------------------------
 def artifact(row, stage: str, name: str) -> Path | None:
     """Path of file ``name`` of ``stage``'s artifact used by a summary row, or None."""
