@@ -363,6 +363,7 @@ def test_bad_config_is_a_user_error(tmp_path):
     for key, value, expected in (("material.poisson_ratio", 1.2, r"in \(-1, 0.5\]"),
                                  ("forcemap.reinforcement.gain", -1.0, ">= 0"),
                                  ("forcemap.occluder_radius_tol", -0.1, ">= 0"),
+                                 ("forcemap.smoothing.height_fill_layers", "abc", ">= 0"),
                                  ("forcemap.smoothing.angle_median_bins", 0, "integer >= 1"),
                                  ("forcemap.colormap", "NoSuchMap", "matplotlib colormap")):
         bad = config(**{key: value})
