@@ -16,6 +16,8 @@ from __future__ import annotations
 import importlib
 import json
 import logging
+import platform
+import sys
 import time
 from dataclasses import dataclass, field
 from importlib import metadata
@@ -157,6 +159,27 @@ def package_versions() -> dict[str, str]:
     return versions
 
 
+def platform_record() -> dict[str, str]:
+    """The machine a stage ran on (CPU model, and torch's vectorised-kernel level where the stage
+    loaded torch). The candidates' optimisation is chaotic in its floating point: the same commit
+    and config gave other grasps on another machine (README, "Reproducibility")."""
+    record = {"machine": platform.machine(), "python": platform.python_version(), "cpu": _cpu_model()}
+    torch = sys.modules.get("torch")
+    if torch is not None:
+        record["torch_cpu_capability"] = str(torch.backends.cpu.get_cpu_capability())
+    return record
+
+
+def _cpu_model() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown"
+
+
 @dataclass
 class StageRecord:
     """One stage's line in run.json."""
@@ -236,7 +259,7 @@ def _compute(stage: Stage, module: ModuleType, cfg: DictConfig, view: dict, inpu
     (tmp / RESULT_FILE).write_text(json.dumps(result, indent=2, sort_keys=True, default=float))
     return {"code_version": stage.code_version, "config": view, "inputs": inputs,
             "seconds": time.perf_counter() - started, "timings": timings,
-            "versions": package_versions()}
+            "versions": package_versions(), "platform": platform_record()}
 
 
 def _read_result(artifact: Artifact):

@@ -347,6 +347,34 @@ def test_timings_stay_out_of_the_hashed_files(tmp_path, compose):
     assert (Path(second.dir) / "result.json").read_bytes() == result_file.read_bytes()
 
 
+def test_the_manifest_names_the_machine_that_built_the_artifact(tmp_path, compose, monkeypatch):
+    """Each manifest records its package versions and the machine (the candidates' optimisation gives
+    other grasps on another CPU); torch's kernel level only where torch was loaded, never by importing it."""
+    import platform
+
+    store = ArtifactStore(tmp_path / "art")
+    monkeypatch.delitem(sys.modules, "torch", raising=False)
+    record = run_pipeline(compose(BASE), [standin("perceive", (), ("object",))], store)[0]
+    manifest = json.loads((Path(record.dir) / "manifest.json").read_text())
+    assert manifest["platform"]["machine"] == platform.machine()
+    assert manifest["platform"]["python"] == platform.python_version()
+    assert manifest["platform"]["cpu"]
+    assert "torch_cpu_capability" not in manifest["platform"] and "torch" not in sys.modules
+    assert manifest["versions"]["numpy"]
+
+    class FakeTorch:  # a stage that loaded torch: its kernel level is recorded
+        class backends:
+            class cpu:
+                @staticmethod
+                def get_cpu_capability():
+                    return "AVX2"
+
+    monkeypatch.setitem(sys.modules, "torch", FakeTorch)
+    record = run_pipeline(compose(BASE), [standin("perceive", (), ("object",))], ArtifactStore(tmp_path / "b"))[0]
+    manifest = json.loads((Path(record.dir) / "manifest.json").read_text())
+    assert manifest["platform"]["torch_cpu_capability"] == "AVX2"
+
+
 def test_real_stage_declarations_follow_the_design():
     """The real stages declare what DESIGN §1 says they read (so the matrix above holds for them)."""
     from stages.pipeline import PIPELINE

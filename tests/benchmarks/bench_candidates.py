@@ -50,6 +50,9 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=1)
     ap.add_argument("--root", default="/tmp/bench_candidates_art")
     args = ap.parse_args()
+    from stages.workflow import platform_record
+
+    print(f"machine: {platform_record()}")   # its numbers depend on it (README, Reproducibility)
     print(f"{'object':14s} {'iters':>5s} {'K':>3s} {'optimise_s':>10s} {'validate_s':>10s} {'total_s':>8s} "
           f"{'pass_rate':>9s} {'validated':>9s} {'valid/s':>7s} {'E_median':>8s}")
     for obj in args.objects.split(","):

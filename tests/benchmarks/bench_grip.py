@@ -32,6 +32,9 @@ from stages import grip, shadow_hand as sh  # noqa: E402
 
 def main(sim_seconds: float = 2.0) -> None:
     import mujoco
+    from stages.workflow import platform_record
+
+    print(f"machine: {platform_record()}")   # its numbers depend on it (README, Reproducibility)
 
     cfg = OmegaConf.load(REPO / "conf" / "grip" / "default.yaml")
     hand_cfg = OmegaConf.load(REPO / "conf" / "hand" / "shadow.yaml")

@@ -195,6 +195,9 @@ def main() -> None:
     ap.add_argument("--override", action="append", default=[], metavar="KEY=VALUE",
                     help="a run.py override for every run (repeatable)")
     args = ap.parse_args()
+    from stages.workflow import platform_record
+
+    print(f"machine: {platform_record()}")   # its numbers depend on it (README, Reproducibility)
     pooled = []
     for obj in args.objects.split(","):
         for seed in [int(s) for s in args.seeds.split(",")]:
