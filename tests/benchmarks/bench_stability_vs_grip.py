@@ -8,6 +8,8 @@ Table II. Prints per run:
 * how many grasps the grip could approach and how many it held (and their violations), and per
   zone of the grasp (select's: its weakest contact's) how many it held and how many succeeded
   (held with 0 violations): whether any grasp of a strong zone can meet Table II under nominal;
+  and where the touching fingers of the held ones ended: against at least half the grasp's planned
+  F*_min (kept), against less (slid onto a weaker surface), or off the object;
 * the correlation of "held" with each epsilon of rankings.csv: the planned contacts' of the fingers
   the grip presses (epsilon_planned) and the validation's squeeze contacts' (epsilon_squeeze);
 * for each choice of ``select.utility.stability.contacts`` (executed, planned, squeeze): U
@@ -92,7 +94,29 @@ def grip_one(ctx, G, UserError, cand, i: int, physics: dict, lam: float, cfg, fo
                        episode.targets, episode.forcemap, cfg.grip)
     summary = G.summarize(trace, cfg.grip)
     return {"feasible": True, "held": bool(summary["held"]), "violations": int(summary["violations"]),
-            "success": bool(summary["success"])}
+            "success": bool(summary["success"]), "end_bound_n": end_bounds(trace, summary)}
+
+
+def end_bounds(trace, summary) -> list[float]:
+    """The admissible force (N) each finger that touched the object pressed against at the end of
+    the hold (nan: it had lost contact); the fingers that never touched are left out."""
+    last = np.asarray(trace.bound_n[-1], float)
+    in_contact = np.asarray(trace.in_contact[-1], bool)
+    return [float(last[k]) if in_contact[k] else float("nan")
+            for k in np.flatnonzero(np.asarray(summary["finger_touched"], bool))]
+
+
+def where_fingers_ended(group) -> str:
+    """Over a zone's held grasps: how many touching fingers ended against at least half the grasp's
+    planned F*_min (still on its zone), how many against less (slid onto a weaker surface: a rim
+    claw's pad in the notch between bead and wall), how many off the object."""
+    kept = slid = lost = 0
+    for f_min, bounds in zip(group["f_min_n"], group["end_bound_n"]):
+        b = np.asarray(bounds, float)
+        kept += int((b >= 0.5 * f_min).sum())
+        slid += int((b < 0.5 * f_min).sum())
+        lost += int(np.isnan(b).sum())
+    return f"fingers at the end kept {kept}, slid {slid}, off {lost}"
 
 
 def utility_with(rows, eps: np.ndarray, cfg) -> np.ndarray:
@@ -155,9 +179,11 @@ def compare_choices(obj: str, seed: int, rows, enveloping: np.ndarray, cfg, top_
     print(f"{obj:12s} seed {seed}: approachable {int(eligible.sum()):2d}, held {int(ok.sum()):2d} ({ok.mean():.0%}), "
           f"with violations {int((run['violations'] > 0).sum())}; corr(held, eps planned) "
           f"{corr['epsilon_planned']:+.2f}, (held, eps squeeze) {corr['epsilon_squeeze']:+.2f}")
-    print("    by zone (approachable: held, success = held with 0 violations): " + "; ".join(
-        f"{zone} {len(group)}: held {int(group['held'].sum())}, success {int(group['success'].sum())}"
-        for zone, group in run.groupby("zone")))
+    print("    by zone (approachable: held, success = held with 0 violations; of the held ones' fingers, "
+          "kept = ended on >= half the planned F*_min): " + "; ".join(
+              f"{zone} {len(group)}: held {int(group['held'].sum())}, success {int(group['success'].sum())}, "
+              f"{where_fingers_ended(group[group['held']])}"
+              for zone, group in run.groupby("zone")))
     out = [{"choice": "corr_planned", "top_held": corr["epsilon_planned"]},
            {"choice": "corr_squeeze", "top_held": corr["epsilon_squeeze"]}]
     blocked = lambda i: None if feasible[i] else "no approach"
@@ -216,6 +242,7 @@ def main() -> None:
             rows["held"] = [outcome.get(int(i), {}).get("held", False) for i in rows["index"]]
             rows["violations"] = [outcome.get(int(i), {}).get("violations") or 0 for i in rows["index"]]
             rows["success"] = [outcome.get(int(i), {}).get("success", False) for i in rows["index"]]
+            rows["end_bound_n"] = [outcome.get(int(i), {}).get("end_bound_n", []) for i in rows["index"]]
             pooled += compare_choices(obj, seed, rows, S.enveloping_grasps(cand)[rows["index"].to_numpy()],
                                       cfg, args.top_m)
     if not pooled:
