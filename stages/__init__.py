@@ -1,2 +1,38 @@
 """GraspSense stages: one module per pipeline stage (order in stages/pipeline.py) plus the workflow
-core (workflow.py, store.py) and the command line (cli.py, task.py)."""
+core (workflow.py, store.py) and the command line (cli.py, task.py).
+
+Importing the package pins torch's CPU kernels (:func:`pin_cpu_kernels`) before any stage loads torch.
+"""
+
+import os
+import platform
+from pathlib import Path
+
+#: Environment settings that fix the code path of torch's CPU kernels on an x86-64 CPU with AVX2 and
+#: FMA. The candidates' optimisation is chaotic in its floating point, and by default both its ATen
+#: kernels and Intel MKL (torch's BLAS) pick their code path from the CPU: on one machine,
+#: ATEN_CPU_CAPABILITY=default or MKL_CBWR=COMPATIBLE each gave other grasps. A value already set in
+#: the environment is kept.
+PINNED_KERNELS = {"ATEN_CPU_CAPABILITY": "avx2", "MKL_CBWR": "AVX2"}
+
+
+def pin_cpu_kernels() -> dict[str, str]:
+    """Set :data:`PINNED_KERNELS` (unless already set) where the CPU has AVX2 and FMA; return the
+    kernel settings in force. Takes effect only if torch is not loaded yet."""
+    if platform.machine().lower() in ("x86_64", "amd64") and _cpu_has("avx2", "fma"):
+        for name, value in PINNED_KERNELS.items():
+            os.environ.setdefault(name, value)
+    return {name: os.environ[name] for name in PINNED_KERNELS if name in os.environ}
+
+
+def _cpu_has(*flags: str) -> bool:
+    try:
+        text = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return False
+    line = next((ln for ln in text.splitlines() if ln.startswith("flags")), "")
+    present = set(line.split(":", 1)[-1].split())
+    return all(flag in present for flag in flags)
+
+
+pin_cpu_kernels()

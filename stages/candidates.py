@@ -68,7 +68,7 @@ from .workflow import Stage
 from .zones import zone_of
 
 STAGE = Stage(name="candidates", reads=("perceive", "asset"),
-              config=("hand", "candidates", "material.friction_static"), code_version=22,
+              config=("hand", "candidates", "material.friction_static"), code_version=23,
               writes=("candidates.npz", "candidates.csv", "protocol.json", "best.png"),
               run_only=("progress",), model_files=sh.hand_model_files)
 

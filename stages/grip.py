@@ -80,7 +80,7 @@ from .task import check_lambda
 from .workflow import Context, Stage
 
 STAGE = Stage(name="grip", reads=("select", "candidates", "forcemap", "asset"),
-              config=("grip", "hand", "task.lambda"), code_version=23, writes=("grip.mcap", "grip.json", "grip.png"),
+              config=("grip", "hand", "task.lambda"), code_version=24, writes=("grip.mcap", "grip.json", "grip.png"),
               model_files=sh.hand_model_files)
 
 CONDITIONS = ("adaptive", "nominal", "under", "over")

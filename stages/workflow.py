@@ -160,10 +160,14 @@ def package_versions() -> dict[str, str]:
 
 
 def platform_record() -> dict[str, str]:
-    """The machine a stage ran on (CPU model, and torch's vectorised-kernel level where the stage
-    loaded torch). The candidates' optimisation is chaotic in its floating point: the same commit
-    and config gave other grasps on another machine (README, "Reproducibility")."""
-    record = {"machine": platform.machine(), "python": platform.python_version(), "cpu": _cpu_model()}
+    """The machine a stage ran on: CPU model, the pinned kernel settings (``stages.PINNED_KERNELS``)
+    and torch's vectorised-kernel level where the stage loaded torch. The candidates' optimisation
+    is chaotic in its floating point: the same commit and config gave other grasps on another
+    machine (README, "Reproducibility across machines")."""
+    from . import pin_cpu_kernels
+
+    record = {"machine": platform.machine(), "python": platform.python_version(), "cpu": _cpu_model(),
+              "kernels": pin_cpu_kernels()}
     torch = sys.modules.get("torch")
     if torch is not None:
         record["torch_cpu_capability"] = str(torch.backends.cpu.get_cpu_capability())

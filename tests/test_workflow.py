@@ -396,3 +396,25 @@ def test_real_stage_declarations_follow_the_design():
     files = hand_model_files()
     assert "robot.xml" in files and any(name.endswith(".stl") for name in files)
     assert declared["candidates"].run_only == ("progress",)
+
+
+def test_importing_stages_pins_torch_cpu_kernels_before_torch_loads():
+    """On an x86-64 CPU with AVX2 + FMA, importing ``stages`` fixes torch's kernel code paths (the
+    candidates' grasps depend on them), so torch runs its AVX2 kernels even on an AVX-512 CPU; a
+    value the user set is kept; the manifest's platform record names the settings."""
+    import platform
+
+    from stages import PINNED_KERNELS, _cpu_has
+
+    if platform.machine().lower() not in ("x86_64", "amd64") or not _cpu_has("avx2", "fma"):
+        pytest.skip("the kernels are pinned on x86-64 CPUs with AVX2 and FMA only")
+    clean = {k: v for k, v in os.environ.items() if k not in PINNED_KERNELS}
+    probe = ("import json, os, stages, torch; from stages.workflow import platform_record; "
+             "print(json.dumps([{k: os.environ.get(k) for k in stages.PINNED_KERNELS}, "
+             "str(torch.backends.cpu.get_cpu_capability()), platform_record()['kernels']]))")
+    run = lambda env: json.loads(subprocess.run([sys.executable, "-c", probe], cwd=REPO, env=env, check=True,
+                                                capture_output=True, text=True).stdout)
+    settings, capability, recorded = run(clean)
+    assert settings == PINNED_KERNELS and capability == "AVX2" and recorded == PINNED_KERNELS
+    settings, _, recorded = run({**clean, "MKL_CBWR": "COMPATIBLE"})
+    assert settings["MKL_CBWR"] == "COMPATIBLE" and recorded["MKL_CBWR"] == "COMPATIBLE"
