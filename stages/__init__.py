@@ -16,22 +16,35 @@ from pathlib import Path
 PINNED_KERNELS = {"ATEN_CPU_CAPABILITY": "avx2", "MKL_CBWR": "AVX2"}
 
 
-def pin_cpu_kernels() -> dict[str, str]:
-    """Set :data:`PINNED_KERNELS` (unless already set) where the CPU has AVX2 and FMA; return the
-    kernel settings in force. Takes effect only if torch is not loaded yet."""
+def pin_cpu_kernels() -> None:
+    """Set :data:`PINNED_KERNELS` (unless already set) where the CPU is x86-64 with AVX2 and FMA.
+    Takes effect only if torch is not loaded yet."""
     if platform.machine().lower() in ("x86_64", "amd64") and _cpu_has("avx2", "fma"):
         for name, value in PINNED_KERNELS.items():
             os.environ.setdefault(name, value)
+
+
+def kernel_settings() -> dict[str, str]:
+    """The :data:`PINNED_KERNELS` variables in force (pinned here or set by the user)."""
     return {name: os.environ[name] for name in PINNED_KERNELS if name in os.environ}
 
 
-def _cpu_has(*flags: str) -> bool:
+def cpuinfo_field(name: str) -> str | None:
+    """The value of the first ``name`` line of /proc/cpuinfo (e.g. "model name", "flags"); None
+    where there is no such file or line."""
     try:
-        text = Path("/proc/cpuinfo").read_text()
+        lines = Path("/proc/cpuinfo").read_text().splitlines()
     except OSError:
-        return False
-    line = next((ln for ln in text.splitlines() if ln.startswith("flags")), "")
-    present = set(line.split(":", 1)[-1].split())
+        return None
+    for line in lines:
+        key, _, value = line.partition(":")
+        if key.strip() == name:
+            return value.strip()
+    return None
+
+
+def _cpu_has(*flags: str) -> bool:
+    present = set((cpuinfo_field("flags") or "").split())
     return all(flag in present for flag in flags)
 
 

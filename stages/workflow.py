@@ -159,29 +159,20 @@ def package_versions() -> dict[str, str]:
     return versions
 
 
-def platform_record() -> dict[str, str]:
+def platform_record() -> dict:
     """The machine a stage ran on: CPU model, the pinned kernel settings (``stages.PINNED_KERNELS``)
     and torch's vectorised-kernel level where the stage loaded torch. The candidates' optimisation
     is chaotic in its floating point: the same commit and config gave other grasps on another
     machine (README, "Reproducibility across machines")."""
-    from . import pin_cpu_kernels
+    from . import cpuinfo_field, kernel_settings
 
-    record = {"machine": platform.machine(), "python": platform.python_version(), "cpu": _cpu_model(),
-              "kernels": pin_cpu_kernels()}
+    record = {"machine": platform.machine(), "python": platform.python_version(),
+              "cpu": cpuinfo_field("model name") or platform.processor() or "unknown",
+              "kernels": kernel_settings()}
     torch = sys.modules.get("torch")
     if torch is not None:
         record["torch_cpu_capability"] = str(torch.backends.cpu.get_cpu_capability())
     return record
-
-
-def _cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
 
 
 @dataclass

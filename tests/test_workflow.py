@@ -398,23 +398,47 @@ def test_real_stage_declarations_follow_the_design():
     assert declared["candidates"].run_only == ("progress",)
 
 
+def test_pin_cpu_kernels_sets_the_pins_only_on_x86_64_with_avx2_and_keeps_a_users_value(monkeypatch):
+    """The pin is set on an x86-64 CPU with AVX2 + FMA, left unset elsewhere (an ARM machine, an x86
+    CPU without AVX2), and never overrides a value already in the environment."""
+    import stages
+
+    def settings_on(machine, has_avx2, preset=None):
+        for name in stages.PINNED_KERNELS:
+            monkeypatch.delenv(name, raising=False)
+        for name, value in (preset or {}).items():
+            monkeypatch.setenv(name, value)
+        monkeypatch.setattr(stages.platform, "machine", lambda: machine)
+        monkeypatch.setattr(stages, "_cpu_has", lambda *flags: has_avx2)
+        stages.pin_cpu_kernels()
+        return stages.kernel_settings()
+
+    assert settings_on("x86_64", True) == stages.PINNED_KERNELS
+    assert settings_on("x86_64", False) == {}
+    assert settings_on("aarch64", True) == {}
+    assert settings_on("x86_64", True, {"MKL_CBWR": "COMPATIBLE"}) == {**stages.PINNED_KERNELS,
+                                                                        "MKL_CBWR": "COMPATIBLE"}
+
+
 def test_importing_stages_pins_torch_cpu_kernels_before_torch_loads():
-    """On an x86-64 CPU with AVX2 + FMA, importing ``stages`` fixes torch's kernel code paths (the
-    candidates' grasps depend on them), so torch runs its AVX2 kernels even on an AVX-512 CPU; a
-    value the user set is kept; the manifest's platform record names the settings."""
+    """Importing ``stages`` in a fresh process sets the pin before torch loads, so torch runs its AVX2
+    kernels even on an AVX-512 CPU (on a CPU the pin does not apply, nothing is set); a value the
+    user set is kept; the manifest's platform record names the settings."""
     import platform
 
     from stages import PINNED_KERNELS, _cpu_has
 
-    if platform.machine().lower() not in ("x86_64", "amd64") or not _cpu_has("avx2", "fma"):
-        pytest.skip("the kernels are pinned on x86-64 CPUs with AVX2 and FMA only")
+    pinned = platform.machine().lower() in ("x86_64", "amd64") and _cpu_has("avx2", "fma")
+    expected = dict(PINNED_KERNELS) if pinned else {}
     clean = {k: v for k, v in os.environ.items() if k not in PINNED_KERNELS}
     probe = ("import json, os, stages, torch; from stages.workflow import platform_record; "
-             "print(json.dumps([{k: os.environ.get(k) for k in stages.PINNED_KERNELS}, "
-             "str(torch.backends.cpu.get_cpu_capability()), platform_record()['kernels']]))")
+             "print(json.dumps([stages.kernel_settings(), str(torch.backends.cpu.get_cpu_capability()), "
+             "platform_record()['kernels']]))")
     run = lambda env: json.loads(subprocess.run([sys.executable, "-c", probe], cwd=REPO, env=env, check=True,
                                                 capture_output=True, text=True).stdout)
     settings, capability, recorded = run(clean)
-    assert settings == PINNED_KERNELS and capability == "AVX2" and recorded == PINNED_KERNELS
+    assert settings == expected and recorded == expected
+    if pinned:
+        assert capability == "AVX2"
     settings, _, recorded = run({**clean, "MKL_CBWR": "COMPATIBLE"})
     assert settings["MKL_CBWR"] == "COMPATIBLE" and recorded["MKL_CBWR"] == "COMPATIBLE"
