@@ -7,7 +7,8 @@ seated in MuJoCo, candidates.seat_wraps).
         [--iterations 0,200,800] [--k 50] [--repeats 1] [--root /tmp/bench_candidates_art]
 
 Upstream artifacts (perceive, asset) are built with run.py into --root first. Prints one line per
-(object, iterations) with the median over repeats.
+(object, iterations) with the median over repeats, and the range of the total over them (this
+kind of machine is shared: the same run has taken 70-91 s on one of them within ten minutes).
 """
 
 from __future__ import annotations
@@ -15,9 +16,7 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
-import subprocess
 import sys
-import tempfile
 import time
 import warnings
 from pathlib import Path
@@ -25,14 +24,14 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(REPO))
 
+from _pipeline import run_record  # noqa: E402
+
 
 def upstream(obj: str, root: str) -> tuple[Path, Path]:
     """The perceive and asset artifact folders of ``obj``, from the run record of run.py until=asset
     (the newest folder on disk may belong to another object)."""
-    with tempfile.TemporaryDirectory() as run_dir:
-        subprocess.run([sys.executable, "run.py", f"object={obj}", "until=asset", f"artifacts.root={root}",
-                        f"hydra.run.dir={run_dir}"], cwd=REPO, check=True, capture_output=True)
-        stages = {s["name"]: Path(s["dir"]) for s in json.loads((Path(run_dir) / "run.json").read_text())["stages"]}
+    record = run_record(f"object={obj}", "until=asset", f"artifacts.root={root}")
+    stages = {s["name"]: Path(s["dir"]) for s in record["stages"]}
     return stages["perceive"], stages["asset"]
 
 
@@ -54,7 +53,7 @@ def main() -> None:
 
     print(f"machine: {platform_record()}")   # its numbers depend on it (README, Reproducibility)
     print(f"{'object':14s} {'iters':>5s} {'K':>3s} {'optimise_s':>10s} {'validate_s':>10s} {'total_s':>8s} "
-          f"{'pass_rate':>9s} {'validated':>9s} {'valid/s':>7s} {'E_median':>8s}")
+          f"{'pass_rate':>9s} {'validated':>9s} {'valid/s':>7s} {'E_median':>8s} {'total_range_s':>13s}")
     for obj in args.objects.split(","):
         perceive, asset = upstream(obj, args.root)
         info = json.loads((perceive / "object.json").read_text())
@@ -76,8 +75,10 @@ def main() -> None:
                 rows.append((t1 - t0, t2 - t1, outcome["passed"].mean(), int(outcome["passed"].sum()),
                              float(statistics.median(grasps["energy"]))))
             opt, val, rate, n, e = (statistics.median(r[i] for r in rows) for i in range(5))
+            totals = [r[0] + r[1] for r in rows]
             print(f"{obj:14s} {iterations:5d} {args.k:3d} {opt:10.1f} {val:10.1f} {opt + val:8.1f} "
-                  f"{rate:9.2f} {n:9.0f} {n / (opt + val):7.2f} {e:8.2f}", flush=True)
+                  f"{rate:9.2f} {n:9.0f} {n / (opt + val):7.2f} {e:8.2f} {min(totals):6.1f}-{max(totals):.1f}",
+                  flush=True)
 
 
 if __name__ == "__main__":

@@ -34,7 +34,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import subprocess
 import sys
 import tempfile
 import warnings
@@ -44,15 +43,12 @@ REPO = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(REPO))
 
 import numpy as np  # noqa: E402
+from _pipeline import run_record  # noqa: E402
 
 
 def run_until_select(obj: str, seed: int, overrides: list[str]) -> dict:
     """The run record of run.py object=obj candidates.seed=seed until=select (plus overrides)."""
-    with tempfile.TemporaryDirectory() as run_dir:
-        subprocess.run([sys.executable, "run.py", f"object={obj}", f"candidates.seed={seed}", "until=select",
-                        *overrides, "progress=false", f"hydra.run.dir={run_dir}"],
-                       cwd=REPO, check=True, capture_output=True)
-        return json.loads((Path(run_dir) / "run.json").read_text())
+    return run_record(f"object={obj}", f"candidates.seed={seed}", "until=select", *overrides)
 
 
 def grip_outcomes(record: dict, cfg) -> dict[int, dict]:

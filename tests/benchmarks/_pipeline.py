@@ -1,0 +1,26 @@
+"""Running the pipeline from the benchmark scripts: one run.py call, its run record back.
+
+    from _pipeline import run_record
+    record = run_record("object=paper_cup", "until=asset", "artifacts.root=/tmp/art")
+    dirs = {s["name"]: Path(s["dir"]) for s in record["stages"]}
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def run_record(*overrides: str) -> dict:
+    """Run ``python run.py *overrides progress=false`` from the repository root in a temporary Hydra
+    run folder and return its run.json (raises CalledProcessError, with the run's output, if it
+    fails)."""
+    with tempfile.TemporaryDirectory() as run_dir:
+        subprocess.run([sys.executable, "run.py", *overrides, "progress=false", f"hydra.run.dir={run_dir}"],
+                       cwd=REPO, check=True, capture_output=True)
+        return json.loads((Path(run_dir) / "run.json").read_text())
