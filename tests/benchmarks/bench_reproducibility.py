@@ -1,20 +1,22 @@
 """Cross-machine reproducibility check: where does this machine's pipeline first differ from the
 reference machine's, byte for byte?
 
-Runs ``run.py`` (by default the README's main command: the built-in default object, seed 0) into a
-fresh artifacts root and hashes every stage's output files, then compares each hash with the
-reference recorded on another machine (``reproducibility_reference.json`` beside this script, with
-that machine's ``platform`` record). The candidates' optimisation is chaotic in its floating point
-(README, "Reproducibility across machines"), so the first stage that differs says where the machine
-enters: perceive, asset or forcemap (numpy, embree, trimesh), candidates (torch's kernels, MuJoCo),
-select or grip (MuJoCo).
+Runs ``run.py`` (by default the README's main command: the built-in default object, seed 0; or the
+run.py overrides given after ``--``) into a fresh artifacts root and hashes every stage's output
+files, then compares each hash with the reference recorded for the same overrides on another
+machine (``reproducibility_reference.json`` beside this script: per set of overrides, that
+machine's ``platform`` record, package versions and hashes). The candidates' optimisation is
+chaotic in its floating point (README, "Reproducibility across machines"), so the first stage that
+differs says where the machine enters: perceive, asset or forcemap (numpy, embree, trimesh),
+candidates (torch's kernels, MuJoCo), select or grip (MuJoCo).
 
-    python tests/benchmarks/bench_reproducibility.py [--root DIR] [--write] [-- run.py overrides]
+    python tests/benchmarks/bench_reproducibility.py [--root DIR] [--write] [--against NAME] [-- run.py overrides]
 
-``--write`` records this machine's hashes as the new reference. Files that are not byte-stable
-across reruns on one machine (pictures, MCAP logs, manifests and result.json, which hold timings)
-are not compared. Prints one line per file, then the verdict; exits 0 either way (a difference is
-a measurement, not a failure).
+``--write`` records this machine's hashes as the reference for these overrides (the others are
+kept); ``--against default`` compares a run with overrides with the plain run's reference. Files
+that are not byte-stable across reruns on one machine (pictures, MCAP logs, manifests and
+result.json, which hold timings) are not compared. Prints one line per file, then the
+verdict; exits 0 either way (a difference is a measurement, not a failure).
 """
 
 from __future__ import annotations
@@ -78,20 +80,27 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--root", help="artifacts root (default: a fresh temporary folder)")
     ap.add_argument("--write", action="store_true", help="record this machine's hashes as the reference")
+    ap.add_argument("--against", help="compare with the reference recorded for these overrides instead "
+                    "(e.g. 'default': does an override that should not matter leave every byte alone?)")
     ap.add_argument("overrides", nargs="*", help="run.py overrides (default: none, the README's main command)")
     args = ap.parse_args()
     print(f"machine: {platform_record()}")
+    run_name = " ".join(args.overrides) or "default"
+    compared = args.against or run_name
+    references = json.loads(REFERENCE.read_text()) if REFERENCE.exists() else {}
+    if not args.write and compared not in references:
+        print(f"no reference for '{compared}' (recorded: {', '.join(sorted(references)) or 'none'}); --write records one")
+        return
     with tempfile.TemporaryDirectory() as tmp:
         stages = run_record(*args.overrides, f"artifacts.root={args.root or tmp}")["stages"]
         hashes, record = stage_hashes(stages), machine_record(stages)
     if args.write:
-        REFERENCE.write_text(json.dumps(record | {"overrides": args.overrides, "files": hashes}, indent=2) + "\n")
-        print(f"wrote {len(hashes)} hashes to {REFERENCE.relative_to(REPO)}")
+        references[run_name] = record | {"files": hashes}   # files in pipeline order: not sorted
+        REFERENCE.write_text(json.dumps(references, indent=2) + "\n")
+        print(f"wrote {len(hashes)} hashes for '{run_name}' to {REFERENCE.relative_to(REPO)}")
         return
-    reference = json.loads(REFERENCE.read_text())
-    if reference["overrides"] != args.overrides:
-        print(f"note: the reference was recorded with overrides {reference['overrides']}, this run {args.overrides}")
-    print(f"reference machine: {reference['platform']}")
+    reference = references[compared]
+    print(f"reference machine ('{compared}'): {reference['platform']}")
     for package in sorted(set(record["versions"]) | set(reference["versions"])):
         here, there = record["versions"].get(package), reference["versions"].get(package)
         if here != there:
