@@ -16,10 +16,15 @@ from pathlib import Path
 PINNED_KERNELS = {"ATEN_CPU_CAPABILITY": "avx2", "MKL_CBWR": "AVX2"}
 
 
+def kernels_pinnable() -> bool:
+    """Whether :data:`PINNED_KERNELS` applies here: an x86-64 CPU with AVX2 and FMA."""
+    return platform.machine().lower() in ("x86_64", "amd64") and _cpu_has("avx2", "fma")
+
+
 def pin_cpu_kernels() -> None:
-    """Set :data:`PINNED_KERNELS` (unless already set) where the CPU is x86-64 with AVX2 and FMA.
-    Takes effect only if torch is not loaded yet."""
-    if platform.machine().lower() in ("x86_64", "amd64") and _cpu_has("avx2", "fma"):
+    """Set :data:`PINNED_KERNELS` (unless already set) where :func:`kernels_pinnable`. Takes effect
+    only if torch is not loaded yet."""
+    if kernels_pinnable():
         for name, value in PINNED_KERNELS.items():
             os.environ.setdefault(name, value)
 

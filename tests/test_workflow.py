@@ -424,11 +424,9 @@ def test_importing_stages_pins_torch_cpu_kernels_before_torch_loads():
     """Importing ``stages`` in a fresh process sets the pin before torch loads, so torch runs its AVX2
     kernels even on an AVX-512 CPU (on a CPU the pin does not apply, nothing is set); a value the
     user set is kept; the manifest's platform record names the settings."""
-    import platform
+    from stages import PINNED_KERNELS, kernels_pinnable
 
-    from stages import PINNED_KERNELS, _cpu_has
-
-    pinned = platform.machine().lower() in ("x86_64", "amd64") and _cpu_has("avx2", "fma")
+    pinned = kernels_pinnable()
     expected = dict(PINNED_KERNELS) if pinned else {}
     clean = {k: v for k, v in os.environ.items() if k not in PINNED_KERNELS}
     probe = ("import json, os, stages, torch; from stages.workflow import platform_record; "

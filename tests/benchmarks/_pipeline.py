@@ -1,6 +1,8 @@
-"""Running the pipeline from the benchmark scripts: one run.py call, its run record back.
+"""Running the pipeline from the benchmark scripts: one run.py call, its run record back; and the
+machine line that every machine-dependent benchmark prints first.
 
-    from _pipeline import run_record
+    from _pipeline import print_machine, run_record
+    print_machine()
     record = run_record("object=paper_cup", "until=asset", "artifacts.root=/tmp/art")
     dirs = {s["name"]: Path(s["dir"]) for s in record["stages"]}
 """
@@ -24,3 +26,12 @@ def run_record(*overrides: str) -> dict:
         subprocess.run([sys.executable, "run.py", *overrides, "progress=false", f"hydra.run.dir={run_dir}"],
                        cwd=REPO, check=True, capture_output=True)
         return json.loads((Path(run_dir) / "run.json").read_text())
+
+
+def print_machine() -> None:
+    """Print the machine (``stages.workflow.platform_record``): a benchmark's figures and the
+    candidates themselves depend on it (README, "Reproducibility across machines"); the calling
+    script has the repository on sys.path."""
+    from stages.workflow import platform_record
+
+    print(f"machine: {platform_record()}")

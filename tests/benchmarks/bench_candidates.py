@@ -24,7 +24,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(REPO))
 
-from _pipeline import run_record  # noqa: E402
+from _pipeline import print_machine, run_record  # noqa: E402
 
 
 def upstream(obj: str, root: str) -> tuple[Path, Path]:
@@ -49,9 +49,7 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=1)
     ap.add_argument("--root", default="/tmp/bench_candidates_art")
     args = ap.parse_args()
-    from stages.workflow import platform_record
-
-    print(f"machine: {platform_record()}")   # its numbers depend on it (README, Reproducibility)
+    print_machine()
     print(f"{'object':14s} {'iters':>5s} {'K':>3s} {'optimise_s':>10s} {'validate_s':>10s} {'total_s':>8s} "
           f"{'pass_rate':>9s} {'validated':>9s} {'valid/s':>7s} {'E_median':>8s} {'total_range_s':>13s}")
     for obj in args.objects.split(","):

@@ -27,14 +27,14 @@ import numpy as np  # noqa: E402
 from omegaconf import OmegaConf  # noqa: E402
 
 import candidates_fixtures as cf  # noqa: E402
+from _pipeline import print_machine  # noqa: E402
 from stages import grip, shadow_hand as sh  # noqa: E402
 
 
 def main(sim_seconds: float = 2.0) -> None:
     import mujoco
-    from stages.workflow import platform_record
 
-    print(f"machine: {platform_record()}")   # its numbers depend on it (README, Reproducibility)
+    print_machine()
 
     cfg = OmegaConf.load(REPO / "conf" / "grip" / "default.yaml")
     hand_cfg = OmegaConf.load(REPO / "conf" / "hand" / "shadow.yaml")

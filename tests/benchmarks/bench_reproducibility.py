@@ -31,7 +31,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(REPO))
 
-from _pipeline import run_record  # noqa: E402
+from _pipeline import print_machine, run_record  # noqa: E402
 
 REFERENCE = Path(__file__).with_name("reproducibility_reference.json")
 #: Files written with timings, timestamps or rendered pixels: not byte-stable on one machine.
@@ -75,8 +75,6 @@ def compare(hashes: dict[str, str], reference: dict[str, str]) -> tuple[list[tup
 
 
 def main() -> None:
-    from stages.workflow import platform_record
-
     ap = argparse.ArgumentParser()
     ap.add_argument("--root", help="artifacts root (default: a fresh temporary folder)")
     ap.add_argument("--write", action="store_true", help="record this machine's hashes as the reference")
@@ -84,7 +82,7 @@ def main() -> None:
                     "(e.g. 'default': does an override that should not matter leave every byte alone?)")
     ap.add_argument("overrides", nargs="*", help="run.py overrides (default: none, the README's main command)")
     args = ap.parse_args()
-    print(f"machine: {platform_record()}")
+    print_machine()
     run_name = " ".join(args.overrides) or "default"
     compared = args.against or run_name
     references = json.loads(REFERENCE.read_text()) if REFERENCE.exists() else {}

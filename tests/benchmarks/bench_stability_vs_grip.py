@@ -43,7 +43,7 @@ REPO = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(REPO))
 
 import numpy as np  # noqa: E402
-from _pipeline import run_record  # noqa: E402
+from _pipeline import print_machine, run_record  # noqa: E402
 
 
 def run_until_select(obj: str, seed: int, overrides: list[str]) -> dict:
@@ -217,9 +217,7 @@ def main() -> None:
     ap.add_argument("--override", action="append", default=[], metavar="KEY=VALUE",
                     help="a run.py override for every run (repeatable)")
     args = ap.parse_args()
-    from stages.workflow import platform_record
-
-    print(f"machine: {platform_record()}")   # its numbers depend on it (README, Reproducibility)
+    print_machine()
     pooled = []
     for obj in args.objects.split(","):
         for seed in [int(s) for s in args.seeds.split(",")]:
