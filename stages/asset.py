@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from .artifact_io import load_object_glb, usd_mesh_points_m
-from .errors import UserError, check_integer, check_positive
+from .errors import UserError, check_fraction, check_integer, check_non_negative, check_positive
 from .workflow import Stage
 
 STAGE = Stage(name="asset", reads=("perceive",), config=("material", "asset"), code_version=4,
@@ -47,8 +47,8 @@ SDF_RESOLUTION_ATTR = "physxSDFMeshCollision:sdfResolution"
 
 
 def run(ctx) -> dict:
+    check(ctx.cfg)
     material, cfg = ctx.cfg.material, ctx.cfg.asset
-    check_config(cfg)
     mesh = load_object_glb(ctx.input("perceive", "object.glb"))
     info = json.loads(ctx.input("perceive", "object.json").read_text())
 
@@ -176,6 +176,21 @@ def profile_heights(mesh, step_m: float) -> np.ndarray:
     z_min, z_max = mesh.bounds[:, 2]
     count = max(int(math.floor((z_max - z_min) / step_m)), 1)
     return z_min + (np.arange(count) + 0.5) * ((z_max - z_min) / count)
+
+
+def check(cfg) -> None:
+    """The stage's config view (material, asset) -> UserError for a value no asset could hold."""
+    check_material(cfg.material)
+    check_config(cfg.asset)
+
+
+def check_material(material) -> None:
+    """A material no rigid body could have (a mass, friction or restitution out of range) ->
+    UserError naming the key."""
+    check_positive("material.density_kg_m3", material.density_kg_m3, "kg/m^3")
+    for key in ("friction_static", "friction_dynamic"):
+        check_non_negative(f"material.{key}", material[key])
+    check_fraction("material.restitution", material.restitution)
 
 
 def check_config(cfg) -> None:

@@ -89,8 +89,8 @@ SECTION_WRAP_STREAM = 2
 def run(ctx) -> dict:
     import trimesh
 
+    check(ctx.cfg)
     cfg, hand_cfg = ctx.cfg.candidates, ctx.cfg.hand
-    check_config(cfg)
     info = json.loads(ctx.input("perceive", "object.json").read_text())
     physics = json.loads(ctx.input("asset", "physics.json").read_text())
     mesh = trimesh.load(ctx.input("perceive", "object.glb"), force="mesh")
@@ -140,6 +140,12 @@ class Problem:
     mass_kg: float
     friction: float          # the material's static friction (hand-object contacts)
     device: str
+
+
+def check(cfg) -> None:
+    """The stage's config view (hand, candidates, material.friction_static) -> UserError
+    (:func:`check_config`)."""
+    check_config(cfg.candidates)
 
 
 def check_config(cfg) -> None:

@@ -38,6 +38,14 @@ def check_non_negative(key: str, value) -> float:
     return number
 
 
+def check_fraction(key: str, value) -> float:
+    """value as a float in [0, 1], else a UserError naming ``key``."""
+    number = _finite_or_nan(value)
+    if not 0.0 <= number <= 1.0:
+        raise UserError(f"{key}={value}: expected a number in [0, 1]")
+    return number
+
+
 def _finite_or_nan(value) -> float:
     """float(value) when it is a finite number (not a bool), else NaN (which fails every bound)."""
     if isinstance(value, bool):

@@ -54,8 +54,8 @@ _GOLDEN = 0.6180339887498949     # golden-ratio conjugate: deterministic low-dis
 
 
 def run(ctx: Context) -> dict:
+    check(ctx.cfg)
     cfg, material = ctx.cfg.forcemap, ctx.cfg.material
-    check_config(cfg, material)
     mesh = load_object_glb(ctx.input("perceive", "object.glb"))
     info = json.loads(ctx.input("perceive", "object.json").read_text())
     frame = principal_frame(mesh, cfg, ctx.cfg.symmetry)
@@ -87,6 +87,11 @@ def run(ctx: Context) -> dict:
             "f_max_n": f_max_n, "mid_wall_thickness_m": mid, "rays": int(sections.rays),
             "valid_fraction": float(valid.mean()),
             "reinforced_bands": force.bands}
+
+
+def check(cfg) -> None:
+    """The stage's config view (forcemap, material, symmetry) -> UserError (:func:`check_config`)."""
+    check_config(cfg.forcemap, cfg.material)
 
 
 def check_config(cfg, material) -> None:

@@ -173,6 +173,11 @@ def plan_pick(collision_xml: Path, physics: dict, hand_cfg, cfg, forcemap: "Forc
     return model, data, index, grasp, plan_approach(model, index, grasp, hand_cfg, cfg)
 
 
+def check(cfg) -> None:
+    """The stage's config view (grip, hand, task.lambda) -> UserError (:func:`check_config`)."""
+    check_config(cfg.grip, cfg.task)
+
+
 def check_config(cfg, task) -> float:
     """lambda from the task; UserError for a condition, grasp or planner setting the stage does not
     know (:func:`check_planner_config`)."""

@@ -65,7 +65,7 @@ import numpy as np
 
 from .artifact_io import json_number
 from .candidates import SQUEEZE_CONTACT_KEYS, enveloping_rows
-from .errors import UserError, check_choice, check_integer
+from .errors import UserError, check_choice, check_fraction, check_integer, check_non_negative, check_positive
 from .shadow_hand import FINGERS, hand_model_files, rotation_from_r6d
 from .symmetry import plane_basis
 from .task import check_lambda
@@ -158,16 +158,10 @@ class TaskAffordanceEvaluator(Protocol):
 
 # -- stage ---------------------------------------------------------------------------------
 def run(ctx: Context) -> dict:
+    check(ctx.cfg)
     cfg = ctx.cfg.select
     action, lam = str(ctx.cfg.task.action), check_lambda(ctx.cfg.task.get("lambda"))
     evaluator = GeometricTaskAffordance(cfg.functional)
-    evaluator.check_action(action)
-    check_stability_contacts(cfg.utility.stability.contacts)
-    check_integer("select.contacts.min_count", cfg.contacts.min_count, 1)   # no contact, no F* to score
-    if bool(cfg.approach_check):
-        from .grip import check_planner_config
-
-        check_planner_config(ctx.cfg.grip)
 
     cand = load_candidates(ctx.input("candidates", "candidates.npz"))
     surface = load_surface(ctx.input("forcemap", "forcemap.usda"))
@@ -641,6 +635,26 @@ def stability_epsilon(contacts: str, eps_planned: np.ndarray, eps_squeeze: np.nd
     if contacts == "executed":
         return np.where(enveloping, eps_squeeze, eps_planned)
     raise ValueError(f"stability contacts {contacts!r}: expected one of {', '.join(STABILITY_CONTACTS)}")
+
+
+def check(cfg) -> None:
+    """The stage's config view (select, task, hand, the grip planner's keys) -> UserError for a
+    setting no selection could be made with, before the stage reads or writes anything."""
+    sel = cfg.select
+    check_lambda(cfg.task.get("lambda"))
+    GeometricTaskAffordance(sel.functional).check_action(str(cfg.task.action))
+    check_stability_contacts(sel.utility.stability.contacts)
+    check_integer("select.contacts.min_count", sel.contacts.min_count, 1)   # no contact, no F* to score
+    check_integer("select.top_m", sel.top_m, 1)                             # ours is picked from the top M
+    check_fraction("select.functional.tau", sel.functional.tau)
+    check_fraction("select.delicate_lambda", sel.delicate_lambda)
+    check_non_negative("select.alpha_per_n", sel.alpha_per_n)
+    for key in ("tolerance_m", "squeeze_tolerance_m"):
+        check_positive(f"select.contacts.{key}", sel.contacts[key], "m")
+    if bool(sel.approach_check):
+        from .grip import check_planner_config
+
+        check_planner_config(cfg.grip)
 
 
 def check_stability_contacts(contacts) -> str:

@@ -1,7 +1,9 @@
 """The workflow core: stage declarations, cache keys and the cached runner.
 
 A stage is a module in ``stages/`` with a ``STAGE = Stage(...)`` declaration and a
-``run(ctx) -> dict`` function. Its cache key is the hash of exactly what it declares (DESIGN §1):
+``run(ctx) -> dict`` function, and optionally ``check(cfg)``: its settings checked (UserError) on
+the same config view ``run`` gets. The runner calls every check before any stage computes, so a
+bad setting of the last stage fails at once, not after minutes of the others. Its cache key is the hash of exactly what it declares (DESIGN §1):
 
     sha256(name, code_version, canonical JSON of the config values it reads,
            content hashes of the upstream artifacts it reads, content hashes of the user's files)
@@ -200,6 +202,7 @@ def run_pipeline(cfg: DictConfig, stage_modules: list[str | ModuleType], store: 
     names = [m if isinstance(m, str) else m.STAGE.name for m in stage_modules]  # module name = stage name
     if until is not None and until not in names:
         raise UserError(f"until={until}: unknown stage (expected one of: {', '.join(names)})")
+    check_stages(cfg, stage_modules[:names.index(until) + 1] if until is not None else stage_modules)
     done: dict[str, Artifact] = {}
     records: list[StageRecord] = []
     for module_name in stage_modules:
@@ -235,15 +238,31 @@ def run_pipeline(cfg: DictConfig, stage_modules: list[str | ModuleType], store: 
     return records
 
 
+def check_stages(cfg: DictConfig, stage_modules: list[str | ModuleType]) -> None:
+    """Each stage's ``check`` (where its module has one) on its config view: UserError before any
+    stage runs."""
+    for module_name in stage_modules:
+        stage, module = load_stage(module_name)
+        check = getattr(module, "check", None)
+        if check is not None:
+            check(stage_config(stage, cfg))
+
+
+def stage_config(stage: Stage, cfg: DictConfig) -> DictConfig:
+    """The read-only config a stage sees: only the keys it declares (and its run-only ones)."""
+    view = OmegaConf.create(select_config(cfg, stage.config + stage.run_only))
+    OmegaConf.set_readonly(view, True)
+    return view
+
+
 RESULT_FILE = "result.json"
 
 
 def _compute(stage: Stage, module: ModuleType, cfg: DictConfig, view: dict, inputs: dict,
              tmp: Path, upstream: dict[str, Artifact], user_paths: dict[str, Path]) -> dict:
     started = time.perf_counter()
-    ctx = Context(stage=stage, cfg=OmegaConf.create(select_config(cfg, stage.config + stage.run_only)), out=tmp,
+    ctx = Context(stage=stage, cfg=stage_config(stage, cfg), out=tmp,
                   upstream={n: a.path for n, a in upstream.items()}, user_paths=user_paths)
-    OmegaConf.set_readonly(ctx.cfg, True)
     result = module.run(ctx)
     missing = [name for name in stage.writes if not (tmp / name).exists()]
     if missing:

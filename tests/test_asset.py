@@ -430,6 +430,26 @@ def test_settings_no_collision_model_could_use_are_refused_in_one_line(key, valu
         asset.check_config(stage_config(**{key: value}).asset)
 
 
+@pytest.mark.parametrize("key, value, expected", [
+    ("density_kg_m3", -1.0, r"a positive number \(kg/m\^3\)"), ("density_kg_m3", 0.0, r"a positive number \(kg/m\^3\)"),
+    ("friction_static", -0.1, "a number >= 0"), ("friction_dynamic", "slippery", "a number >= 0"),
+    ("restitution", 2.0, r"a number in \[0, 1\]")])
+def test_a_material_no_rigid_body_could_have_is_refused_before_anything_is_written(tmp_path, key, value, expected):
+    """A negative density gave a negative mass that MuJoCo refused two stages later, with a traceback."""
+    asset.check(stage_config())
+    bad = OmegaConf.merge(stage_config(), {"material": {key: value}})
+    with pytest.raises(UserError, match=f"^material.{key}={value}: expected {expected}$"):
+        asset.check(bad)
+    out = tmp_path / "out"
+    out.mkdir()
+    ctx = Context(stage=asset.STAGE, cfg=bad, out=out,
+                  upstream={"perceive": perceive_folder(tmp_path / "perceive", shell_mesh(), False)},
+                  user_paths={})
+    with pytest.raises(UserError, match=f"^material.{key}="):
+        asset.run(ctx)
+    assert not any(out.iterdir())
+
+
 # --------------------------------------------------------------------------------------------
 # Rolled rims
 # --------------------------------------------------------------------------------------------

@@ -35,6 +35,10 @@ def run_cli(*args: str, cwd: Path) -> subprocess.CompletedProcess:
         (["-m", "grip.sim.timestep_s=0.001,0.002", "grip.sim.tmestep_s=0.001"], ["grip.sim.tmestep_s"]),
         (["-m", "object=glob(*banana)"], ["glob(*banana)", "paper_cup"]),
         (["-m", "mode=choice(gently,rough)"], ["mode=rough", "firmly"]),
+        # a stage's own setting, refused before the first stage runs (the last stage's, too)
+        (["grip.condition=bogus"], ["grip.condition=bogus", "adaptive"]),
+        (["select.top_m=0"], ["select.top_m=0", "integer >= 1"]),
+        (["material.density_kg_m3=-1"], ["material.density_kg_m3=-1", "positive"]),
     ],
 )
 def test_bad_input_is_one_line_and_nonzero(tmp_path, args, names):

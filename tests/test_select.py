@@ -532,15 +532,20 @@ def test_an_unknown_stability_contact_set_is_refused_before_anything_is_written(
     assert not any(ctx.out.iterdir())
 
 
-@pytest.mark.parametrize("min_count", [0, -1, 1.5, "two"])
-def test_a_contact_count_below_one_is_refused_before_anything_is_written(tmp_path, min_count):
-    """With min_count 0 a grasp with no contact (no F*, S_F NaN) could enter the pool."""
+@pytest.mark.parametrize("key, value, expected", [
+    ("contacts.min_count", 0, "an integer >= 1"), ("contacts.min_count", -1, "an integer >= 1"),
+    ("contacts.min_count", 1.5, "an integer >= 1"), ("contacts.min_count", "two", "an integer >= 1"),
+    ("top_m", 0, "an integer >= 1"), ("functional.tau", 1.5, r"a number in \[0, 1\]"),
+    ("delicate_lambda", -0.1, r"a number in \[0, 1\]"), ("alpha_per_n", -1.0, "a number >= 0"),
+    ("contacts.tolerance_m", 0.0, r"a positive number \(m\)")])
+def test_a_setting_no_selection_could_use_is_refused_before_anything_is_written(tmp_path, key, value, expected):
+    """With min_count 0 a grasp with no contact (no F*, S_F NaN) could enter the pool; with
+    top_m 0 there is no pool to pick ours from."""
     ctx = make_ctx(tmp_path, [side_grasp(0.045, (0.04, 0.045, 0.045, 0.05))], passed=[True])
-    cfg = OmegaConf.to_container(ctx.cfg)
-    cfg["select"]["contacts"]["min_count"] = min_count
-    ctx = Context(stage=ctx.stage, cfg=OmegaConf.create(cfg), out=ctx.out, upstream=ctx.upstream,
-                  user_paths=ctx.user_paths)
-    with pytest.raises(UserError, match=f"select.contacts.min_count={min_count}: expected an integer >= 1"):
+    cfg = OmegaConf.create(OmegaConf.to_container(ctx.cfg))
+    OmegaConf.update(cfg, f"select.{key}", value)
+    ctx = Context(stage=ctx.stage, cfg=cfg, out=ctx.out, upstream=ctx.upstream, user_paths=ctx.user_paths)
+    with pytest.raises(UserError, match=f"^select.{key}={value}: expected {expected}$"):
         select.run(ctx)
     assert not any(ctx.out.iterdir())
 

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import pytest
 
+from stages.errors import UserError
 from stages.store import ArtifactStore, sha256_file
 from stages.workflow import Stage, run_pipeline
 
@@ -272,6 +273,23 @@ def test_clean_leaves_a_build_in_progress_alone(tmp_path):
 def test_until_stops_after_the_named_stage(tmp_path, compose):
     records = run_pipeline(compose(BASE), pipeline(), ArtifactStore(tmp_path / "art"), until="forcemap")
     assert [r.name for r in records] == ["perceive", "asset", "forcemap"]
+
+
+def test_every_stage_checks_its_settings_before_any_stage_computes(tmp_path, compose):
+    stages, seen = pipeline(), []
+
+    def refuse(cfg):                       # the last stage's check, on the view its run would get
+        seen.append(sorted(cfg))
+        raise UserError(f"grip.condition={cfg.grip.condition}: expected one of ...")
+
+    stages[-1].check = refuse
+    store = ArtifactStore(tmp_path / "art")
+    with pytest.raises(UserError, match="grip.condition=adaptive"):
+        run_pipeline(compose(BASE), stages, store)
+    assert seen == [["grip", "hand", "task"]]
+    assert not list((tmp_path / "art").glob("*/*/manifest.json"))     # not even perceive ran
+    records = run_pipeline(compose(BASE), stages, store, until="select")   # grip's check not reached
+    assert computed(records) == set(DECLARED) - {"grip"}
 
 
 # -- processes ----------------------------------------------------------------------------------
