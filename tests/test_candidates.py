@@ -352,6 +352,34 @@ def test_validation_is_not_lenient_and_replay_agrees_with_rollout(problem, cup):
         assert result["max_displacement_m"] == pytest.approx(outcome["max_displacement_m"][i], abs=2e-3)
 
 
+def test_speculative_contacts_are_off_by_default_and_change_no_verdict(problem, cup):
+    """conf turns MuJoCo's speculative contacts off in the validation scene (they cost 70-80% of
+    the validation, README candidates notes): the same starts, validated with them on, pass and
+    fail in the same phases."""
+    import dataclasses
+
+    import mujoco
+
+    from stages import candidates as C
+
+    prob, mesh, cfg = problem
+    speculative = mujoco.mjtEnableBit.mjENBL_SPECULATIVE
+    assert not prob.model_hold.opt.enableflags & speculative
+    on_cfg = OmegaConf.merge(cfg.candidates.validation, {"sim": {"speculative": True}})
+    physics = json.loads((cup / "physics.json").read_text())
+    model_on = C.validation_model(cup / "collision.xml", physics, cfg.hand, on_cfg)
+    assert model_on.opt.enableflags & speculative
+    init = C.initial_grasps(prob, mesh, cfg.candidates)
+    grasps = C.finish(prob, init["pose"], init["index"])
+    off = C.validate(prob, grasps, cfg.candidates.validation)
+    on = C.validate(dataclasses.replace(prob, model_hold=model_on), grasps, on_cfg)
+    assert (off["penetration_m"] < cfg.candidates.validation.max_penetration_m).any()   # some were simulated
+    assert (off["passed"] == on["passed"]).all()
+    phase = lambda reasons: [str(r).split(" (")[0] for r in reasons]
+    assert phase(off["fail_reason"]) == phase(on["fail_reason"])
+    assert np.allclose(off["penetration_m"], on["penetration_m"])
+
+
 def test_a_validation_where_every_start_is_too_deep_still_gives_every_array(problem):
     """No grasp simulated past the held squeeze: each fails on its start penetration, and the
     squeeze targets are still an array (candidates.npz holds no object arrays)."""

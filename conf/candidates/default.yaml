@@ -255,7 +255,14 @@ validation:
     timestep_s: 0.002
     cone: elliptic
     impratio: 10.0
-    speculative: true
+    # MuJoCo's speculative contacts (against tunnelling) off: they cost 70-80% of the validation and
+    # changed no verdict. Measured (seed 0, the stored candidates re-validated): the same passing
+    # grasps on all three objects; validation 30 -> 9.6 s (paper cup), 29 -> 9.2 s (plastic cup),
+    # 70 -> 14 s (goblet, whose wraps are seated in this model too: optimise 23 -> 3 s); the deepest
+    # hand-object penetration during the protocol of every validated grasp identical either way
+    # (median 0.20 / 0.34 / 0.13 mm). The fingers close at <= 4 cm/s (0.08 mm a step) against 2 mm
+    # collision walls; only an object already lost moves faster
+    speculative: false
     table: false             # no table: the object floats, held by the weld until released
     torsional_friction: 0.005
     rolling_friction: 0.0
