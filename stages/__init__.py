@@ -1,19 +1,24 @@
 """GraspSense stages: one module per pipeline stage (order in stages/pipeline.py) plus the workflow
 core (workflow.py, store.py) and the command line (cli.py, task.py).
 
-Importing the package pins torch's CPU kernels (:func:`pin_cpu_kernels`) before any stage loads torch.
+Importing the package pins the CPU code paths of torch and numpy (:func:`pin_cpu_kernels`) before any
+stage loads either.
 """
 
 import os
 import platform
 from pathlib import Path
 
-#: Environment settings that fix the code path of torch's CPU kernels on an x86-64 CPU with AVX2 and
-#: FMA. The candidates' optimisation is chaotic in its floating point, and by default both its ATen
-#: kernels and Intel MKL (torch's BLAS) pick their code path from the CPU: on one machine,
-#: ATEN_CPU_CAPABILITY=default or MKL_CBWR=COMPATIBLE each gave other grasps. A value already set in
-#: the environment is kept.
-PINNED_KERNELS = {"ATEN_CPU_CAPABILITY": "avx2", "MKL_CBWR": "AVX2"}
+#: Environment settings that fix the code path of torch's and numpy's CPU kernels on an x86-64 CPU
+#: with AVX2 and FMA, so that an AVX-512 machine computes what an AVX2 one does. The candidates'
+#: optimisation is chaotic in its floating point, and by default torch's ATen kernels, Intel MKL
+#: (torch's BLAS) and numpy's SIMD loops each pick their code path from the CPU: on one machine,
+#: ATEN_CPU_CAPABILITY=default or MKL_CBWR=COMPATIBLE each gave other grasps; on an AVX-512 one,
+#: numpy's AVX-512 loops (the dispatch targets X86_V4, AVX512_ICL and AVX512_SPR of numpy >= 2.4)
+#: changed the force map's last bits and so the candidates. A value already set in the environment
+#: is kept.
+PINNED_KERNELS = {"ATEN_CPU_CAPABILITY": "avx2", "MKL_CBWR": "AVX2",
+                  "NPY_DISABLE_CPU_FEATURES": "X86_V4 AVX512_ICL AVX512_SPR"}
 
 
 def kernels_pinnable() -> bool:
@@ -23,7 +28,7 @@ def kernels_pinnable() -> bool:
 
 def pin_cpu_kernels() -> None:
     """Set :data:`PINNED_KERNELS` (unless already set) where :func:`kernels_pinnable`. Takes effect
-    only if torch is not loaded yet."""
+    only for a library not loaded yet (torch, numpy)."""
     if kernels_pinnable():
         for name, value in PINNED_KERNELS.items():
             os.environ.setdefault(name, value)
@@ -46,6 +51,13 @@ def cpuinfo_field(name: str) -> str | None:
         if key.strip() == name:
             return value.strip()
     return None
+
+
+def cpu_vector_extension() -> str | None:
+    """The widest x86 vector extension in the CPU's flags ("avx512f", "avx2", "avx", "sse4_2"), for
+    the platform record: two CPUs of one model name may differ in it. None where /proc/cpuinfo
+    names none of them (another architecture, another OS)."""
+    return next((flag for flag in ("avx512f", "avx2", "avx", "sse4_2") if _cpu_has(flag)), None)
 
 
 def _cpu_has(*flags: str) -> bool:

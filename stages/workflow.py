@@ -162,19 +162,36 @@ def package_versions() -> dict[str, str]:
 
 
 def platform_record() -> dict:
-    """The machine a stage ran on: CPU model, the pinned kernel settings (``stages.PINNED_KERNELS``)
-    and torch's vectorised-kernel level where the stage loaded torch. The candidates' optimisation
-    is chaotic in its floating point: the same commit and config gave other grasps on another
-    machine (README, "Reproducibility across machines")."""
-    from . import cpuinfo_field, kernel_settings
+    """The machine a stage ran on: CPU model and its widest vector extension, the pinned kernel
+    settings (``stages.PINNED_KERNELS``), the SIMD targets numpy's loops run (``numpy_simd``) and
+    torch's vectorised-kernel level where the stage loaded torch. The candidates' optimisation is
+    chaotic in its floating point: the same commit and config gave other grasps on another machine
+    (README, "Reproducibility across machines")."""
+    from . import cpu_vector_extension, cpuinfo_field, kernel_settings
 
     record = {"machine": platform.machine(), "python": platform.python_version(),
               "cpu": cpuinfo_field("model name") or platform.processor() or "unknown",
-              "kernels": kernel_settings()}
+              "cpu_vector_extension": cpu_vector_extension(), "kernels": kernel_settings()}
+    simd = numpy_simd_targets()
+    if simd is not None:
+        record["numpy_simd"] = simd
     torch = sys.modules.get("torch")
     if torch is not None:
         record["torch_cpu_capability"] = str(torch.backends.cpu.get_cpu_capability())
     return record
+
+
+def numpy_simd_targets() -> list[str] | None:
+    """The SIMD targets of numpy's dispatched loops that run on this machine (e.g. ``["X86_V3"]``
+    with the pin on an AVX-512 CPU, ``["X86_V3", "X86_V4", "AVX512_ICL"]`` without it); None where
+    numpy is not loaded or does not say."""
+    numpy = sys.modules.get("numpy")
+    umath = getattr(getattr(numpy, "_core", None), "_multiarray_umath", None)
+    dispatch = getattr(umath, "__cpu_dispatch__", None)
+    features = getattr(umath, "__cpu_features__", None)
+    if dispatch is None or features is None:
+        return None
+    return [name for name in dispatch if features.get(name)]
 
 
 @dataclass

@@ -12,6 +12,8 @@ CONF_DIR = REPO / "conf"
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
+import stages  # noqa: E402,F401  before any test module loads numpy or torch: it pins their CPU code paths
+
 
 def compose_config(overrides: list[str] | None = None):
     """The resolved run config for ``overrides``, as ``python run.py <overrides>`` would see it."""

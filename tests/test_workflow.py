@@ -379,6 +379,14 @@ def test_the_manifest_names_the_machine_that_built_the_artifact(tmp_path, compos
     assert manifest["platform"]["cpu"]
     assert "torch_cpu_capability" not in manifest["platform"] and "torch" not in sys.modules
     assert manifest["versions"]["numpy"]
+    from stages import cpu_vector_extension
+
+    assert manifest["platform"]["cpu_vector_extension"] == cpu_vector_extension()
+    import numpy   # loaded (as by every real stage): the record names the SIMD targets its loops run
+
+    record = run_pipeline(compose(BASE), [standin("perceive", (), ("object",))], ArtifactStore(tmp_path / "c"))[0]
+    simd = json.loads((Path(record.dir) / "manifest.json").read_text())["platform"]["numpy_simd"]
+    assert isinstance(simd, list) and set(simd) <= set(numpy._core._multiarray_umath.__cpu_dispatch__)
 
     class FakeTorch:  # a stage that loaded torch: its kernel level is recorded
         class backends:
@@ -438,23 +446,29 @@ def test_pin_cpu_kernels_sets_the_pins_only_on_x86_64_with_avx2_and_keeps_a_user
                                                                         "MKL_CBWR": "COMPATIBLE"}
 
 
-def test_importing_stages_pins_torch_cpu_kernels_before_torch_loads():
-    """Importing ``stages`` in a fresh process sets the pin before torch loads, so torch runs its AVX2
-    kernels even on an AVX-512 CPU (on a CPU the pin does not apply, nothing is set); a value the
-    user set is kept; the manifest's platform record names the settings."""
-    from stages import PINNED_KERNELS, kernels_pinnable
+def test_importing_stages_pins_cpu_kernels_before_torch_and_numpy_load():
+    """Importing ``stages`` in a fresh process sets the pin before torch and numpy load, so torch runs
+    its AVX2 kernels and numpy none of its AVX-512 loops even on an AVX-512 CPU (on a CPU the pin
+    does not apply, nothing is set); a value the user set is kept; the manifest's platform record
+    names the settings."""
+    from stages import PINNED_KERNELS, cpu_vector_extension, kernels_pinnable
 
     pinned = kernels_pinnable()
     expected = dict(PINNED_KERNELS) if pinned else {}
     clean = {k: v for k, v in os.environ.items() if k not in PINNED_KERNELS}
-    probe = ("import json, os, stages, torch; from stages.workflow import platform_record; "
+    probe = ("import json, os, stages, torch, numpy; from stages.workflow import platform_record; "
              "print(json.dumps([stages.kernel_settings(), str(torch.backends.cpu.get_cpu_capability()), "
-             "platform_record()['kernels']]))")
+             "platform_record()['kernels'], platform_record()['numpy_simd']]))")
     run = lambda env: json.loads(subprocess.run([sys.executable, "-c", probe], cwd=REPO, env=env, check=True,
                                                 capture_output=True, text=True).stdout)
-    settings, capability, recorded = run(clean)
+    settings, capability, recorded, numpy_simd = run(clean)
     assert settings == expected and recorded == expected
-    if pinned:
+    if pinned:   # on an AVX-512 CPU too: torch's AVX2 kernels, none of numpy's AVX-512 loops
         assert capability == "AVX2"
-    settings, _, recorded = run({**clean, "MKL_CBWR": "COMPATIBLE"})
+        assert "X86_V3" in numpy_simd
+        assert not set(numpy_simd) & set(PINNED_KERNELS["NPY_DISABLE_CPU_FEATURES"].split())
+    settings, _, recorded, _ = run({**clean, "MKL_CBWR": "COMPATIBLE"})
     assert settings["MKL_CBWR"] == "COMPATIBLE" and recorded["MKL_CBWR"] == "COMPATIBLE"
+    if cpu_vector_extension() == "avx512f":   # the user's empty value is kept: numpy's AVX-512 loops run
+        *_, numpy_simd = run({**clean, "NPY_DISABLE_CPU_FEATURES": ""})
+        assert "X86_V4" in numpy_simd

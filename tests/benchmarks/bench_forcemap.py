@@ -19,10 +19,11 @@ import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
-
 REPO = Path(__file__).resolve().parents[2]
 sys.path[:0] = [str(REPO), str(REPO / "tests")]
+
+import stages  # noqa: E402,F401  (first: it pins numpy's and torch's CPU code paths)
+import numpy as np  # noqa: E402
 
 from omegaconf import OmegaConf  # noqa: E402
 

@@ -24,6 +24,8 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[2]
 sys.path[:0] = [str(REPO)]
+
+import stages  # noqa: E402,F401  (first: it pins numpy's and torch's CPU code paths)
 warnings.filterwarnings("ignore")
 
 import numpy as np  # noqa: E402

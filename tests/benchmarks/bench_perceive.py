@@ -15,10 +15,11 @@ import sys
 import tempfile
 from pathlib import Path
 
-import numpy as np
-
 TESTS = Path(__file__).resolve().parents[1]
 sys.path[:0] = [str(TESTS.parent), str(TESTS)]
+
+import stages  # noqa: E402,F401  (first: it pins numpy's and torch's CPU code paths)
+import numpy as np  # noqa: E402
 
 from _timing import time_runs  # noqa: E402  (tests/benchmarks/_timing.py)
 

@@ -42,6 +42,8 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(REPO))
 
+import stages  # noqa: E402,F401  (first: it pins numpy's and torch's CPU code paths)
+
 import numpy as np  # noqa: E402
 from _pipeline import print_machine, run_record  # noqa: E402
 
