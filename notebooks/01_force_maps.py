@@ -22,12 +22,11 @@
 SWEEP_DIR = "multirun/report"
 
 # %%
+from stages import report  # first: it pins numpy's CPU code path (stages/__init__.py)
 import matplotlib.pyplot as plt
 import numpy as np
 from IPython.display import Image, display
 from matplotlib.colors import LogNorm
-
-from stages import report
 
 summary = report.sweep_summary(SWEEP_DIR)
 print(f"{len(summary)} run records in {SWEEP_DIR}")

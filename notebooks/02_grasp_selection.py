@@ -22,12 +22,11 @@
 SWEEP_DIR = "multirun/report"
 
 # %%
+from stages import report, viewer  # first: it pins numpy's CPU code path (stages/__init__.py)
 import json
 
 import matplotlib.pyplot as plt
 import numpy as np
-
-from stages import report, viewer
 
 summary = report.sweep_summary(SWEEP_DIR)
 print(f"{len(summary)} run records in {SWEEP_DIR}")

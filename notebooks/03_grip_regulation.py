@@ -21,10 +21,9 @@
 SWEEP_DIR = "multirun/report"
 
 # %%
+from stages import report  # first: it pins numpy's CPU code path (stages/__init__.py)
 import matplotlib.pyplot as plt
 import numpy as np
-
-from stages import report
 
 summary = report.sweep_summary(SWEEP_DIR)
 print(f"{len(summary)} run records in {SWEEP_DIR}")

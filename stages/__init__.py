@@ -7,6 +7,8 @@ stage loads either.
 
 import os
 import platform
+import sys
+import warnings
 from pathlib import Path
 
 #: Environment settings that fix the code path of torch's and numpy's CPU kernels on an x86-64 CPU
@@ -20,6 +22,9 @@ from pathlib import Path
 PINNED_KERNELS = {"ATEN_CPU_CAPABILITY": "avx2", "MKL_CBWR": "AVX2",
                   "NPY_DISABLE_CPU_FEATURES": "X86_V4 AVX512_ICL AVX512_SPR"}
 
+#: The library each :data:`PINNED_KERNELS` variable steers; it reads the variable once, as it loads.
+PINNED_LIBRARY = {"ATEN_CPU_CAPABILITY": "torch", "MKL_CBWR": "torch", "NPY_DISABLE_CPU_FEATURES": "numpy"}
+
 
 def kernels_pinnable() -> bool:
     """Whether :data:`PINNED_KERNELS` applies here: an x86-64 CPU with AVX2 and FMA."""
@@ -28,10 +33,19 @@ def kernels_pinnable() -> bool:
 
 def pin_cpu_kernels() -> None:
     """Set :data:`PINNED_KERNELS` (unless already set) where :func:`kernels_pinnable`. Takes effect
-    only for a library not loaded yet (torch, numpy)."""
-    if kernels_pinnable():
-        for name, value in PINNED_KERNELS.items():
-            os.environ.setdefault(name, value)
+    only for a library not loaded yet (torch, numpy): for one already loaded it warns, since that
+    library then runs the CPU's own code path and its results may differ from other machines'."""
+    if not kernels_pinnable():
+        return
+    unset = [name for name in PINNED_KERNELS if name not in os.environ]
+    for name in unset:
+        os.environ[name] = PINNED_KERNELS[name]
+    too_late = sorted({PINNED_LIBRARY[name] for name in unset if PINNED_LIBRARY[name] in sys.modules})
+    if too_late:
+        its = "its CPU code path is" if len(too_late) == 1 else "their CPU code paths are"
+        warnings.warn(f"stages was imported after {' and '.join(too_late)}: {its} not pinned, so "
+                      "results may differ in the last bits from other machines' (import stages first)",
+                      RuntimeWarning, stacklevel=2)
 
 
 def kernel_settings() -> dict[str, str]:

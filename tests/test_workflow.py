@@ -14,6 +14,7 @@ import sys
 import textwrap
 import time
 import types
+import warnings
 from pathlib import Path
 
 import pytest
@@ -436,7 +437,9 @@ def test_pin_cpu_kernels_sets_the_pins_only_on_x86_64_with_avx2_and_keeps_a_user
             monkeypatch.setenv(name, value)
         monkeypatch.setattr(stages.platform, "machine", lambda: machine)
         monkeypatch.setattr(stages, "_cpu_has", lambda *flags: has_avx2)
-        stages.pin_cpu_kernels()
+        with warnings.catch_warnings():   # numpy and torch are loaded here: the pin warns it is late
+            warnings.simplefilter("ignore", RuntimeWarning)
+            stages.pin_cpu_kernels()
         return stages.kernel_settings()
 
     assert settings_on("x86_64", True) == stages.PINNED_KERNELS
@@ -444,6 +447,27 @@ def test_pin_cpu_kernels_sets_the_pins_only_on_x86_64_with_avx2_and_keeps_a_user
     assert settings_on("aarch64", True) == {}
     assert settings_on("x86_64", True, {"MKL_CBWR": "COMPATIBLE"}) == {**stages.PINNED_KERNELS,
                                                                         "MKL_CBWR": "COMPATIBLE"}
+
+
+def test_importing_stages_after_numpy_warns_that_its_code_path_is_not_pinned():
+    """A program that loads numpy before stages gets a RuntimeWarning naming numpy (numpy read its
+    CPU settings as it loaded, so the pin cannot reach it); importing stages first warns of nothing,
+    and neither does a late import where the user set the variables or the pin does not apply."""
+    from stages import PINNED_KERNELS, kernels_pinnable
+
+    clean = {k: v for k, v in os.environ.items() if k not in PINNED_KERNELS}
+
+    def warnings_of(imports: str, env: dict) -> str:
+        return subprocess.run([sys.executable, "-W", "always", "-c", imports], cwd=REPO, env=env,
+                              check=True, capture_output=True, text=True).stderr
+
+    late = warnings_of("import numpy, stages", clean)
+    if kernels_pinnable():
+        assert "RuntimeWarning" in late and "imported after numpy" in late and "torch" not in late
+    else:
+        assert "RuntimeWarning" not in late
+    assert "RuntimeWarning" not in warnings_of("import stages, numpy", clean)
+    assert "RuntimeWarning" not in warnings_of("import numpy, stages", {**clean, **PINNED_KERNELS})
 
 
 def test_importing_stages_pins_cpu_kernels_before_torch_and_numpy_load():

@@ -24,6 +24,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(REPO))
 
+import stages  # noqa: E402,F401  (first: it pins numpy's and torch's CPU code paths)
 from _pipeline import print_machine, run_record  # noqa: E402
 
 
@@ -31,8 +32,8 @@ def upstream(obj: str, root: str) -> tuple[Path, Path]:
     """The perceive and asset artifact folders of ``obj``, from the run record of run.py until=asset
     (the newest folder on disk may belong to another object)."""
     record = run_record(f"object={obj}", "until=asset", f"artifacts.root={root}")
-    stages = {s["name"]: Path(s["dir"]) for s in record["stages"]}
-    return stages["perceive"], stages["asset"]
+    dirs = {s["name"]: Path(s["dir"]) for s in record["stages"]}
+    return dirs["perceive"], dirs["asset"]
 
 
 def main() -> None:
