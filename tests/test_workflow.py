@@ -449,13 +449,21 @@ def test_pin_cpu_kernels_sets_the_pins_only_on_x86_64_with_avx2_and_keeps_a_user
                                                                         "MKL_CBWR": "COMPATIBLE"}
 
 
+def environment_without_pin() -> dict[str, str]:
+    """This process's environment less the :data:`stages.PINNED_KERNELS` variables, for a fresh
+    process that imports stages as a user's program would."""
+    from stages import PINNED_KERNELS
+
+    return {k: v for k, v in os.environ.items() if k not in PINNED_KERNELS}
+
+
 def test_importing_stages_after_numpy_warns_that_its_code_path_is_not_pinned():
     """A program that loads numpy before stages gets a RuntimeWarning naming numpy (numpy read its
     CPU settings as it loaded, so the pin cannot reach it); importing stages first warns of nothing,
     and neither does a late import where the user set the variables or the pin does not apply."""
     from stages import PINNED_KERNELS, kernels_pinnable
 
-    clean = {k: v for k, v in os.environ.items() if k not in PINNED_KERNELS}
+    clean = environment_without_pin()
 
     def warnings_of(imports: str, env: dict) -> str:
         return subprocess.run([sys.executable, "-W", "always", "-c", imports], cwd=REPO, env=env,
@@ -479,7 +487,7 @@ def test_importing_stages_pins_cpu_kernels_before_torch_and_numpy_load():
 
     pinned = kernels_pinnable()
     expected = dict(PINNED_KERNELS) if pinned else {}
-    clean = {k: v for k, v in os.environ.items() if k not in PINNED_KERNELS}
+    clean = environment_without_pin()
     probe = ("import json, os, stages, torch, numpy; from stages.workflow import platform_record; "
              "print(json.dumps([stages.kernel_settings(), str(torch.backends.cpu.get_cpu_capability()), "
              "platform_record()['kernels'], platform_record()['numpy_simd']]))")
