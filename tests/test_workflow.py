@@ -371,22 +371,23 @@ def test_the_manifest_names_the_machine_that_built_the_artifact(tmp_path, compos
     other grasps on another CPU); torch's kernel level only where torch was loaded, never by importing it."""
     import platform
 
-    store = ArtifactStore(tmp_path / "art")
+    import numpy   # loaded, as by every real stage: the record names the SIMD targets its loops run
+
+    from stages import cpu_vector_extension
+
+    def manifest_of(store_dir: str) -> dict:
+        record = run_pipeline(compose(BASE), [standin("perceive", (), ("object",))], ArtifactStore(tmp_path / store_dir))[0]
+        return json.loads((Path(record.dir) / "manifest.json").read_text())
+
     monkeypatch.delitem(sys.modules, "torch", raising=False)
-    record = run_pipeline(compose(BASE), [standin("perceive", (), ("object",))], store)[0]
-    manifest = json.loads((Path(record.dir) / "manifest.json").read_text())
+    manifest = manifest_of("art")
     assert manifest["platform"]["machine"] == platform.machine()
     assert manifest["platform"]["python"] == platform.python_version()
     assert manifest["platform"]["cpu"]
     assert "torch_cpu_capability" not in manifest["platform"] and "torch" not in sys.modules
     assert manifest["versions"]["numpy"]
-    from stages import cpu_vector_extension
-
     assert manifest["platform"]["cpu_vector_extension"] == cpu_vector_extension()
-    import numpy   # loaded (as by every real stage): the record names the SIMD targets its loops run
-
-    record = run_pipeline(compose(BASE), [standin("perceive", (), ("object",))], ArtifactStore(tmp_path / "c"))[0]
-    simd = json.loads((Path(record.dir) / "manifest.json").read_text())["platform"]["numpy_simd"]
+    simd = manifest["platform"]["numpy_simd"]
     assert isinstance(simd, list) and set(simd) <= set(numpy._core._multiarray_umath.__cpu_dispatch__)
 
     class FakeTorch:  # a stage that loaded torch: its kernel level is recorded
@@ -397,8 +398,7 @@ def test_the_manifest_names_the_machine_that_built_the_artifact(tmp_path, compos
                     return "AVX2"
 
     monkeypatch.setitem(sys.modules, "torch", FakeTorch)
-    record = run_pipeline(compose(BASE), [standin("perceive", (), ("object",))], ArtifactStore(tmp_path / "b"))[0]
-    manifest = json.loads((Path(record.dir) / "manifest.json").read_text())
+    manifest = manifest_of("b")
     assert manifest["platform"]["torch_cpu_capability"] == "AVX2"
 
 
