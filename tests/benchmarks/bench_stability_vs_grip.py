@@ -22,10 +22,13 @@ On the cups every grasp is a fingertip grasp, so there executed = planned; on th
 one is enveloping, so there executed = squeeze.
 
     python tests/benchmarks/bench_stability_vs_grip.py [--objects paper_cup,plastic_cup]
-        [--seeds 0,1,2] [--top-m 5] [--override KEY=VALUE ...]
+        [--seeds 0,1,2] [--top-m 5] [--override KEY=VALUE ...] [--csv PATH]
 
 ``--override`` passes run.py overrides to every run (a what-if: ``material.friction_static=0.35``,
 ``object.rim_bead_diameter_m=0.003``); the cached artifacts of the plain runs stay as they are.
+``--csv PATH`` also writes one row per validated grasp of every run (object, seed, index, zone,
+f_min_n, rank_U, epsilon, feasible, held, violations, success), for questions the summary does not
+answer (which rim claws hold, by F*_min or by rank).
 
 Roughly 2-3 s of simulation per validated grasp on 2 cores (about a minute per run).
 """
@@ -46,6 +49,11 @@ import stages  # noqa: E402,F401  (first: it pins numpy's and torch's CPU code p
 
 import numpy as np  # noqa: E402
 from _pipeline import print_machine, run_record  # noqa: E402
+
+
+#: rankings.csv columns and grip outcomes written per validated grasp by ``--csv``.
+PER_GRASP_COLUMNS = ("index", "zone", "f_min_n", "rank_U", "epsilon", "feasible", "held", "violations",
+                     "success")
 
 
 def run_until_select(obj: str, seed: int, overrides: list[str]) -> dict:
@@ -218,9 +226,10 @@ def main() -> None:
     ap.add_argument("--top-m", type=int, default=5)
     ap.add_argument("--override", action="append", default=[], metavar="KEY=VALUE",
                     help="a run.py override for every run (repeatable)")
+    ap.add_argument("--csv", type=Path, default=None, help="write every validated grasp's outcome here")
     args = ap.parse_args()
     print_machine()
-    pooled = []
+    pooled, per_grasp = [], []
     for obj in args.objects.split(","):
         for seed in [int(s) for s in args.seeds.split(",")]:
             record = run_until_select(obj, seed, args.override)
@@ -239,8 +248,13 @@ def main() -> None:
             rows["violations"] = [outcome.get(int(i), {}).get("violations") or 0 for i in rows["index"]]
             rows["success"] = [outcome.get(int(i), {}).get("success", False) for i in rows["index"]]
             rows["end_bound_n"] = [outcome.get(int(i), {}).get("end_bound_n", []) for i in rows["index"]]
+            per_grasp.append(rows.loc[rows["passed"], list(PER_GRASP_COLUMNS)].assign(object=obj, seed=seed))
             pooled += compare_choices(obj, seed, rows, S.enveloping_grasps(cand)[rows["index"].to_numpy()],
                                       cfg, args.top_m)
+    if args.csv is not None and per_grasp:
+        columns = ["object", "seed", *PER_GRASP_COLUMNS]
+        pd.concat(per_grasp)[columns].to_csv(args.csv, index=False)
+        print(f"per-grasp outcomes: {args.csv}")
     if not pooled:
         print("no run had an eligible grasp")
         return
