@@ -20,11 +20,14 @@ REPO = Path(__file__).resolve().parents[2]
 
 def run_record(*overrides: str) -> dict:
     """Run ``python run.py *overrides progress=false`` from the repository root in a temporary Hydra
-    run folder and return its run.json (raises CalledProcessError, with the run's output, if it
-    fails)."""
+    run folder and return its run.json. If the run fails, the benchmark stops (SystemExit) with the
+    command and run.py's own last line of error (a bad override names itself there)."""
     with tempfile.TemporaryDirectory() as run_dir:
-        subprocess.run([sys.executable, "run.py", *overrides, "progress=false", f"hydra.run.dir={run_dir}"],
-                       cwd=REPO, check=True, capture_output=True)
+        run = subprocess.run([sys.executable, "run.py", *overrides, "progress=false", f"hydra.run.dir={run_dir}"],
+                             cwd=REPO, capture_output=True, text=True)
+        if run.returncode != 0:
+            lines = (run.stderr or run.stdout).strip().splitlines() or ["(no output)"]
+            raise SystemExit(f"run.py {' '.join(overrides)} failed (exit {run.returncode}): {lines[-1]}")
         return json.loads((Path(run_dir) / "run.json").read_text())
 
 
