@@ -55,6 +55,7 @@ class ObjectModel:
 
 
 def run(ctx: Context) -> dict:
+    check(ctx.cfg)
     obj, params = ctx.cfg.object, ctx.cfg.perceive
     kind = str(obj.get("kind", "parametric"))
     if kind == "parametric":
@@ -63,9 +64,51 @@ def run(ctx: Context) -> dict:
         model = mesh_model(obj, params, ctx.user_file("object.path"), ctx.cfg.symmetry)
     elif kind == "image":
         model = image_model(obj, params, ctx.user_file("object.image"), ctx.user_file("object.mask"))
-    else:
-        raise UserError(f"object.kind={kind}: expected parametric, mesh or image")
     return write_model(model, ctx.out)
+
+
+#: ``object.kind``: the sources of an object's surface.
+KINDS = ("parametric", "mesh", "image")
+
+
+def check(cfg) -> None:
+    """The object's settings (``cfg.object``) -> UserError naming the first bad one, before any
+    stage runs and without reading a file: a known kind (and built-in model), its dimensions and
+    zones, the user files its source needs named (object.path; object.image with object.mask or
+    object.prompt_point), a known ``object.up``. What needs the files (their contents, the mesh's
+    or the silhouette's size) is checked as they are read."""
+    obj = cfg.object
+    kind = str(obj.get("kind", "parametric"))
+    if kind not in KINDS:
+        raise UserError(f"object.kind={kind}: expected parametric, mesh or image")
+    if kind == "parametric" and str(obj.model) not in objects.PARAMETRIC_MODELS:
+        raise UserError(f"object.model={obj.model}: expected one of "
+                        f"{', '.join(sorted(objects.PARAMETRIC_MODELS))}")
+    if kind == "mesh":
+        if obj.get("path") is None:
+            raise UserError("object.path=null: expected a mesh file (glb, obj, stl, ply, ...) "
+                            "with object=mesh")
+        parse_up(obj.get("up"))
+    if kind == "image":
+        check_image_settings(obj)
+    check_dimensions(obj)
+    object_zones(obj)
+
+
+def check_image_settings(obj) -> None:
+    """An image object's own settings: a side view named, a mask or a prompt point to find the
+    object in it, a height to scale it, hollow a bool with a cavity share in (0, 1]."""
+    if obj.get("image") is None:
+        raise UserError("object.image=null: expected an RGB side view of the object with object=image")
+    if obj.get("mask") is None and obj.get("prompt_point") is None:
+        raise UserError("object.mask=null: expected a mask file or object.prompt_point=[u,v] "
+                        "(a pixel inside the object) with object=image")
+    positive_m(obj, "height_m")
+    if not isinstance(obj.hollow, bool):
+        raise UserError(f"object.hollow={obj.hollow}: expected true or false")
+    if not 0.0 < check_positive("object.cavity_min_radius", obj.cavity_min_radius) <= 1.0:
+        raise UserError(f"object.cavity_min_radius={obj.cavity_min_radius}: expected a share in (0, 1] "
+                        "of the largest radius")
 
 
 # --------------------------------------------------------------------------------------------
@@ -74,11 +117,8 @@ def run(ctx: Context) -> dict:
 
 def parametric_model(obj, params) -> ObjectModel:
     """A built-in model revolved from its meridian (dimensions: conf/object/<name>.yaml), of a
-    hand-held size (``check_size``: its meridian's largest extent, before revolving)."""
-    if str(obj.model) not in objects.PARAMETRIC_MODELS:
-        raise UserError(f"object.model={obj.model}: expected one of "
-                        f"{', '.join(sorted(objects.PARAMETRIC_MODELS))}")
-    check_dimensions(obj)
+    hand-held size (``check_size``: its meridian's largest extent, before revolving). Its
+    settings are :func:`check`'s."""
     res = params.revolve
     meridian = objects.PARAMETRIC_MODELS[str(obj.model)](obj, float(res.meridian_step_m),
                                                          int(res.arc_segments))
@@ -114,14 +154,10 @@ def revolved_model(name: str, source: str, meridian: np.ndarray, res, **fields) 
 # User meshes: load, clean up like a scan, find the object frame, detect units
 # --------------------------------------------------------------------------------------------
 
-def mesh_model(obj, params, path: Path | None, symmetry_cfg) -> ObjectModel:
-    """A user's mesh file in the object frame, metres (DESIGN §6)."""
+def mesh_model(obj, params, path: Path, symmetry_cfg) -> ObjectModel:
+    """A user's mesh file in the object frame, metres (DESIGN §6); its settings are :func:`check`'s."""
     import trimesh
 
-    if path is None:
-        raise UserError("object.path=null: expected a mesh file (glb, obj, stl, ply, ...) "
-                        "with object=mesh")
-    check_dimensions(obj)
     vertices, faces = load_mesh(path)
     cfg = params.mesh
     mesh, cleanup = clean_mesh(trimesh.Trimesh(vertices, faces, process=False), cfg, path)
@@ -372,24 +408,14 @@ def check_volume(mesh, cfg, path: Path) -> None:
 # Images: a side-view silhouette revolved into a vessel
 # --------------------------------------------------------------------------------------------
 
-def image_model(obj, params, image_path: Path | None, mask_path: Path | None) -> ObjectModel:
-    """An axisymmetric object from a side view: mask → radius per row → revolved shell."""
-    if image_path is None:
-        raise UserError("object.image=null: expected an RGB side view of the object with object=image")
-    check_dimensions(obj)
-    if not isinstance(obj.hollow, bool):
-        raise UserError(f"object.hollow={obj.hollow}: expected true or false")
-    if not 0.0 < check_positive("object.cavity_min_radius", obj.cavity_min_radius) <= 1.0:
-        raise UserError(f"object.cavity_min_radius={obj.cavity_min_radius}: expected a share in (0, 1] "
-                        "of the largest radius")
+def image_model(obj, params, image_path: Path, mask_path: Path | None) -> ObjectModel:
+    """An axisymmetric object from a side view: mask → radius per row → revolved shell; its
+    settings are :func:`check`'s (a mask file, else the prompt point segmented)."""
     image = read_image(image_path)
     if mask_path is not None:
         mask = read_mask(mask_path, image.shape[:2])
-    elif obj.get("prompt_point") is not None:
-        mask = grabcut_mask(image, obj.prompt_point, params.image)
     else:
-        raise UserError("object.mask=null: expected a mask file or object.prompt_point=[u,v] "
-                        "(a pixel inside the object) with object=image")
+        mask = grabcut_mask(image, obj.prompt_point, params.image)
     mask = main_region(mask, obj.get("prompt_point"))
     height_m = positive_m(obj, "height_m")
     pixel_m = pixel_size_m(mask, height_m)

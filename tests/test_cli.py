@@ -39,6 +39,10 @@ def run_cli(*args: str, cwd: Path) -> subprocess.CompletedProcess:
         (["grip.condition=bogus"], ["grip.condition=bogus", "adaptive"]),
         (["select.top_m=0"], ["select.top_m=0", "integer >= 1"]),
         (["material.density_kg_m3=-1"], ["material.density_kg_m3=-1", "positive"]),
+        # the first stage's too: the object's settings, before its folder or lock is made
+        (["object=mesh"], ["object.path=null", "mesh file"]),
+        (["object=image", "object.image=side.png"], ["object.mask=null", "prompt_point"]),
+        (["object.height_m=-0.09"], ["object.height_m=-0.09", "positive"]),
     ],
 )
 def test_bad_input_is_one_line_and_nonzero(tmp_path, args, names):
@@ -51,6 +55,8 @@ def test_bad_input_is_one_line_and_nonzero(tmp_path, args, names):
     for name in names:
         assert name in lines[0]
     assert not list((tmp_path / "art").glob("*/*/manifest.json"))
+    stage_folders = [p.name for p in (tmp_path / "art").glob("*") if not p.name.startswith(".")]
+    assert stage_folders == []                        # refused before any stage began to build
 
 
 def test_debug_shows_the_traceback_of_bad_input_and_still_exits_2(tmp_path):

@@ -32,8 +32,10 @@ def perceive_conf(**overrides):
 
 
 def run_stage(tmp_path: Path, name: str, user_paths: dict | None = None, **object_overrides):
-    """Run the stage through a Context, as the workflow does; returns (result, object.json)."""
-    cfg = OmegaConf.create({"object": object_conf(name, **object_overrides),
+    """Run the stage through a Context, as the workflow does (each user file named in the config
+    too, ``object.path`` and the like); returns (result, object.json)."""
+    named = {key.removeprefix("object."): str(path) for key, path in (user_paths or {}).items()}
+    cfg = OmegaConf.create({"object": object_conf(name, **{**named, **object_overrides}),
                             "perceive": perceive_conf(),
                             "symmetry": OmegaConf.load(CONF_DIR / "symmetry" / "default.yaml")})
     OmegaConf.set_readonly(cfg, True)
