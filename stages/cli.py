@@ -21,7 +21,7 @@ from pathlib import Path
 from omegaconf import DictConfig, OmegaConf, open_dict
 
 from . import task as task_mod
-from .errors import UserError
+from .errors import UserError, check_bool
 from .pipeline import PIPELINE
 from .multirun import RUN_RECORD
 from .store import KEY_HEX_CHARS, ArtifactStore, sha256_json, short_id, write_atomically
@@ -159,8 +159,7 @@ def _run(cfg: DictConfig) -> dict:
     from .workflow import run_pipeline
 
     started = time.perf_counter()
-    if not isinstance(cfg.dry_run, bool):
-        raise UserError(f"dry_run={cfg.dry_run}: expected true or false")
+    check_bool("dry_run", cfg.dry_run)
     with store.in_use():
         records = run_pipeline(cfg, PIPELINE, store, until=cfg.get("until"), dry_run=cfg.dry_run)
         if not cfg.dry_run:

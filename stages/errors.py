@@ -22,6 +22,21 @@ def check_integer(key: str, value, least: int) -> int:
     return value
 
 
+def check_bool(key: str, value) -> bool:
+    """value when it is true or false (not a string such as "false"), else a UserError."""
+    if not isinstance(value, bool):
+        raise UserError(f"{key}={value}: expected true or false")
+    return value
+
+
+def check_number(key: str, value) -> float:
+    """value as a finite float of either sign (not a bool), else a UserError naming ``key``."""
+    number = _finite_or_nan(value)
+    if math.isnan(number):
+        raise UserError(f"{key}={value}: expected a finite number")
+    return number
+
+
 def check_positive(key: str, value, unit: str = "") -> float:
     """value as a finite float > 0, else a UserError naming ``key`` (and the unit meant)."""
     number = _finite_or_nan(value)

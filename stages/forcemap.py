@@ -758,6 +758,10 @@ def read_vertex_forces(usda_path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     force = np.asarray(primvar.Get(), dtype=np.float64)
     if len(force) != len(points):
         raise UserError(f"{usda_path}: {len(force)} forces for {len(points)} points")
+    bad = ~(np.isfinite(force) & (force >= 0.0))    # a NaN F_max would switch the lambda filter off
+    if bad.any():
+        raise UserError(f"{usda_path}: {int(bad.sum())} of {len(force)} values of primvars:{FORCE_PRIMVAR} "
+                        "are not finite forces >= 0 N")
     return points, faces, force
 
 

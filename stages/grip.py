@@ -74,7 +74,7 @@ from . import shadow_hand as sh
 from .artifact_io import json_number
 from .asset import GRAVITY_M_S2
 from .candidates import enveloping_rows
-from .errors import UserError, check_choice
+from .errors import UserError, check_choice, check_fraction, check_integer, check_non_negative, check_positive
 from .symmetry import plane_basis
 from .task import check_lambda
 from .workflow import Context, Stage
@@ -90,6 +90,26 @@ INTEGRATORS = {"implicitfast": "mjINT_IMPLICITFAST", "implicit": "mjINT_IMPLICIT
                "rk4": "mjINT_RK4"}
 #: ``grip.approach.directions`` names (:func:`approach_axes`).
 APPROACH_DIRECTIONS = ("contacts", "radial", "down")
+APPROACH_PLANNERS = ("straight-line-with-retreat",)   # the one plan_approach runs
+# Settings a simulated episode divides by or runs for (> 0) and those that may be 0 (>= 0): a
+# zero rate or duration would end in a ZeroDivisionError after the upstream stages have run
+POSITIVE_KEYS = ("control_rate_hz", "lift.height_m", "lift.duration_s", "violation_window_s",
+                 "targets.nominal_force_n", "targets.under_factor", "targets.over_factor",
+                 "targets.adaptive_fraction", "targets.force_limit_fraction",
+                 "impedance.gamma", "impedance.delta_max_m", "impedance.integral_time_s",
+                 "impedance.depth_limit_factor", "closing.speed_m_s", "closing.travel_m",
+                 "closing.timeout_s", "held.slip_threshold_m", "held.safety_factor",
+                 "approach.duration_s", "approach.pd_rate_hz")
+NON_NEGATIVE_KEYS = ("hold_s", "impedance.zeta", "impedance.tangential_stiffness_n_per_m",
+                     "impedance.tangential_zeta", "impedance.ramp_s", "impedance.posture_kp_nm_per_rad",
+                     "impedance.posture_kv_nms_per_rad", "impedance.ik_damping_m", "touch.force_n",
+                     "wrap.close_s", "squeeze.settle_s", "squeeze.timeout_s", "contact.min_force_n",
+                     "contact.planned_tolerance_m", "approach.settle_s", "approach.kp_nm_per_rad",
+                     "approach.kv_nms_per_rad")
+PLANNER_POSITIVE_KEYS = ("sim.timestep_s", "sim.impratio")
+PLANNER_NON_NEGATIVE_KEYS = ("approach.clearance_m", "approach.collision_tolerance_m",
+                             "approach.max_penetration_m", "sim.torsional_friction",
+                             "sim.rolling_friction", "sim.table_friction")
 #: Peak acceleration of a minimum-jerk move of length h in time T is MINJERK_PEAK_ACCEL * h / T^2.
 MINJERK_PEAK_ACCEL = 10.0 / math.sqrt(3.0)
 PHASES = ("settle", "approach", "squeeze", "lift", "hold")
@@ -180,10 +200,12 @@ def check(cfg) -> None:
 
 def check_config(cfg, task) -> float:
     """lambda from the task; UserError for a condition, grasp or planner setting the stage does not
-    know (:func:`check_planner_config`)."""
+    know (:func:`check_planner_config`), or a duration, rate, gain or threshold out of its range."""
     check_choice("grip.condition", cfg.condition, CONDITIONS)
     check_choice("grip.grasp", cfg.grasp, GRASPS)
     check_planner_config(cfg)
+    check_ranges(cfg, POSITIVE_KEYS, NON_NEGATIVE_KEYS,
+                 ("targets.adaptive_fraction", "targets.force_limit_fraction", "held.min_lift_fraction"))
     return check_lambda(task.get("lambda") if task is not None else None)
 
 
@@ -193,6 +215,10 @@ def check_planner_config(cfg) -> None:
     while planning one pick as that pick's refusal, so a bad setting is reported here instead."""
     check_choice("grip.sim.integrator", cfg.sim.integrator, INTEGRATORS)
     check_choice("grip.sim.cone", cfg.sim.cone, sh.CONES)
+    check_choice("grip.approach.planner", cfg.approach.planner, APPROACH_PLANNERS)
+    check_integer("grip.approach.samples", cfg.approach.samples, 2)      # both ends of the line
+    check_integer("grip.approach.ik_iterations", cfg.approach.ik_iterations, 0)
+    check_ranges(cfg, PLANNER_POSITIVE_KEYS, PLANNER_NON_NEGATIVE_KEYS)
     directions = list(cfg.approach.directions)
     if not directions or any(str(d) not in APPROACH_DIRECTIONS for d in directions):
         raise UserError(f"grip.approach.directions={directions}: expected a non-empty list of "
@@ -200,6 +226,16 @@ def check_planner_config(cfg) -> None:
     for key in ("retreat_m", "open_fractions"):
         if not list(cfg.approach[key]):
             raise UserError(f"grip.approach.{key}=[]: expected at least one value")
+
+
+def check_ranges(cfg, positive_keys, non_negative_keys, fraction_keys=()) -> None:
+    """UserError naming the first ``grip.<key>`` (dotted, under cfg) out of its range."""
+    from omegaconf import OmegaConf
+
+    for keys, check in ((positive_keys, check_positive), (non_negative_keys, check_non_negative),
+                        (fraction_keys, check_fraction)):
+        for key in keys:
+            check(f"grip.{key}", OmegaConf.select(cfg, key))
 
 
 # -- inputs --------------------------------------------------------------------------------------
@@ -1580,7 +1616,15 @@ def record_tick(trace: Trace, data, index: SceneIndex, t: float, phase: int, sta
 
 def summarize(trace: Trace, cfg) -> dict:
     """Peaks, bounds, margin, violations, held and success from the trace (DESIGN §3), and when
-    each grip finger first touched and the force ramp and the lift began (s, simulated)."""
+    each grip finger first touched and the force ramp and the lift began (s, simulated).
+
+    A finger's contact can move between surfaces of different F* (a pad sliding off a rim bead onto
+    the wall), so its ratio is taken tick by tick: finger_peak_ratio = max_t f_k(t) / F*_k(t) (f
+    window-averaged, F* where the contact then is), margin = 1 / max_k finger_peak_ratio -- DESIGN's
+    min_k F*_k / f_peak,k for a finger that stays on one surface -- and finger_bound_n = F*_k at the
+    tick of that peak. finger_peak_force_n is the largest force at any tick (the MCAP's peak), which
+    may lie on a stronger surface, so min_k finger_bound_n / finger_peak_force_n can fall below the
+    margin (the default run: 1.41 against 1.49)."""
     touching = trace.in_contact.any(axis=1)
     first = int(np.argmax(touching)) if touching.any() else len(trace.t_s)
     live = np.arange(len(trace.t_s)) >= first

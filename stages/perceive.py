@@ -29,7 +29,7 @@ import numpy as np
 
 from . import objects, symmetry
 from .artifact_io import json_number
-from .errors import UserError, check_choice, check_integer, check_positive
+from .errors import UserError, check_bool, check_choice, check_integer, check_positive
 from .workflow import Context, Stage
 
 STAGE = Stage(name="perceive", reads=(), config=("object", "perceive", "symmetry"), code_version=2,
@@ -104,8 +104,7 @@ def check_image_settings(obj) -> None:
         raise UserError("object.mask=null: expected a mask file or object.prompt_point=[u,v] "
                         "(a pixel inside the object) with object=image")
     positive_m(obj, "height_m")
-    if not isinstance(obj.hollow, bool):
-        raise UserError(f"object.hollow={obj.hollow}: expected true or false")
+    check_bool("object.hollow", obj.hollow)
     if not 0.0 < check_positive("object.cavity_min_radius", obj.cavity_min_radius) <= 1.0:
         raise UserError(f"object.cavity_min_radius={obj.cavity_min_radius}: expected a share in (0, 1] "
                         "of the largest radius")

@@ -58,6 +58,7 @@ from __future__ import annotations
 
 import csv
 import json
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from typing import Protocol
 
@@ -65,7 +66,8 @@ import numpy as np
 
 from .artifact_io import json_number
 from .candidates import SQUEEZE_CONTACT_KEYS, enveloping_rows
-from .errors import UserError, check_choice, check_fraction, check_integer, check_non_negative, check_positive
+from .errors import (UserError, check_bool, check_choice, check_fraction, check_integer, check_non_negative,
+                     check_number, check_positive)
 from .shadow_hand import FINGERS, hand_model_files, rotation_from_r6d
 from .symmetry import plane_basis
 from .task import check_lambda
@@ -81,7 +83,7 @@ STAGE = Stage(name="select", reads=("candidates", "forcemap", "asset"),
               config=("select", "task.action", "task.lambda", "hand", "grip.sim",
                       *(f"grip.approach.{k}" for k in APPROACH_PLANNER_KEYS),
                       "grip.contact.planned_tolerance_m", "grip.impedance.ik_damping_m"),
-              code_version=17,
+              code_version=18,
               writes=("rankings.csv", "selection.json"), model_files=hand_model_files)
 
 FLOAT_FORMAT = "{:.6g}"  # rankings.csv: fixed formatting keeps the bytes deterministic
@@ -176,13 +178,13 @@ def run(ctx: Context) -> dict:
                              contacts.barycentric)
     finger_zones = contact_zone_labels(contacts.point_m[..., 2], contacts.in_contact, zones)
     pressed = (pressed_contacts(surface, cand, float(cfg.contacts.squeeze_tolerance_m))
-               if bool(cfg.contacts.include_squeeze) else None)
+               if cfg.contacts.include_squeeze else None)
     scored = scored_contacts(force_n, contacts.in_contact, finger_zones, contacts.point_m, pressed, zones)
     f_min_n, f_var_n2, s_f = force_score(scored.force_n, scored.in_contact, float(cfg.alpha_per_n))
     weakest = weakest_contact(scored.force_n, scored.in_contact)
     zone = grasp_zones(scored.zones, weakest)
 
-    approach = approach_axes(cand["r6d"], np.asarray(cfg.utility.reachability.approach_axis, float))
+    approach = approach_axes(cand["r6d"], approach_axis_local(cfg.utility.reachability))
     open_above = nothing_above(surface.mesh, cand["tip_pos_m"])
     features = [GraspFeatures(cand["tip_pos_m"][i], contacts.point_m[i], contacts.in_contact[i],
                               cand["t_m"][i], approach[i], open_above[i])
@@ -198,7 +200,7 @@ def run(ctx: Context) -> dict:
                                     zone, weakest, scored.point_m)
     table = decide(cand["passed"], contacts.in_contact.sum(axis=1) >= int(cfg.contacts.min_count),
                    p_func, float(cfg.functional.tau), delicate_ok, utility, s_f, int(cfg.top_m),
-                   approach_check(ctx, surface, pick_of) if bool(cfg.approach_check) else None)
+                   approach_check(ctx, surface, pick_of) if cfg.approach_check else None)
 
     rows = ranking_rows(cand, contacts, force_n, f_min_n, f_var_n2, s_f, finger_zones, zone, weakest,
                         cues, p_func, levels, utility, table, lam, f_max_n, cfg, scored)
@@ -463,6 +465,10 @@ class GeometricTaskAffordance:
 
     def __init__(self, cfg):
         self.cfg = cfg
+        for action, cues in cfg.cues.items():
+            if isinstance(cues, str) or not isinstance(cues, Sequence):
+                raise UserError(f"select.functional.cues.{action}={cues}: expected a list of cues "
+                                f"(some of: {', '.join(self.CUES)}; [] for none)")
         self.by_action = {str(a): tuple(str(c) for c in cues) for a, cues in cfg.cues.items()}
         unknown = {c for cues in self.by_action.values() for c in cues} - set(self.CUES)
         if unknown:
@@ -651,10 +657,53 @@ def check(cfg) -> None:
     check_non_negative("select.alpha_per_n", sel.alpha_per_n)
     for key in ("tolerance_m", "squeeze_tolerance_m"):
         check_positive(f"select.contacts.{key}", sel.contacts[key], "m")
-    if bool(sel.approach_check):
+    check_bool("select.contacts.include_squeeze", sel.contacts.include_squeeze)
+    check_utility_config(sel.utility)
+    for group, keys in (("opening", ("min_depth_m", "top_band_m", "scale_m")),
+                        ("free_band", ("width_m", "scale_m"))):
+        for key in keys:
+            check_positive(f"select.functional.{group}.{key}", sel.functional[group][key], "m")
+    check_non_negative("select.functional.opening.edge_m", sel.functional.opening.edge_m)
+    if check_bool("select.approach_check", sel.approach_check):
         from .grip import check_planner_config
 
         check_planner_config(cfg.grip)
+
+
+def check_utility_config(cfg) -> None:
+    """``select.utility``: each logistic's width positive, its offset a finite number, the friction
+    cone a real one, the approach axis a non-zero 3-vector (:func:`approach_axis_local`)."""
+    st, re, co = cfg.stability, cfg.reachability, cfg.collision
+    check_non_negative("select.utility.stability.friction", st.friction)
+    check_integer("select.utility.stability.cone_edges", st.cone_edges, 3)  # fewer span no cone
+    approach_axis_local(re)
+    for key, value, unit in (("stability.scale", st.scale, ""),
+                             ("reachability.approach_scale", re.approach_scale, ""),
+                             ("reachability.root_height_scale_m", re.root_height_scale_m, "m"),
+                             ("collision.scale_m", co.scale_m, "m")):
+        check_positive(f"select.utility.{key}", value, unit)
+    for key, value in (("stability.offset", st.offset),
+                       ("reachability.max_approach_up", re.max_approach_up),
+                       ("reachability.min_root_height_m", re.min_root_height_m),
+                       ("collision.offset_m", co.offset_m)):
+        check_number(f"select.utility.{key}", value)
+    check_non_negative("select.utility.collision.fingertip_radius_m", co.fingertip_radius_m)
+
+
+def approach_axis_local(reachability_cfg) -> np.ndarray:
+    """(3,) unit ``reachability.approach_axis`` (hand root frame), or a UserError naming it."""
+    value = reachability_cfg.approach_axis
+    axis = np.full(0, np.nan)
+    if not isinstance(value, str):    # list("001") would pass as [0, 0, 1]
+        try:
+            axis = np.asarray(list(value), float)
+        except (TypeError, ValueError):
+            pass
+    norm = float(np.linalg.norm(axis)) if axis.shape == (3,) and np.isfinite(axis).all() else 0.0
+    if not norm > 0:
+        raise UserError(f"select.utility.reachability.approach_axis={value}: expected a non-zero "
+                        "3-vector [x, y, z] in the hand root frame")
+    return axis / norm
 
 
 def check_stability_contacts(contacts) -> str:
@@ -758,17 +807,19 @@ def discard_reason(i: int, table: dict, n_contacts, p_func, cues, weakest, force
     if stage == "validated":
         return "not validated (candidates: passed=false)"
     if stage == "contacts":
-        return (f"{int(n_contacts[i])} fingertips within contacts.tolerance_m="
-                f"{float(cfg.contacts.tolerance_m):g} m of the surface "
-                f"(< contacts.min_count={int(cfg.contacts.min_count)})")
+        return (f"{int(n_contacts[i])} contacts (fingers holding a planned contact, or tip sites within "
+                f"contacts.tolerance_m={float(cfg.contacts.tolerance_m):g} m of the surface; "
+                f"< contacts.min_count={int(cfg.contacts.min_count)})")
     if stage == "functional":
         detail = ", ".join(f"{c}={v:.3g}" for c, v in cues[i].items())
         return (f"functional: P(c_F)={p_func[i]:.3g} < tau_F={float(cfg.functional.tau):g} "
                 f"({detail})")
     if stage == "interaction_mode":
         k = int(weakest[i])
-        return (f"interaction mode: F_{contact_name(k)}={force_n[i, k]:.3g} N < "
-                f"lambda*F_max={lam * f_max_n:.3g} N (lambda={lam:g})")
+        reason = (f"interaction mode: F_{contact_name(k)}={force_n[i, k]:.3g} N < "
+                  f"lambda*F_max={lam * f_max_n:.3g} N (lambda={lam:g})")
+        # asked as the baseline, which the interaction mode does not filter, and blocked
+        return reason + (f"; as the baseline: {table['approach'][i]}" if i in table["approach"] else "")
     if stage == "approach":
         return table["approach"][i]
     if stage == "top_m":

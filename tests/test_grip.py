@@ -371,7 +371,11 @@ def test_geom_distance_and_approach_axes():
     ({"approach": {"retreat_m": []}}, "grip.approach.retreat_m=[]"),
     ({"approach": {"open_fractions": []}}, "grip.approach.open_fractions=[]"),
     ({"sim": {"integrator": "leapfrog"}}, "grip.sim.integrator=leapfrog"),
-    ({"sim": {"cone": "round"}}, "grip.sim.cone=round")])
+    ({"sim": {"cone": "round"}}, "grip.sim.cone=round"),
+    ({"approach": {"planner": "diffusion"}}, "grip.approach.planner=diffusion"),
+    ({"approach": {"samples": 1}}, "grip.approach.samples=1"),
+    ({"sim": {"timestep_s": 0.0}}, "grip.sim.timestep_s=0.0"),
+    ({"approach": {"max_penetration_m": -0.001}}, "grip.approach.max_penetration_m=-0.001")])
 def test_a_planner_setting_no_pick_could_run_with_is_refused_in_one_line(override, named):
     """Checked before any pick is planned (select's approach check would count a planning
     UserError as that pick's refusal and discard every grasp); the defaults pass."""
@@ -379,6 +383,24 @@ def test_a_planner_setting_no_pick_could_run_with_is_refused_in_one_line(overrid
     with pytest.raises(grip.UserError) as err:
         grip.check_planner_config(OmegaConf.merge(CFG, override))
     assert str(err.value).startswith(named + ": expected") and "\n" not in str(err.value)
+
+
+@pytest.mark.parametrize("override, named", [
+    ({"control_rate_hz": 0}, "grip.control_rate_hz=0: expected a positive number"),
+    ({"lift": {"duration_s": 0.0}}, "grip.lift.duration_s=0.0: expected a positive number"),
+    ({"impedance": {"delta_max_m": 0.0}}, "grip.impedance.delta_max_m=0.0: expected a positive number"),
+    ({"impedance": {"zeta": -1.0}}, "grip.impedance.zeta=-1.0: expected a number >= 0"),
+    ({"hold_s": "long"}, "grip.hold_s=long: expected a number >= 0"),
+    ({"targets": {"force_limit_fraction": 1.5}}, "grip.targets.force_limit_fraction=1.5: expected a number in [0, 1]"),
+    ({"held": {"min_lift_fraction": -0.5}}, "grip.held.min_lift_fraction=-0.5: expected a number in [0, 1]")])
+def test_an_episode_setting_out_of_its_range_is_refused_in_one_line(override, named):
+    """A zero rate or duration would end in a ZeroDivisionError inside the episode, after the
+    upstream stages had run; it is refused by the stage's check instead. The defaults pass."""
+    task = OmegaConf.create({"lambda": 0.7})
+    assert grip.check_config(CFG, task) == 0.7
+    with pytest.raises(grip.UserError) as err:
+        grip.check_config(OmegaConf.merge(CFG, override), task)
+    assert str(err.value) == named
 
 
 def test_no_pick_says_not_feasible_with_the_selection_reason(tmp_path):

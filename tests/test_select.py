@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import csv
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -341,7 +342,8 @@ def test_known_answer_baseline_on_the_wall_ours_on_the_rim(tmp_path):
     # every candidate in the table, with its discard reason
     assert [int(r["index"]) for r in rows] == [0, 1, 2, 3]
     assert rows[BASE_GRASP]["discard_reason"].startswith("not validated")
-    assert rows[NO_CONTACT]["discard_reason"].startswith("0 fingertips within")
+    assert rows[NO_CONTACT]["discard_reason"].startswith("0 contacts (fingers holding a planned contact, or "
+                                                         "tip sites within contacts.tolerance_m=0.012 m")
     assert rows[WALL_GRASP]["discard_reason"] == rows[RIM_GRASP]["discard_reason"] == ""
     assert rows[BASE_GRASP]["zone"] == "base" and float(rows[BASE_GRASP]["f_min_n"]) == F_BASE
     assert [rows[RIM_GRASP][f"zone_{f}"] for f in FINGERS] == ["rim"] * 5
@@ -537,15 +539,55 @@ def test_an_unknown_stability_contact_set_is_refused_before_anything_is_written(
     ("contacts.min_count", 1.5, "an integer >= 1"), ("contacts.min_count", "two", "an integer >= 1"),
     ("top_m", 0, "an integer >= 1"), ("functional.tau", 1.5, r"a number in \[0, 1\]"),
     ("delicate_lambda", -0.1, r"a number in \[0, 1\]"), ("alpha_per_n", -1.0, "a number >= 0"),
-    ("contacts.tolerance_m", 0.0, r"a positive number \(m\)")])
+    ("contacts.tolerance_m", 0.0, r"a positive number \(m\)"),
+    ("contacts.include_squeeze", "false", "true or false"), ("approach_check", "no", "true or false"),
+    ("utility.stability.scale", -0.02, "a positive number"),
+    ("utility.stability.cone_edges", 0, "an integer >= 3"),
+    ("utility.stability.cone_edges", "eight", "an integer >= 3"),
+    ("utility.stability.friction", -0.5, "a number >= 0"),
+    ("utility.stability.offset", "high", "a finite number"),
+    ("utility.collision.scale_m", "abc", r"a positive number \(m\)"),
+    ("utility.reachability.root_height_scale_m", 0.0, r"a positive number \(m\)"),
+    ("utility.reachability.approach_axis", [0.0, 1.0], r"a non-zero 3-vector \[x, y, z\] in the hand root frame"),
+    ("utility.reachability.approach_axis", [0.0, 0.0, 0.0], r"a non-zero 3-vector .*"),
+    ("utility.reachability.approach_axis", "001", r"a non-zero 3-vector .*"),
+    ("functional.cues.pick_up", "opening_clear", r"a list of cues \(some of: opening_clear, free_band; \[\] for none\)"),
+    ("functional.free_band.width_m", 0.0, r"a positive number \(m\)"),
+    ("functional.opening.edge_m", -0.001, "a number >= 0")])
 def test_a_setting_no_selection_could_use_is_refused_before_anything_is_written(tmp_path, key, value, expected):
     """With min_count 0 a grasp with no contact (no F*, S_F NaN) could enter the pool; with
-    top_m 0 there is no pool to pick ours from."""
+    top_m 0 there is no pool to pick ours from; a string "false" would read as true; a negative
+    logistic width turns a criterion upside down (the no-contact hand would rank first)."""
     ctx = make_ctx(tmp_path, [side_grasp(0.045, (0.04, 0.045, 0.045, 0.05))], passed=[True])
     cfg = OmegaConf.create(OmegaConf.to_container(ctx.cfg))
-    OmegaConf.update(cfg, f"select.{key}", value)
+    OmegaConf.update(cfg, f"select.{key}", value, merge=False)
     ctx = Context(stage=ctx.stage, cfg=cfg, out=ctx.out, upstream=ctx.upstream, user_paths=ctx.user_paths)
-    with pytest.raises(UserError, match=f"^select.{key}={value}: expected {expected}$"):
+    shown = OmegaConf.select(cfg, f"select.{key}")
+    with pytest.raises(UserError, match="^" + re.escape(f"select.{key}={shown}: expected ") + expected + "$"):
+        select.run(ctx)
+    assert not any(ctx.out.iterdir())
+
+
+def test_the_approach_axis_is_taken_as_a_direction():
+    """approach_axis is a direction in the hand root frame: its length does not weigh the
+    reachability criterion (2x the axis would double approach_z)."""
+    axis = select.approach_axis_local(OmegaConf.create({"approach_axis": [0.0, 0.0, 2.0]}))
+    np.testing.assert_allclose(axis, [0.0, 0.0, 1.0])
+
+
+def test_a_force_map_with_a_missing_value_is_refused_before_anything_is_written(tmp_path):
+    """A NaN vertex force would make F_max NaN, switch the lambda filter off and write NaN into
+    selection.json: the map is refused in one line that names it."""
+    ctx = make_ctx(tmp_path, known_grasps(), passed=[True, True, False, True], lam=0.3)
+    vertices, faces = cup_mesh()
+    force = band_forces(vertices)
+    force[vertices[:, 2] < BAND] = np.nan
+    usda = ctx.upstream["forcemap"] / "forcemap.usda"
+    usda.unlink()
+    write_forcemap_usda(usda, vertices, faces, force)
+    n_bad = int(np.isnan(force).sum())
+    with pytest.raises(UserError, match=re.escape(f"{usda}: {n_bad} of {len(force)} values of "
+                                                  "primvars:graspsense:admissible_force_n are not finite")):
         select.run(ctx)
     assert not any(ctx.out.iterdir())
 
@@ -757,3 +799,37 @@ def test_a_squeeze_contact_on_the_wall_makes_a_rim_grasp_a_wall_grasp(tmp_path):
     rows, sel = read_outputs(ctx)
     assert sel["ours"]["index"] == RIM_GRASP and sel["ours"]["zone"] == "rim"
     assert rows[RIM_GRASP]["weakest"] in FINGERS
+
+
+def test_the_filters_keep_their_boundaries_and_ties_go_to_the_lower_index():
+    """F_k = lambda F_max is admissible (discarded: F_k < lambda F_max), P(c_F) = tau_F passes
+    (kept: P >= tau_F), and equal U or equal S_F pick the lower index."""
+    touch = np.ones((2, 2), bool)
+    keep = select.interaction_mode_keep(np.array([[24.0, 30.0], [23.9, 30.0]]), touch, 0.5, 48.0, 0.5)
+    assert list(keep) == [True, False]
+    everyone = np.ones(3, bool)
+    table = select.decide(everyone, everyone, np.array([0.5, 0.4999, 1.0]), 0.5, everyone,
+                          np.array([2.0, 3.0, 2.0]), np.array([1.0, 9.0, 1.0]), 5)
+    assert list(table["stage"]) == ["ok", "functional", "ok"]
+    assert table["baseline"] == 0 and table["ours"] == 0 and table["pool"] == [0, 2]
+    table = select.decide(everyone, everyone, np.ones(3), 0.5, everyone, np.array([1.0, 2.0, 2.0]),
+                          np.array([5.0, 1.0, 5.0]), 5)
+    assert table["baseline"] == 1 and table["pool"] == [1, 2, 0] and table["ours"] == 0
+
+
+def test_a_grasp_refused_as_the_baseline_outside_the_interaction_mode_says_both_reasons():
+    """The interaction mode does not filter the baseline, so the best grasp by U is asked as the
+    baseline even when its forces keep it from the pool; when it cannot be approached, its
+    discard reason says that too, or rankings.csv would not tell why it is not the baseline."""
+    everyone = np.ones(2, bool)
+    delicate = np.array([False, True])
+    table = select.decide(everyone, everyone, np.ones(2), 0.5, delicate, np.array([2.0, 1.0]),
+                          np.array([1.0, 9.0]), 5, lambda i: "no approach: test" if i == 0 else None)
+    assert table["baseline"] == 1 and table["stage"][0] == "interaction_mode"
+    cfg = OmegaConf.load(CONF)
+    force = np.array([[5.0, 35.0], [35.0, 35.0]])
+    reasons = [select.discard_reason(i, table, [2, 2], np.ones(2), [{}, {}], np.array([0, 0]), force,
+                                     0.3, 80.0, cfg) for i in range(2)]
+    assert reasons[0] == ("interaction mode: F_th=5 N < lambda*F_max=24 N (lambda=0.3); "
+                          "as the baseline: no approach: test")
+    assert reasons[1] == ""

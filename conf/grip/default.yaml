@@ -90,7 +90,8 @@ wrap:
   close_s: 0.3
 squeeze:
   settle_s: 0.5            # the lift starts this long after the force ramp (impedance.ramp_s) is done
-  timeout_s: 7.5           # and at the latest this long into the squeeze (closing.timeout_s + ramp + settle)
+  timeout_s: 7.5           # and at the latest this long into the squeeze: a backstop, since the ramp
+                           # starts by closing.timeout_s and the lift follows by 6 + 0.4 + 0.5 = 6.9 s
 lift:
   height_m: 0.05           # hand root raised this much (minimum jerk)
   duration_s: 0.8
@@ -116,13 +117,14 @@ sim:                       # MuJoCo settings (shadow_hand.grasp_scene_spec; DESI
   impratio: 10.0
   integrator: implicitfast # implicit actuator damping: stiff impedance gains stay stable at 2 ms
   speculative: false       # speculative contacts cost 8x per step here (1.5 ms vs 0.18 ms); the hand
-                           # moves <= 0.25 mm per step (closing 2 cm/s, lift peak 0.12 m/s) against
+                           # moves <= 0.25 mm per step (closing 2 mm/s, lift peak 0.12 m/s) against
                            # 2 mm collision walls, so nothing tunnels without them
   gravity: true
   table: true
   torsional_friction: 0.005  # finger pads (condim 4)
   rolling_friction: 0.0
-  table_friction: 0.5
+  table_friction: 0.5      # hand-table contacts; object-table contacts take the object's own friction
+                           # (physics.json), as its geoms have the higher priority (shadow_hand.grasp_scene_spec)
   solref: [0.004, 1.0]     # hand-object contacts: time constant >= 2x the timestep, critical damping
   solimp: [0.95, 0.99, 0.001, 0.5, 2.0]
   root_weld_solref: [0.02, 1.0]   # the hand root is a free body welded to the mocap target
@@ -130,7 +132,10 @@ sim:                       # MuJoCo settings (shadow_hand.grasp_scene_spec; DESI
                            # for MuJoCo, so during the lift friction never saw the fingers move
                            # and they slid up the cup; MuJoCo's default weld softness
   exclude_object_contacts: ["robot0:forearm"]   # the forearm's mesh hull against hundreds of ring
-                           # boxes dominated a step; the approach planner keeps it off the object
+                           # boxes dominated a step. Excluded, the pair is seen by neither the simulation
+                           # nor the approach planner's mj_collision: at every validated grasp pose the
+                           # forearm is >= 100 mm from the cups and >= 43 mm from the goblet (seed 0,
+                           # mj_geomDistance); on the way in it is not checked
 
 picture:
   dpi: 110
