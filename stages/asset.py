@@ -32,7 +32,8 @@ from pathlib import Path
 import numpy as np
 
 from .artifact_io import load_object_glb, usd_mesh_points_m
-from .errors import UserError, check_fraction, check_integer, check_non_negative, check_positive
+from .errors import (UserError, check_choice, check_fraction, check_integer, check_non_negative, check_positive,
+                     check_ranges, setting)
 from .workflow import Stage
 
 STAGE = Stage(name="asset", reads=("perceive",), config=("material", "asset"), code_version=4,
@@ -144,9 +145,7 @@ class CollisionModel:
 
 def collision_model(mesh, info: dict, cfg) -> CollisionModel:
     """Rings of boxes for a revolved object, a CoACD convex decomposition otherwise."""
-    kind = str(cfg.collision_kind)
-    if kind not in ("auto", "rings", "coacd"):
-        raise UserError(f"asset.collision_kind={kind}: expected auto, rings or coacd")
+    kind = check_choice("asset.collision_kind", cfg.collision_kind, COLLISION_KINDS)
     z = profile_heights(mesh, cfg.profile_step_m)
     profiles = [material_intervals(meridian_segments(mesh, angle), z)
                 for angle in meridian_angles(cfg.axisymmetry_meridians)]
@@ -194,11 +193,28 @@ def check_material(material) -> None:
 
 
 def check_config(cfg) -> None:
-    """Settings no collision model could be built with -> UserError naming the key."""
-    for key, least in (("ring_segments", 3), ("axisymmetry_meridians", 1)):
-        check_integer(f"asset.{key}", cfg[key], least)
-    for key in ("profile_step_m", "band_length_m", "collision_thickness_m", "core_radius_step_m"):
-        check_positive(f"asset.{key}", cfg[key])
+    """Settings no collision model or USD asset could be built with -> UserError naming the key."""
+    check_choice("asset.collision_kind", cfg.collision_kind, COLLISION_KINDS)
+    for key, least in (("ring_segments", 3), ("axisymmetry_meridians", 1), ("bead.segments", 3),
+                       ("sdf_resolution", 1), ("coacd.preprocess_resolution", 1), ("coacd.resolution", 1),
+                       ("coacd.mcts_iterations", 1), ("coacd.mcts_nodes", 1), ("coacd.mcts_max_depth", 1),
+                       ("coacd.max_ch_vertex", 4)):
+        check_integer(f"asset.{key}", setting(cfg, key), least)
+    check_ranges(cfg, "asset",
+                 positive=("profile_step_m", "band_length_m", "collision_thickness_m", "core_radius_step_m",
+                           "table_size_m", "bead.max_radius_m", "bead.fit_tolerance_m", "coacd.threshold",
+                           "axisymmetry_tolerance_m"),
+                 non_negative=("placement_clearance_m", "placement_tolerance_m", "bead.min_arc_deg"),
+                 fractions=("axisymmetry_min_agreement",))
+    friction = list(cfg.geom_friction)
+    if len(friction) != 2:
+        raise UserError(f"asset.geom_friction={friction}: expected [torsional, rolling] (m)")
+    for value in friction:
+        check_non_negative("asset.geom_friction", value)
+
+
+#: ``asset.collision_kind`` choices: auto = rings for a revolved object, coacd otherwise.
+COLLISION_KINDS = ("auto", "rings", "coacd")
 
 
 def meridian_segments(mesh, angle_rad: float) -> np.ndarray:

@@ -61,7 +61,7 @@ from typing import Any
 import numpy as np
 
 from .artifact_io import save_npz_deterministic
-from .errors import UserError, check_choice, check_integer, check_positive
+from .errors import UserError, check_choice, check_integer, check_numbers, check_positive, check_ranges
 from . import shadow_hand as sh
 from .symmetry import plane_basis
 from .workflow import Stage
@@ -144,8 +144,9 @@ class Problem:
 
 def check(cfg) -> None:
     """The stage's config view (hand, candidates, material.friction_static) -> UserError
-    (:func:`check_config`)."""
+    (:func:`check_config`, :func:`shadow_hand.check_config`)."""
     check_config(cfg.candidates)
+    sh.check_config(cfg.hand)
 
 
 def check_config(cfg) -> None:
@@ -155,8 +156,17 @@ def check_config(cfg) -> None:
     check_choice("candidates.device", cfg.device, DEVICES)
     for key in ("num_candidates", "torch_threads", "validation.threads", "optimiser.stepsize_period",
                 "optimiser.annealing_period", "init.claw_iterations", "report.best_count",
-                "object.normal_neighbours"):
+                "object.normal_neighbours", "object.n_points", "object.n_pen_points",
+                "validation.squeeze_contacts_max", "validation.sim.memory_mb", "validation.squeeze_iterations"):
         check_integer(f"candidates.{key}", OmegaConf.select(cfg, key), 1)
+    check_ranges(cfg, "candidates",
+                 positive=("validation.sim.timestep_s", "validation.control_period_s", "optimiser.step_size",
+                           "optimiser.refine_step_size"),
+                 fractions=("init.top_fraction",))
+    for key, length in (("init.palm_point_m", 3), ("init.gap_m", 2), ("init.top_gap_m", 2),
+                        ("validation.sim.solref", 2), ("validation.hold_solref", 2)):
+        check_numbers(f"candidates.{key}", OmegaConf.select(cfg, key), length)
+    check_numbers("candidates.optimiser.settle_step_scales", cfg.optimiser.settle_step_scales, positive=True)
     if not float(cfg.object.oversample) >= 1.0:
         raise UserError(f"candidates.object.oversample={cfg.object.oversample}: expected a number >= 1")
     check_positive("candidates.object.capsule_density", cfg.object.capsule_density,

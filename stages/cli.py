@@ -100,14 +100,17 @@ def _choices(override, group_dir: Path) -> list[str]:
 
 
 def _check_nested_keys(nested: list[str], firsts: list[str], conf_dir: Path) -> str | None:
-    """Compose the config as the first job would; name the first nested key that does not exist."""
+    """Compose the config as the first job would; name the first nested key that does not exist,
+    or whose value is not of its default's kind (:func:`_kind_problem`)."""
     from hydra import compose, initialize_config_dir
     from hydra.errors import HydraException
 
     register_resolvers()
+    groups_only = [line for line in firsts if "." not in line.split("=", 1)[0]]
     try:
         with initialize_config_dir(config_dir=str(conf_dir.resolve()), version_base="1.3"):
-            compose(config_name="config", overrides=firsts)
+            composed = compose(config_name="config", overrides=firsts)
+            defaults = compose(config_name="config", overrides=groups_only)
     except HydraException as err:
         for key in nested:
             if f"'{key}'" in str(err):
@@ -115,6 +118,31 @@ def _check_nested_keys(nested: list[str], firsts: list[str], conf_dir: Path) -> 
                 return (f"{key}: unknown setting (no such key under {group}; "
                         f"`+{key}=...` adds a new one)")
         return _first_line(err)
+    for key in nested:
+        value = OmegaConf.select(composed, key, throw_on_resolution_failure=False)
+        problem = _kind_problem(value, OmegaConf.select(defaults, key, throw_on_resolution_failure=False))
+        if problem:
+            shown = f'"{value}"' if isinstance(value, str) else value   # a string "false" as such
+            return f"{key}={shown}: expected {problem}"
+    return None
+
+
+def _kind_problem(value, default) -> str | None:
+    """What a setting must be when its default is a bool, a number or a list of numbers, and the
+    override is not (a quoted "false" read as true by bool(), "abc" where a length goes), else None.
+    Strings and settings without a default are the stages' to check."""
+    number = lambda v: isinstance(v, (int, float)) and not isinstance(v, bool)
+    if isinstance(default, bool):
+        return None if isinstance(value, bool) else "true or false"
+    if number(default):
+        return None if number(value) else "a number"
+    if OmegaConf.is_list(default):
+        if not OmegaConf.is_list(value):
+            return "a list [..]"
+        if len(default) and all(number(v) for v in default) and not all(number(v) for v in value):
+            return "a list of numbers"
+    if OmegaConf.is_dict(default) and not OmegaConf.is_dict(value):
+        return "a mapping {..}"
     return None
 
 

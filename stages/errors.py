@@ -61,6 +61,35 @@ def check_fraction(key: str, value) -> float:
     return number
 
 
+def check_numbers(key: str, value, length: int | None = None, positive: bool = False) -> list[float]:
+    """value as a list of finite floats (``length`` of them, else at least one; each > 0 when
+    ``positive``), else a UserError naming ``key``."""
+    items = [] if isinstance(value, (str, bytes)) or not hasattr(value, "__len__") else list(value)
+    numbers = [_finite_or_nan(v) for v in items]
+    size_ok = len(numbers) == length if length is not None else len(numbers) > 0
+    if not size_ok or not all(n > 0 if positive else n == n for n in numbers):
+        count = f"{length}" if length is not None else "a non-empty list of"
+        raise UserError(f"{key}={value}: expected {count} {'positive ' if positive else ''}numbers")
+    return numbers
+
+
+def check_ranges(cfg, prefix: str, positive=(), non_negative=(), fractions=()) -> None:
+    """UserError naming the first ``<prefix>.<key>`` (dotted keys under cfg) out of its range:
+    a finite number > 0 (``positive``), >= 0 (``non_negative``) or in [0, 1] (``fractions``)."""
+    for keys, check in ((positive, check_positive), (non_negative, check_non_negative),
+                        (fractions, check_fraction)):
+        for key in keys:
+            check(f"{prefix}.{key}", setting(cfg, key))
+
+
+def setting(cfg, dotted_key: str):
+    """cfg["a"]["b"] for "a.b" (a DictConfig or nested dicts)."""
+    value = cfg
+    for part in dotted_key.split("."):
+        value = value[part]
+    return value
+
+
 def _finite_or_nan(value) -> float:
     """float(value) when it is a finite number (not a bool), else NaN (which fails every bound)."""
     if isinstance(value, bool):

@@ -39,7 +39,7 @@ import numpy as np
 from . import symmetry
 from .asset import GEOM_PRIM as GEOM_PATH   # the asset contract: the mesh prim of object.usda
 from .artifact_io import load_object_glb, save_npz_deterministic, usd_mesh_points_m
-from .errors import UserError, check_integer, check_non_negative, check_positive
+from .errors import UserError, check_integer, check_number, check_positive, check_ranges
 from .workflow import Context, Stage
 from .zones import band_m
 
@@ -92,6 +92,7 @@ def run(ctx: Context) -> dict:
 def check(cfg) -> None:
     """The stage's config view (forcemap, material, symmetry) -> UserError (:func:`check_config`)."""
     check_config(cfg.forcemap, cfg.material)
+    symmetry.check_config(cfg.symmetry)
 
 
 def check_config(cfg, material) -> None:
@@ -99,7 +100,8 @@ def check_config(cfg, material) -> None:
     from omegaconf import OmegaConf
 
     for key, least in (("layers", 4), ("angles", 8), ("probes_per_layer", 1), ("edge.sublayers", 1),
-                       ("edge.angle_factor", 1), ("section.max_skins", 1), ("smoothing.angle_median_bins", 1)):
+                       ("edge.angle_factor", 1), ("section.max_skins", 1), ("smoothing.angle_median_bins", 1),
+                       ("smoothing.height_fill_layers", 0), ("picture.dpi", 1), ("picture.view_pixels", 1)):
         check_integer(f"forcemap.{key}", OmegaConf.select(cfg, key), least)
     edge = cfg.edge.layers
     if not isinstance(edge, int) or edge < 0 or 2 * edge > cfg.layers:
@@ -110,8 +112,10 @@ def check_config(cfg, material) -> None:
         check_positive(f"forcemap.{key}", cfg[key])
     if not -1.0 < float(material.poisson_ratio) <= 0.5:
         raise UserError(f"material.poisson_ratio={material.poisson_ratio}: expected a number in (-1, 0.5]")
-    for key in ("reinforcement.gain", "occluder_radius_tol", "smoothing.height_fill_layers"):
-        check_non_negative(f"forcemap.{key}", OmegaConf.select(cfg, key))
+    check_ranges(cfg, "forcemap", positive=("ray_offset_rel", "reinforcement.ratio", "reinforcement.width_factor"),
+                 non_negative=("reinforcement.gain", "occluder_radius_tol", "ray_margin_rel", "section.gap_max_m",
+                               "reinforcement.plateau_tol"))
+    check_number("forcemap.picture.view_elevation_deg", cfg.picture.view_elevation_deg)
     import matplotlib
 
     if str(cfg.colormap) not in matplotlib.colormaps:

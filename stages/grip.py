@@ -74,7 +74,7 @@ from . import shadow_hand as sh
 from .artifact_io import json_number
 from .asset import GRAVITY_M_S2
 from .candidates import enveloping_rows
-from .errors import UserError, check_choice, check_fraction, check_integer, check_non_negative, check_positive
+from .errors import UserError, check_choice, check_integer, check_ranges
 from .symmetry import plane_basis
 from .task import check_lambda
 from .workflow import Context, Stage
@@ -204,7 +204,7 @@ def check_config(cfg, task) -> float:
     check_choice("grip.condition", cfg.condition, CONDITIONS)
     check_choice("grip.grasp", cfg.grasp, GRASPS)
     check_planner_config(cfg)
-    check_ranges(cfg, POSITIVE_KEYS, NON_NEGATIVE_KEYS,
+    check_ranges(cfg, "grip", POSITIVE_KEYS, NON_NEGATIVE_KEYS,
                  ("targets.adaptive_fraction", "targets.force_limit_fraction", "held.min_lift_fraction"))
     return check_lambda(task.get("lambda") if task is not None else None)
 
@@ -218,7 +218,7 @@ def check_planner_config(cfg) -> None:
     check_choice("grip.approach.planner", cfg.approach.planner, APPROACH_PLANNERS)
     check_integer("grip.approach.samples", cfg.approach.samples, 2)      # both ends of the line
     check_integer("grip.approach.ik_iterations", cfg.approach.ik_iterations, 0)
-    check_ranges(cfg, PLANNER_POSITIVE_KEYS, PLANNER_NON_NEGATIVE_KEYS)
+    check_ranges(cfg, "grip", PLANNER_POSITIVE_KEYS, PLANNER_NON_NEGATIVE_KEYS)
     directions = list(cfg.approach.directions)
     if not directions or any(str(d) not in APPROACH_DIRECTIONS for d in directions):
         raise UserError(f"grip.approach.directions={directions}: expected a non-empty list of "
@@ -226,16 +226,6 @@ def check_planner_config(cfg) -> None:
     for key in ("retreat_m", "open_fractions"):
         if not list(cfg.approach[key]):
             raise UserError(f"grip.approach.{key}=[]: expected at least one value")
-
-
-def check_ranges(cfg, positive_keys, non_negative_keys, fraction_keys=()) -> None:
-    """UserError naming the first ``grip.<key>`` (dotted, under cfg) out of its range."""
-    from omegaconf import OmegaConf
-
-    for keys, check in ((positive_keys, check_positive), (non_negative_keys, check_non_negative),
-                        (fraction_keys, check_fraction)):
-        for key in keys:
-            check(f"grip.{key}", OmegaConf.select(cfg, key))
 
 
 # -- inputs --------------------------------------------------------------------------------------

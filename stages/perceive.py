@@ -29,7 +29,7 @@ import numpy as np
 
 from . import objects, symmetry
 from .artifact_io import json_number
-from .errors import UserError, check_bool, check_choice, check_integer, check_positive
+from .errors import UserError, check_bool, check_choice, check_integer, check_positive, check_ranges, setting
 from .workflow import Context, Stage
 
 STAGE = Stage(name="perceive", reads=(), config=("object", "perceive", "symmetry"), code_version=2,
@@ -93,6 +93,32 @@ def check(cfg) -> None:
         check_image_settings(obj)
     check_dimensions(obj)
     object_zones(obj)
+    check_config(cfg.perceive)
+    symmetry.check_config(cfg.symmetry)
+
+
+def check_config(cfg) -> None:
+    """The stage's own settings (``perceive.*``) -> UserError naming the first out of its range."""
+    for key, least in (("revolve.segments", 3), ("revolve.arc_segments", 1), ("image.median_rows", 1),
+                       ("image.grabcut_iterations", 1), ("image.prompt_radius_px", 0)):
+        check_integer(f"perceive.{key}", setting(cfg, key), least)
+    flood_kernels(cfg.image)
+    check_ranges(cfg, "perceive",
+                 positive=("min_size_m", "max_size_m", "revolve.meridian_step_m", "revolve.profile_step_m",
+                           "mesh.typical_size_m", "mesh.min_thickness", "mesh.min_volume", "mesh.roundness_max"),
+                 non_negative=("mesh.merge_tolerance", "mesh.min_component_area", "mesh.max_hole_size",
+                               "image.smoothing_sigma_rows", "image.flood_tolerance"))
+    if not float(cfg.min_size_m) < float(cfg.max_size_m):
+        raise UserError(f"perceive.min_size_m={cfg.min_size_m}: expected less than perceive.max_size_m="
+                        f"{cfg.max_size_m}")
+
+
+def flood_kernels(cfg) -> tuple[int, int]:
+    """(blur, border) px of the flood fill that seeds GrabCut: an odd blur kernel, a border >= 1."""
+    blur = check_integer("perceive.image.flood_blur_px", cfg.flood_blur_px, 1)
+    if blur % 2 == 0:
+        raise UserError(f"perceive.image.flood_blur_px={blur}: expected an odd kernel size (px)")
+    return blur, check_integer("perceive.image.border_px", cfg.border_px, 1)
 
 
 def check_image_settings(obj) -> None:
@@ -500,13 +526,10 @@ def grabcut_mask(image: np.ndarray, point, cfg) -> np.ndarray:
     seeds = np.full((h, w), cv2.GC_PR_BGD, np.uint8)
     flood = np.zeros((h + 2, w + 2), np.uint8)
     tolerance = (float(cfg.flood_tolerance),) * 3
-    blur = check_integer("perceive.image.flood_blur_px", cfg.flood_blur_px, 1)
-    if blur % 2 == 0:
-        raise UserError(f"perceive.image.flood_blur_px={blur}: expected an odd kernel size (px)")
+    blur, b = flood_kernels(cfg)
     cv2.floodFill(cv2.GaussianBlur(image, (blur, blur), 0), flood, (u, v), (0, 0, 0), tolerance,
                   tolerance, 4 | cv2.FLOODFILL_MASK_ONLY | cv2.FLOODFILL_FIXED_RANGE | (1 << 8))
     seeds[flood[1:-1, 1:-1] > 0] = cv2.GC_PR_FGD
-    b = check_integer("perceive.image.border_px", cfg.border_px, 1)
     seeds[:b, :], seeds[h - b:, :], seeds[:, :b], seeds[:, w - b:] = (cv2.GC_BGD,) * 4
     cv2.circle(seeds, (u, v), int(cfg.prompt_radius_px), int(cv2.GC_FGD), -1)
     cv2.setRNGSeed(int(cfg.seed))

@@ -41,7 +41,7 @@ from typing import Any
 
 import numpy as np
 
-from .errors import UserError, check_choice
+from .errors import UserError, check_choice, check_numbers, check_positive
 
 log = logging.getLogger("graspsense.shadow_hand")
 
@@ -80,6 +80,19 @@ _MJCF_FILES = ("robot.xml", "shared.xml", "shared_asset.xml")
 # The MJCF places the forearm 0.01 m off the mount axis and the wrist 0.256 m along the forearm;
 # hand_root sits at the wrist, so the forearm is placed this far behind it.
 _WRIST_IN_FOREARM_M = (0.0, 0.0, 0.256)
+
+
+def check_config(hand_cfg) -> None:
+    """The hand's settings the MJCF does not give (``hand.*``) -> UserError naming the first one no
+    contact or keypoint sampling could use, before any stage runs."""
+    check_positive("hand.keypoints.spacing_m", hand_cfg.keypoints.spacing_m, "m")
+    check_positive("hand.coupling.ratio", hand_cfg.coupling.ratio)
+    for key in ("fractions", "angles_deg"):
+        check_numbers(f"hand.contacts.{key}", hand_cfg.contacts[key])
+    for finger in FINGERS:
+        axis = check_numbers(f"hand.contacts.pad_axis.{finger}", hand_cfg.contacts.pad_axis[finger], 3)
+        if not any(axis):
+            raise UserError(f"hand.contacts.pad_axis.{finger}={axis}: expected a non-zero 3-vector")
 
 
 def hand_asset_dir() -> Path:

@@ -137,6 +137,8 @@ class ArtifactStore:
                 _rename_into_place(tmp, final)
             except BaseException:
                 shutil.rmtree(tmp, ignore_errors=True)
+                with contextlib.suppress(OSError):   # the stage's folder, unless it holds others
+                    final.parent.rmdir()
                 raise
             return Artifact(stage, key, final, manifest), True
 

@@ -22,6 +22,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .errors import check_integer, check_ranges, setting
+
 # A slice's out-of-roundness needs points in at least this share of its angular sectors: fewer
 # (a slice through a handle only, or a few faces of a low-poly box) tell nothing about roundness.
 MIN_FILLED_SECTORS = 0.75
@@ -49,6 +51,17 @@ class OpenEnd:
     probe_radius: float              # within this × the largest radius of the axis
     start_margin: float              # rays start this × the height outside the object
     min_depth: float                 # depths must differ by this × the height, else the file's sense
+
+
+def check_config(cfg) -> None:
+    """The ``symmetry`` settings -> UserError naming the first out of its range (before any stage)."""
+    for key, least in (("axis.iterations", 0), ("axis.slices", 1), ("axis.min_points", 3),
+                       ("axis.trim_iterations", 0), ("axis.sectors", 3), ("open_end.rays", 1)):
+        check_integer(f"symmetry.{key}", setting(cfg, key), least)   # a circle needs 3 points
+    check_ranges(cfg, "symmetry", positive=("axis.outlier_radius_fraction", "open_end.probe_radius"),
+                 non_negative=("open_end.start_margin", "open_end.min_depth", "isotropic_spread",
+                               "axis.rounder_factor"),
+                 fractions=("axis.lateral_max_cos",))
 
 
 def frame_settings(cfg) -> tuple[AxisFit, OpenEnd, float]:

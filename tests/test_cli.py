@@ -43,6 +43,12 @@ def run_cli(*args: str, cwd: Path) -> subprocess.CompletedProcess:
         (["object=mesh"], ["object.path=null", "mesh file"]),
         (["object=image", "object.image=side.png"], ["object.mask=null", "prompt_point"]),
         (["object.height_m=-0.09"], ["object.height_m=-0.09", "positive"]),
+        # a value not of its default's kind, refused before Hydra starts: a quoted "false" that
+        # bool() reads as true, a word where a number goes, a string where a list goes
+        (['material.brittle="false"'], ['material.brittle="false"', "true or false"]),
+        (["forcemap.reinforcement.plateau_tol=abc"], ['plateau_tol="abc"', "a number"]),
+        (["select.utility.reachability.approach_axis=001"], ["approach_axis", "a list"]),
+        (["candidates.init.palm_point_m=[a,b,c]"], ["palm_point_m", "a list of numbers"]),
     ],
 )
 def test_bad_input_is_one_line_and_nonzero(tmp_path, args, names):
@@ -129,3 +135,44 @@ def test_run_record_of_a_dry_run_and_until(tmp_path):
     again = run_cli("until=perceive", f"artifacts.root={tmp_path / 'art'}",
                     f"hydra.run.dir={tmp_path / 'run2'}", cwd=tmp_path)
     assert json.loads((tmp_path / "run2" / "run.json").read_text())["stages"][0]["status"] == "reused"
+
+
+@pytest.mark.parametrize("override, message", [
+    ("perceive.revolve.segments=0", "perceive.revolve.segments=0: expected an integer >= 3"),
+    ("perceive.revolve.profile_step_m=0", "perceive.revolve.profile_step_m=0: expected a positive number"),
+    ("perceive.min_size_m=0.6", "perceive.min_size_m=0.6: expected less than perceive.max_size_m=0.5"),
+    ("perceive.image.flood_blur_px=4", "perceive.image.flood_blur_px=4: expected an odd kernel size (px)"),
+    ("symmetry.axis.sectors=0", "symmetry.axis.sectors=0: expected an integer >= 3"),
+    ("symmetry.axis.lateral_max_cos=1.5", "symmetry.axis.lateral_max_cos=1.5: expected a number in [0, 1]"),
+    ("asset.collision_kind=bogus", "asset.collision_kind=bogus: expected one of auto, rings, coacd"),
+    ("asset.table_size_m=-1", "asset.table_size_m=-1: expected a positive number"),
+    ("asset.geom_friction=[0.005]", "asset.geom_friction=[0.005]: expected [torsional, rolling] (m)"),
+    ("asset.coacd.resolution=0", "asset.coacd.resolution=0: expected an integer >= 1"),
+    ("forcemap.picture.dpi=0", "forcemap.picture.dpi=0: expected an integer >= 1"),
+    ("forcemap.ray_margin_rel=-1", "forcemap.ray_margin_rel=-1: expected a number >= 0"),
+    ("forcemap.smoothing.height_fill_layers=1.5",
+     "forcemap.smoothing.height_fill_layers=1.5: expected an integer >= 0"),
+    ("candidates.object.n_points=0", "candidates.object.n_points=0: expected an integer >= 1"),
+    ("candidates.validation.sim.timestep_s=0", "candidates.validation.sim.timestep_s=0: expected a positive number"),
+    ("candidates.init.top_fraction=2", "candidates.init.top_fraction=2: expected a number in [0, 1]"),
+    ("candidates.init.gap_m=[0.01]", "candidates.init.gap_m=[0.01]: expected 2 numbers"),
+    ("candidates.optimiser.settle_step_scales=[]",
+     "candidates.optimiser.settle_step_scales=[]: expected a non-empty list of positive numbers"),
+    ("hand.keypoints.spacing_m=0", "hand.keypoints.spacing_m=0: expected a positive number (m)"),
+    ("hand.contacts.pad_axis.th=[1.0]", "hand.contacts.pad_axis.th=[1.0]: expected 3 numbers"),
+    ("hand.contacts.pad_axis.th=[0.0,0.0,0.0]",
+     "hand.contacts.pad_axis.th=[0.0, 0.0, 0.0]: expected a non-zero 3-vector"),
+    ("grip.control_rate_hz=0", "grip.control_rate_hz=0: expected a positive number"),
+])
+def test_every_stage_refuses_a_setting_out_of_its_range_before_any_stage_runs(compose, override, message):
+    """Each of these reached a division, an array size or a loop count inside a stage (a
+    ZeroDivisionError, an IndexError, a run that never ended, or silently meaningless output):
+    the stages' checks, run for the whole pipeline before its first stage, refuse them in one
+    line naming the key. The defaults pass."""
+    from stages.pipeline import PIPELINE
+    from stages.workflow import check_stages
+
+    check_stages(compose([]), PIPELINE)
+    with pytest.raises(UserError) as err:
+        check_stages(compose([override]), PIPELINE)
+    assert str(err.value) == message

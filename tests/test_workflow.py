@@ -320,6 +320,29 @@ def _spawn(tmp_path, sleep_s: float) -> subprocess.Popen:
                             stdout=subprocess.PIPE, text=True)
 
 
+def test_a_failed_build_leaves_no_folder_behind_but_keeps_the_stage_s_other_artifacts(tmp_path):
+    """A stage that raises leaves neither its temporary folder nor an empty stage folder (a bad
+    input found only in the file it reads must leave artifacts/ as it was); a folder that holds
+    another artifact of the stage stays."""
+    store = ArtifactStore(tmp_path / "art")
+
+    def fail(tmp):
+        (tmp / "half.bin").write_bytes(b"x")
+        raise UserError("object.path=bad.glb: expected a mesh")
+
+    with pytest.raises(UserError):
+        store.build("stage", "k1", fail)
+    assert not (tmp_path / "art" / "stage").exists()
+    def succeed(tmp):
+        (tmp / "a.bin").write_bytes(b"a")
+        return {}
+
+    store.build("stage", "k2", succeed)
+    with pytest.raises(UserError):
+        store.build("stage", "k1", fail)
+    assert [p.name for p in (tmp_path / "art" / "stage").iterdir()] == ["k2"]
+
+
 def test_sigkill_mid_write_leaves_nothing_complete(tmp_path):
     proc = _spawn(tmp_path, sleep_s=30)
     deadline = time.time() + 20
