@@ -81,7 +81,7 @@ def check_overrides(argv: list[str], conf_dir: Path) -> str | None:
         elif not adds and name.split(".", 1)[0] not in top_keys:
             return f"{name}: unknown setting (expected a group {sorted(groups)} or a key of conf/config.yaml)"
         if "." in name and not adds:
-            nested.append(name)
+            nested.append((name, _typed_values(override)))
         firsts.append(line if not override.is_sweep_override()
                       else f"{line.split('=', 1)[0]}={values[0] if values else ''}")
     return _check_nested_keys(nested, firsts, conf_dir) if nested else None
@@ -99,9 +99,25 @@ def _choices(override, group_dir: Path) -> list[str]:
     return [] if value is None else [str(value)]
 
 
-def _check_nested_keys(nested: list[str], firsts: list[str], conf_dir: Path) -> str | None:
+def _typed_values(override) -> list:
+    """The values an override takes as Hydra parsed them (every value of a sweep), quotes removed."""
+    def plain(v):
+        if hasattr(v, "quote") and hasattr(v, "text"):      # Hydra's QuotedString
+            return v.text
+        if isinstance(v, (list, tuple)):
+            return [plain(x) for x in v]
+        if isinstance(v, dict):
+            return {k: plain(x) for k, x in v.items()}
+        return v
+
+    if override.is_sweep_override():
+        return [plain(v) for v in override.sweep_iterator()]
+    return [plain(override.value())]
+
+
+def _check_nested_keys(nested: list[tuple[str, list]], firsts: list[str], conf_dir: Path) -> str | None:
     """Compose the config as the first job would; name the first nested key that does not exist,
-    or whose value is not of its default's kind (:func:`_kind_problem`)."""
+    or a value of it (any of a sweep's) not of its default's kind (:func:`_kind_problem`)."""
     from hydra import compose, initialize_config_dir
     from hydra.errors import HydraException
 
@@ -112,36 +128,42 @@ def _check_nested_keys(nested: list[str], firsts: list[str], conf_dir: Path) -> 
             composed = compose(config_name="config", overrides=firsts)
             defaults = compose(config_name="config", overrides=groups_only)
     except HydraException as err:
-        for key in nested:
+        for key, _ in nested:
             if f"'{key}'" in str(err):
                 group = key.split(".", 1)[0]
                 return (f"{key}: unknown setting (no such key under {group}; "
                         f"`+{key}=...` adds a new one)")
         return _first_line(err)
-    for key in nested:
-        value = OmegaConf.select(composed, key, throw_on_resolution_failure=False)
-        problem = _kind_problem(value, OmegaConf.select(defaults, key, throw_on_resolution_failure=False))
-        if problem:
-            shown = f'"{value}"' if isinstance(value, str) else value   # a string "false" as such
-            return f"{key}={shown}: expected {problem}"
+    for key, values in nested:
+        default = OmegaConf.select(defaults, key, throw_on_resolution_failure=False)
+        for value in values:
+            problem = _kind_problem(value, default)
+            if problem:
+                shown = f'"{value}"' if isinstance(value, str) else value   # a string "false" as such
+                return f"{key}={shown}: expected {problem}"
     return None
 
 
 def _kind_problem(value, default) -> str | None:
     """What a setting must be when its default is a bool, a number or a list of numbers, and the
     override is not (a quoted "false" read as true by bool(), "abc" where a length goes), else None.
-    Strings and settings without a default are the stages' to check."""
+    Strings, null (a setting may mean "off" or "derived" by it) and settings without a default are
+    the stages' to check."""
     number = lambda v: isinstance(v, (int, float)) and not isinstance(v, bool)
+    is_list = lambda v: isinstance(v, (list, tuple)) or OmegaConf.is_list(v)
+    is_dict = lambda v: isinstance(v, dict) or OmegaConf.is_dict(v)
+    if value is None or (isinstance(value, str) and value.startswith("${")):   # null, interpolation
+        return None
     if isinstance(default, bool):
         return None if isinstance(value, bool) else "true or false"
     if number(default):
         return None if number(value) else "a number"
-    if OmegaConf.is_list(default):
-        if not OmegaConf.is_list(value):
+    if is_list(default):
+        if not is_list(value):
             return "a list [..]"
         if len(default) and all(number(v) for v in default) and not all(number(v) for v in value):
             return "a list of numbers"
-    if OmegaConf.is_dict(default) and not OmegaConf.is_dict(value):
+    if is_dict(default) and not is_dict(value):
         return "a mapping {..}"
     return None
 

@@ -49,6 +49,7 @@ def run_cli(*args: str, cwd: Path) -> subprocess.CompletedProcess:
         (["forcemap.reinforcement.plateau_tol=abc"], ['plateau_tol="abc"', "a number"]),
         (["select.utility.reachability.approach_axis=001"], ["approach_axis", "a list"]),
         (["candidates.init.palm_point_m=[a,b,c]"], ["palm_point_m", "a list of numbers"]),
+        (["-m", "forcemap.picture.dpi=100,abc"], ['forcemap.picture.dpi="abc"', "a number"]),  # any job's
     ],
 )
 def test_bad_input_is_one_line_and_nonzero(tmp_path, args, names):
@@ -71,6 +72,13 @@ def test_debug_shows_the_traceback_of_bad_input_and_still_exits_2(tmp_path):
     assert result.returncode == 2
     assert "Traceback" in result.stderr and "UserError" in result.stderr
     assert result.stderr.strip().splitlines()[-1].startswith("error: mode.lambda=1.5: expected")
+
+
+def test_a_null_override_is_left_to_the_stage_that_reads_it():
+    """null may be a documented setting where the default is a list or a number
+    (candidates.energy.fc_force_share: null = no bounds), so the kind check lets it through."""
+    assert cli.check_overrides(["candidates.energy.fc_force_share=null"], REPO / "conf") is None
+    assert "expected a list" in cli.check_overrides(["candidates.energy.fc_force_share=0.5"], REPO / "conf")
 
 
 def test_check_overrides_accepts_valid_sweeps():
