@@ -144,6 +144,44 @@ def test_mcap_reads_back_one_message_per_control_step(tmp_path):
     assert second.read_bytes() == path.read_bytes()                   # deterministic bytes
 
 
+def synthetic_trace(rise_m: float) -> "grip.Trace":
+    """Ten ticks of 0.1 s: approach, squeeze, lift, hold. The thumb presses 5 N on a 100 N bead,
+    then slides onto a 1 N wall and presses 0.8 N; the first finger crosses a 0.4 N bound once
+    (0.5 N); the middle and ring fingers press 0.2 N on 10 N; the little finger never touches.
+    Before the first contact a stray ratio of 9 (no contact) must not count."""
+    t = grip.Trace(control_dt_s=0.1, touch_s=[0.2] * 4 + [np.nan], ramp_s=0.3, lift_s=0.5)
+    phases = [1, 1, 2, 2, 2, 3, 3, 4, 4, 4]
+    for i, phase in enumerate(phases):
+        contact = np.array([i >= 2] * 4 + [False])
+        force = np.array([5.0 if i < 6 else 0.8, 0.5 if i == 8 else 0.1, 0.2, 0.2, 0.0]) * contact
+        bound = np.array([100.0 if i < 6 else 1.0, 0.4 if i == 8 else 10.0, 10.0, 10.0, np.nan])
+        ratio = np.where(contact, force / np.where(contact, bound, 1.0), 0.0)
+        if i == 0:
+            ratio[2] = 9.0
+        t.t_s.append(0.1 * i), t.phase.append(phase), t.in_contact.append(contact)
+        t.force_n.append(force), t.raw_force_n.append(force), t.bound_n.append(bound), t.ratio.append(ratio)
+        t.target_n.append(np.full(5, 0.5))
+        t.object_in_palm.append(np.zeros(3))
+        t.object_pos.append(np.array([0.0, 0.0, 0.03 + (rise_m if i >= 7 else 0.0)]))
+    return t.arrays()
+
+
+def test_summary_margin_is_the_worst_tick_ratio_and_counts_each_violating_finger_once():
+    """DESIGN §3: margin = min_k F*_k / f_peak,k, taken tick by tick because a contact moves:
+    the thumb's peak force (5 N) lay on the bead, its worst ratio (0.8) on the wall."""
+    s = grip.summarize(synthetic_trace(rise_m=0.05), CFG)
+    np.testing.assert_allclose(s["finger_peak_force_n"], [5.0, 0.5, 0.2, 0.2, 0.0])
+    np.testing.assert_allclose(s["finger_peak_ratio"], [0.8, 1.25, 0.02, 0.02, 0.0])
+    np.testing.assert_allclose(s["finger_bound_n"][:4], [1.0, 0.4, 10.0, 10.0])
+    assert s["margin"] == pytest.approx(0.8) and s["violations"] == 1
+    assert list(s["finger_violated"]) == [False, True, False, False, False]
+    assert list(s["finger_touched"]) == [True] * 4 + [False]
+    assert s["first_contact_s"] == pytest.approx(0.2)
+    assert s["held"] and not s["success"]                  # held, but a finger crossed its bound
+    dropped = grip.summarize(synthetic_trace(rise_m=0.01), CFG)   # rose 10 mm of the 50 mm lift
+    assert not dropped["held"] and not dropped["success"]
+
+
 def test_targets_follow_the_conditions():
     """DESIGN §6: nominal / under / over blind to the map, adaptive = fraction * lambda * F*_min
     (the free object balances the fingers' forces, so the weakest contact bounds them all)."""
@@ -649,3 +687,30 @@ def test_prepare_episode_uses_the_callers_force_map_instead_of_reading_the_file(
     assert planned_on == [given] and reads == []
     assert grip.prepare_episode(ctx, selection, {}, 0.7) == "stop after planning"
     assert planned_on[-1] is read and reads == [tmp_path / "forcemap.usda"]
+
+
+def test_the_grip_scene_holds_the_object_by_gravity_and_contacts_only(tmp_path):
+    """DESIGN §6: after the approach the object feels only gravity and contacts. In the grip's
+    model it is a free body with no equality constraint (the one weld holds the hand root to its
+    mocap target), no gravity compensation, no actuator and no damping of its joint."""
+    import mujoco
+
+    from candidates_fixtures import write_cup_collision
+
+    write_cup_collision(tmp_path)
+    physics = json.loads((tmp_path / "physics.json").read_text())
+    hand_cfg = OmegaConf.load(REPO / "conf" / "hand" / "shadow.yaml")
+    model, data, index = grip.build_scene(tmp_path / "collision.xml", physics, hand_cfg, CFG)
+    obj = index.object_body
+    joints = [j for j in range(model.njnt) if model.jnt_bodyid[j] == obj]
+    assert [model.jnt_type[j] for j in joints] == [mujoco.mjtJoint.mjJNT_FREE]
+    assert model.body_gravcomp[obj] == 0.0
+    dofs = range(model.jnt_dofadr[joints[0]], model.jnt_dofadr[joints[0]] + 6)
+    assert all(model.dof_damping[d] == 0.0 for d in dofs)
+    welded = {(model.eq_obj1id[e], model.eq_obj2id[e]) for e in range(model.neq)}
+    assert model.neq == 1 and all(obj not in pair for pair in welded)
+    assert model.eq_type[0] == mujoco.mjtEq.mjEQ_WELD
+    targets = {model.actuator_trnid[a, 0] for a in range(model.nu)
+               if model.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_JOINT}
+    assert not set(joints) & targets and not (data.xfrc_applied[obj] != 0).any()
+    assert model.body_mass[obj] == pytest.approx(physics["mass_kg"], rel=1e-6)
