@@ -20,6 +20,7 @@ Config  object.* · perceive.*   (never material: mass = density × volume_m3 is
 from __future__ import annotations
 
 import json
+import logging
 import math
 import re
 from dataclasses import dataclass, field
@@ -32,7 +33,9 @@ from .artifact_io import json_number
 from .errors import UserError, check_bool, check_choice, check_integer, check_positive, check_ranges, setting
 from .workflow import Context, Stage
 
-STAGE = Stage(name="perceive", reads=(), config=("object", "perceive", "symmetry"), code_version=2,
+log = logging.getLogger(__name__)
+
+STAGE = Stage(name="perceive", reads=(), config=("object", "perceive", "symmetry"), code_version=3,
               writes=("object.glb", "object.json"),
               user_files=("object.path", "object.image", "object.mask"))
 
@@ -107,7 +110,8 @@ def check_config(cfg) -> None:
                  positive=("min_size_m", "max_size_m", "revolve.meridian_step_m", "revolve.profile_step_m",
                            "mesh.typical_size_m", "mesh.min_thickness", "mesh.min_volume", "mesh.roundness_max"),
                  non_negative=("mesh.merge_tolerance", "mesh.min_component_area", "mesh.max_hole_size",
-                               "image.smoothing_sigma_rows", "image.flood_tolerance"))
+                               "image.smoothing_sigma_rows", "image.flood_tolerance"),
+                 fractions=("mesh.wall_volume_tolerance",))
     if not float(cfg.min_size_m) < float(cfg.max_size_m):
         raise UserError(f"perceive.min_size_m={cfg.min_size_m}: expected less than perceive.max_size_m="
                         f"{cfg.max_size_m}")
@@ -196,7 +200,10 @@ def mesh_model(obj, params, path: Path, symmetry_cfg) -> ObjectModel:
                             "boundary edges after hole filling) and encloses no volume "
                             "(expected a closed surface, or object.wall_thickness_m=... to give "
                             "its surface a wall)")
-        mesh = solidify(mesh, wall)
+        mesh = solidify(mesh, wall, float(cfg.wall_volume_tolerance))
+    elif wall is not None:
+        log.warning("object.wall_thickness_m=%s: %s is closed, so it keeps its own walls", wall, path)
+        wall = None
     check_volume(mesh, cfg, path)
     radial = np.linalg.norm(mesh.vertices[:, :2], axis=1)
     height = float(mesh.bounds[1, 2])
@@ -399,10 +406,12 @@ def given_scale(scale, units: dict) -> tuple[float, str]:
                     f"unit: {', '.join(units)}")
 
 
-def solidify(mesh, thickness_m: float):
+def solidify(mesh, thickness_m: float, volume_tolerance: float):
     """Give an open single-surface mesh a wall: an inner copy moved ``thickness_m`` (> 0, checked
     by the caller) against the (outward, away from the axis) vertex normals, reversed, stitched
-    to it along the boundary."""
+    to it along the boundary. A wall thicker than the object is narrow folds the inner copy through
+    the axis: its volume then differs from area x thickness by more than ``volume_tolerance`` (a
+    share), and it is refused."""
     import trimesh
 
     radial = mesh.vertices.copy()
@@ -418,6 +427,11 @@ def solidify(mesh, thickness_m: float):
     solid = trimesh.Trimesh(np.concatenate([mesh.vertices, inner]), np.concatenate(faces),
                             process=False)
     trimesh.repair.fix_normals(solid)
+    shell_m3 = float(mesh.area) * thickness_m
+    if not abs(float(solid.volume) - shell_m3) <= volume_tolerance * shell_m3:
+        raise UserError(f"object.wall_thickness_m={thickness_m:g}: the wall folds through itself (its volume "
+                        f"{float(solid.volume):.3g} m³ against area × thickness {shell_m3:.3g} m³; expected a "
+                        "wall thinner than the object is narrow)")
     return solid
 
 
@@ -442,6 +456,7 @@ def image_model(obj, params, image_path: Path, mask_path: Path | None) -> Object
     else:
         mask = grabcut_mask(image, obj.prompt_point, params.image)
     mask = main_region(mask, obj.get("prompt_point"))
+    check_silhouette(mask, silhouette_source(obj, mask_path), params.image)
     height_m = positive_m(obj, "height_m")
     pixel_m = pixel_size_m(mask, height_m)
     check_size("object.height_m", obj.height_m, pixel_m * extent_px(mask), params)
@@ -461,6 +476,28 @@ def image_model(obj, params, image_path: Path, mask_path: Path | None) -> Object
                                        "pixel_m": pixel_m})
     model.mask = mask
     return model
+
+
+def silhouette_source(obj, mask_path: Path | None) -> str:
+    """How an error about the silhouette names its input: the mask file, or the prompt point."""
+    return f"object.mask={mask_path}" if mask_path is not None else f"object.prompt_point={obj.prompt_point}"
+
+
+def check_silhouette(mask: np.ndarray, source: str, cfg) -> None:
+    """UserError unless the silhouette ((H, W) bool) is an object inside the frame: clear of the
+    image's left, right and top edges (one that touches them is cut off, or is the background:
+    a white mask, a prompt point on the background or a uniform image), standing on the bottom edge
+    at most, and at least ``median_rows`` rows tall (the radius profile's median filter)."""
+    rows, cols = np.nonzero(mask)
+    h, w = mask.shape
+    for edge, touches in (("left", cols.min() == 0), ("right", cols.max() == w - 1), ("top", rows.min() == 0)):
+        if touches:
+            raise UserError(f"{source}: the object touches the image's {edge} edge (expected the whole "
+                            "object inside the frame, with background round it: pad a tight crop)")
+    tall = int(rows.max() - rows.min() + 1)
+    if tall < int(cfg.median_rows):
+        raise UserError(f"{source}: the object is {tall} px tall (expected at least "
+                        f"perceive.image.median_rows={int(cfg.median_rows)} rows for its radius profile)")
 
 
 def image_wall_m(obj, radius: np.ndarray) -> float:
@@ -496,7 +533,8 @@ def read_image(path: Path) -> np.ndarray:
 
 
 def read_mask(path: Path, shape: tuple[int, int]) -> np.ndarray:
-    """(H, W) bool: pixels of the mask above half its range, same size as the image or UserError."""
+    """(H, W) bool: pixels of the mask above half its range (a 0/1 mask: its 1s), same size as the
+    image, or UserError."""
     import cv2
 
     mask = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
@@ -505,9 +543,10 @@ def read_mask(path: Path, shape: tuple[int, int]) -> np.ndarray:
     if mask.shape != tuple(shape):
         raise UserError(f"object.mask={path}: the mask is {mask.shape[1]}×{mask.shape[0]} px, "
                         f"the image {shape[1]}×{shape[0]} px (expected the same size)")
-    if not (mask > 127).any():
+    threshold = 0 if mask.max() == 1 else 127     # a 0/1 mask (segmentation tools' output) as such
+    if not (mask > threshold).any():
         raise UserError(f"object.mask={path}: the mask is empty (expected white object pixels)")
-    return mask > 127
+    return mask > threshold
 
 
 def grabcut_mask(image: np.ndarray, point, cfg) -> np.ndarray:
@@ -523,10 +562,15 @@ def grabcut_mask(image: np.ndarray, point, cfg) -> np.ndarray:
 
     h, w = image.shape[:2]
     u, v = prompt_pixel(point, (h, w))
+    blur, b = flood_kernels(cfg)
+    reach = b + int(cfg.prompt_radius_px)
+    if min(u, v, w - 1 - u, h - 1 - v) < reach:     # its foreground disc would cover the background seeds
+        raise UserError(f"object.prompt_point={list(point)}: {min(u, v, w - 1 - u, h - 1 - v)} px from the "
+                        f"{w}×{h} px image's edge (expected a pixel inside the object, at least "
+                        f"border_px + prompt_radius_px = {reach} px inside the frame)")
     seeds = np.full((h, w), cv2.GC_PR_BGD, np.uint8)
     flood = np.zeros((h + 2, w + 2), np.uint8)
     tolerance = (float(cfg.flood_tolerance),) * 3
-    blur, b = flood_kernels(cfg)
     cv2.floodFill(cv2.GaussianBlur(image, (blur, blur), 0), flood, (u, v), (0, 0, 0), tolerance,
                   tolerance, 4 | cv2.FLOODFILL_MASK_ONLY | cv2.FLOODFILL_FIXED_RANGE | (1 << 8))
     seeds[flood[1:-1, 1:-1] > 0] = cv2.GC_PR_FGD

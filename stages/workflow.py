@@ -18,6 +18,7 @@ from __future__ import annotations
 import importlib
 import json
 import logging
+import os
 import platform
 import sys
 import time
@@ -130,8 +131,12 @@ def user_file_paths(stage: Stage, cfg: DictConfig) -> dict[str, Path]:
         if value in (None, ""):
             continue
         path = Path(str(value)).expanduser().resolve()
+        if path.is_dir():
+            raise UserError(f"{dotted}={value}: a folder (expected a file)")
         if not path.is_file():
             raise UserError(f"{dotted}={value}: no such file (expected a readable file)")
+        if not os.access(path, os.R_OK):
+            raise UserError(f"{dotted}={value}: not readable by this user (expected a readable file)")
         paths[dotted] = path
     return paths
 

@@ -325,6 +325,24 @@ def test_mug_with_a_handle_gets_the_body_axis(tmp_path):
     assert result["height_m"] == pytest.approx(0.095, abs=1e-5)
 
 
+def test_a_wall_thicker_than_the_object_is_narrow_is_refused(tmp_path):
+    """50 mm of wall on a 50 mm-radius bowl folds the inner copy through the centre: its volume
+    is far from area x thickness, and the prior is refused in one line."""
+    sheet = trimesh.creation.icosphere(3, 0.05)
+    sheet.update_faces(sheet.triangles_center[:, 2] < 0.0)
+    sheet.remove_unreferenced_vertices()
+    path = tmp_path / "sheet.stl"
+    sheet.export(path)
+    with pytest.raises(UserError, match=r"^object.wall_thickness_m=0.05: the wall folds through itself"):
+        mesh_run(tmp_path, path, scale=1.0, wall_thickness_m=0.05)
+
+
+def test_a_wall_prior_on_a_closed_mesh_is_not_recorded_as_its_wall(tmp_path, box_path):
+    """A closed mesh keeps its own walls: object.json does not claim the unused prior."""
+    _, info = mesh_run(tmp_path, box_path, wall_thickness_m=0.001)
+    assert info["wall_thickness_m"] is None
+
+
 def test_open_single_sheet_needs_a_wall_prior(tmp_path):
     sheet = trimesh.creation.icosphere(3, 0.05)
     sheet.update_faces(sheet.triangles_center[:, 2] < 0.0)                 # a hemispherical bowl
@@ -461,6 +479,11 @@ def test_image_with_a_prompt_point_is_segmented_by_grabcut(tmp_path):
     ("point_outside", "outside the 20×16 px image"),
     ("point_outside_with_mask", "outside the 20×16 px image"),
     ("point_not_a_pixel", r"object.prompt_point=abc: expected \[u, v\] pixel coordinates"),
+    # a white mask (or a background segmented) is no object inside the frame
+    ("white_mask", r"object.mask=.*mask.png: the object touches the image's left edge \(expected the whole"),
+    ("two_rows", r"the object is 2 px tall \(expected at least perceive.image.median_rows=5 rows"),
+    # GrabCut's background seeds would all be covered: it has no background to learn (1x1 image)
+    ("point_at_edge", r"object.prompt_point=\[0, 0\]: 0 px from the 20×16 px image's edge \(expected"),
 ])
 def test_bad_images_raise_one_line_errors(tmp_path, case, message):
     image, mask = np.zeros((16, 20, 3), np.uint8), np.zeros((16, 20), np.uint8)
@@ -483,11 +506,32 @@ def test_bad_images_raise_one_line_errors(tmp_path, case, message):
         overrides["prompt_point"] = [500, 500]
     elif case == "point_not_a_pixel":
         overrides["prompt_point"] = "abc"
+    elif case == "white_mask":
+        mask[:] = 255
+    elif case == "two_rows":
+        mask[:] = 0
+        mask[6:8, 6:14] = 255
+    elif case == "point_at_edge":
+        paths.pop("object.mask")
+        overrides["prompt_point"] = [0, 0]
     cv2.imwrite(str(tmp_path / "view.png"), image)
     cv2.imwrite(str(tmp_path / "mask.png"), mask)
     with pytest.raises(UserError, match=message) as error:
         run_stage(tmp_path, "image", paths, **overrides)
     assert "\n" not in str(error.value)
+
+
+def test_a_zero_one_mask_is_read_as_its_ones(tmp_path):
+    """Segmentation tools often save a mask as 0/1, not 0/255: the same object either way."""
+    (tmp_path / "a").mkdir()
+    (tmp_path / "b").mkdir()
+    paths = write_square_view(tmp_path / "a")
+    _, reference = run_stage(tmp_path / "a", "image", paths)
+    mask = cv2.imread(str(paths["object.mask"]), cv2.IMREAD_GRAYSCALE)
+    cv2.imwrite(str(paths["object.mask"]), (mask > 127).astype(np.uint8))
+    _, info = run_stage(tmp_path / "b", "image", paths)
+    assert info == reference
+    assert (tmp_path / "a" / "out" / "object.glb").read_bytes() == (tmp_path / "b" / "out" / "object.glb").read_bytes()
 
 
 def write_square_view(tmp_path) -> dict:

@@ -320,6 +320,26 @@ def _spawn(tmp_path, sleep_s: float) -> subprocess.Popen:
                             stdout=subprocess.PIPE, text=True)
 
 
+def test_a_user_file_that_is_a_folder_or_unreadable_is_refused_naming_it(tmp_path, monkeypatch):
+    """Hashing the file for the stage's key would raise IsADirectoryError or PermissionError."""
+    from omegaconf import OmegaConf
+
+    from stages import workflow
+    from stages.workflow import user_file_paths
+
+    stage = Stage(name="perceive", reads=(), config=("object",), code_version=1, writes=(),
+                  user_files=("object.path",))
+    cfg = OmegaConf.create({"object": {"path": str(tmp_path)}})
+    with pytest.raises(UserError, match=r"^object.path=.*: a folder \(expected a file\)$"):
+        user_file_paths(stage, cfg)
+    (tmp_path / "cup.stl").write_bytes(b"solid")
+    cfg = OmegaConf.create({"object": {"path": str(tmp_path / "cup.stl")}})
+    assert user_file_paths(stage, cfg) == {"object.path": tmp_path / "cup.stl"}
+    monkeypatch.setattr(workflow.os, "access", lambda path, mode: False)   # root reads a chmod-0 file
+    with pytest.raises(UserError, match=r"cup.stl: not readable by this user \(expected a readable file\)$"):
+        user_file_paths(stage, cfg)
+
+
 def test_a_failed_build_leaves_no_folder_behind_but_keeps_the_stage_s_other_artifacts(tmp_path):
     """A stage that raises leaves neither its temporary folder nor an empty stage folder (a bad
     input found only in the file it reads must leave artifacts/ as it was); a folder that holds

@@ -24,11 +24,14 @@ mesh:                        # user meshes (object=mesh)
   # sure: a number (file units -> m) or one of the unit names below (object.scale=mm).
   units: {m: 1.0, cm: 0.01, mm: 0.001}
   typical_size_m: 0.1        # a hand-held object
+  wall_volume_tolerance: 0.5 # object.wall_thickness_m on an open mesh: the solidified wall's volume within this
+                             # share of area × thickness, else the inner copy folded through the axis (too thick)
   roundness_max: 0.02        # axisymmetric: true when the side walls' out-of-roundness (max-min)/mean outer radius over sectors is below this
   # the object frame (symmetry axis, open end, in-plane x): conf/symmetry/default.yaml
 
 image:                       # image + mask / prompt point (object=image)
-  median_rows: 5             # median filter over rows of the radius profile (removes ragged mask rows)
+  median_rows: 5             # median filter over rows of the radius profile (removes ragged mask rows);
+                             # a silhouette fewer rows tall is refused
   smoothing_sigma_rows: 1.5  # then a Gaussian over rows (removes the 1-px staircase of a binary mask)
   grabcut_iterations: 5      # cv2.grabCut iterations with a prompt point
   prompt_radius_px: 5        # foreground seed disc around the prompt point
