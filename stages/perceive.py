@@ -456,7 +456,10 @@ def image_model(obj, params, image_path: Path, mask_path: Path | None) -> Object
     else:
         mask = grabcut_mask(image, obj.prompt_point, params.image)
     mask = main_region(mask, obj.get("prompt_point"))
-    check_silhouette(mask, silhouette_source(obj, mask_path), params.image)
+    # GrabCut never labels its background-seeded border as object: a region that reaches it is the
+    # background (a prompt point off the object, a uniform image)
+    margin_px = 0 if mask_path is not None else flood_kernels(params.image)[1]
+    check_silhouette(mask, silhouette_source(obj, mask_path), params.image, margin_px)
     height_m = positive_m(obj, "height_m")
     pixel_m = pixel_size_m(mask, height_m)
     check_size("object.height_m", obj.height_m, pixel_m * extent_px(mask), params)
@@ -483,14 +486,16 @@ def silhouette_source(obj, mask_path: Path | None) -> str:
     return f"object.mask={mask_path}" if mask_path is not None else f"object.prompt_point={obj.prompt_point}"
 
 
-def check_silhouette(mask: np.ndarray, source: str, cfg) -> None:
-    """UserError unless the silhouette ((H, W) bool) is an object inside the frame: clear of the
-    image's left, right and top edges (one that touches them is cut off, or is the background:
-    a white mask, a prompt point on the background or a uniform image), standing on the bottom edge
-    at most, and at least ``median_rows`` rows tall (the radius profile's median filter)."""
+def check_silhouette(mask: np.ndarray, source: str, cfg, margin_px: int = 0) -> None:
+    """UserError unless the silhouette ((H, W) bool) is an object inside the frame: more than
+    ``margin_px`` clear of the image's left, right and top edges (one that touches them is cut
+    off, or is the background: a white mask, a prompt point on the background or a uniform
+    image), standing on the bottom edge at most, and at least ``median_rows`` rows tall (the
+    radius profile's median filter)."""
     rows, cols = np.nonzero(mask)
     h, w = mask.shape
-    for edge, touches in (("left", cols.min() == 0), ("right", cols.max() == w - 1), ("top", rows.min() == 0)):
+    for edge, touches in (("left", cols.min() <= margin_px), ("right", cols.max() >= w - 1 - margin_px),
+                          ("top", rows.min() <= margin_px)):
         if touches:
             raise UserError(f"{source}: the object touches the image's {edge} edge (expected the whole "
                             "object inside the frame, with background round it: pad a tight crop)")
@@ -562,6 +567,9 @@ def grabcut_mask(image: np.ndarray, point, cfg) -> np.ndarray:
 
     h, w = image.shape[:2]
     u, v = prompt_pixel(point, (h, w))
+    if not np.ptp(image.reshape(-1, image.shape[-1]), axis=0).any():   # GrabCut returns its seed disc
+        raise UserError(f"object.prompt_point={list(point)}: the image is one uniform colour (expected a "
+                        "photo in which the object stands out from its background)")
     blur, b = flood_kernels(cfg)
     reach = b + int(cfg.prompt_radius_px)
     if min(u, v, w - 1 - u, h - 1 - v) < reach:     # its foreground disc would cover the background seeds

@@ -521,6 +521,23 @@ def test_bad_images_raise_one_line_errors(tmp_path, case, message):
     assert "\n" not in str(error.value)
 
 
+@pytest.mark.parametrize("picture, point, message", [
+    ("uniform", [200, 200], r"the image is one uniform colour"),
+    ("cup", [10, 10], r"the object touches the image's left edge"),   # a point on the background
+])
+def test_a_prompt_point_that_finds_no_object_is_refused(tmp_path, picture, point, message):
+    """A uniform picture, or a point on the background, once reconstructed a cylinder from
+    GrabCut's seed disc or from the whole frame less its border."""
+    image = np.full((400, 400, 3), 230, np.uint8)                      # a red trapezoid on grey
+    if picture == "cup":
+        cv2.fillPoly(image, [np.array([[140, 80], [260, 80], [240, 340], [160, 340]], np.int32)], (40, 60, 200))
+    cv2.imwrite(str(tmp_path / "view.png"), image)
+    with pytest.raises(UserError, match=r"^object.prompt_point=\[.*\]: .*" + message) as error:
+        run_stage(tmp_path, "image", {"object.image": tmp_path / "view.png"}, prompt_point=point,
+                  height_m=0.080, wall_thickness_m=0.0001)
+    assert "\n" not in str(error.value)
+
+
 def test_a_zero_one_mask_is_read_as_its_ones(tmp_path):
     """Segmentation tools often save a mask as 0/1, not 0/255: the same object either way."""
     (tmp_path / "a").mkdir()
