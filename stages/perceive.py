@@ -567,15 +567,15 @@ def grabcut_mask(image: np.ndarray, point, cfg) -> np.ndarray:
 
     h, w = image.shape[:2]
     u, v = prompt_pixel(point, (h, w))
-    if not np.ptp(image.reshape(-1, image.shape[-1]), axis=0).any():   # GrabCut returns its seed disc
-        raise UserError(f"object.prompt_point={list(point)}: the image is one uniform colour (expected a "
-                        "photo in which the object stands out from its background)")
     blur, b = flood_kernels(cfg)
     reach = b + int(cfg.prompt_radius_px)
     if min(u, v, w - 1 - u, h - 1 - v) < reach:     # its foreground disc would cover the background seeds
         raise UserError(f"object.prompt_point={list(point)}: {min(u, v, w - 1 - u, h - 1 - v)} px from the "
                         f"{w}×{h} px image's edge (expected a pixel inside the object, at least "
                         f"border_px + prompt_radius_px = {reach} px inside the frame)")
+    if not np.ptp(image.reshape(-1, image.shape[-1]), axis=0).any():   # GrabCut returns its seed disc
+        raise UserError(f"object.prompt_point={list(point)}: the image is one uniform colour (expected a "
+                        "photo in which the object stands out from its background)")
     seeds = np.full((h, w), cv2.GC_PR_BGD, np.uint8)
     flood = np.zeros((h + 2, w + 2), np.uint8)
     tolerance = (float(cfg.flood_tolerance),) * 3
