@@ -124,7 +124,7 @@ class ArtifactStore:
                 return existing, False
             final = self.folder(stage, key)
             tmp = final.parent / f"{key}.tmp-{os.getpid()}-{short_id()}"
-            tmp.mkdir(parents=True)
+            _make_build_dir(tmp)
             try:
                 extra = write(tmp)
                 files = {
@@ -267,6 +267,18 @@ def _write_json_durably(path: Path, value: dict) -> None:
         json.dump(value, handle, indent=2, sort_keys=True)
         handle.flush()
         os.fsync(handle.fileno())
+
+
+def _make_build_dir(tmp: Path, tries: int = 5) -> None:
+    """mkdir ``tmp`` and its stage folder; a failed build of another key removes an empty stage
+    folder (``build``), possibly between the two mkdirs, so try again."""
+    for attempt in range(tries):
+        try:
+            tmp.mkdir(parents=True)
+            return
+        except FileNotFoundError:
+            if attempt == tries - 1:
+                raise
 
 
 def _rename_into_place(tmp: Path, final: Path) -> None:

@@ -363,6 +363,30 @@ def test_a_failed_build_leaves_no_folder_behind_but_keeps_the_stage_s_other_arti
     assert [p.name for p in (tmp_path / "art" / "stage").iterdir()] == ["k2"]
 
 
+def test_a_build_survives_another_keys_failure_removing_the_empty_stage_folder(tmp_path, monkeypatch):
+    """Between the stage folder's mkdir and the build folder's, a failed build of another key may
+    remove the (then empty) stage folder: the build makes both again."""
+    import pathlib
+
+    real_mkdir, calls = pathlib.Path.mkdir, []
+
+    def racing_mkdir(self, *args, **kwargs):
+        if ".tmp-" in self.name:
+            calls.append(self.name)
+            if len(calls) == 1:               # as if the stage folder vanished under us
+                raise FileNotFoundError(self)
+        return real_mkdir(self, *args, **kwargs)
+
+    monkeypatch.setattr(pathlib.Path, "mkdir", racing_mkdir)
+    store = ArtifactStore(tmp_path / "art")
+    def write(tmp):
+        (tmp / "a.bin").write_bytes(b"a")
+        return {}
+
+    art, computed = store.build("stage", "k1", write)
+    assert computed and (art.path / "a.bin").read_bytes() == b"a" and len(calls) >= 2
+
+
 def test_sigkill_mid_write_leaves_nothing_complete(tmp_path):
     proc = _spawn(tmp_path, sleep_s=30)
     deadline = time.time() + 20
