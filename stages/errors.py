@@ -73,11 +73,12 @@ def check_numbers(key: str, value, length: int | None = None, positive: bool = F
     return numbers
 
 
-def check_ranges(cfg, prefix: str, positive=(), non_negative=(), fractions=()) -> None:
+def check_ranges(cfg, prefix: str, positive=(), non_negative=(), fractions=(), finite=()) -> None:
     """UserError naming the first ``<prefix>.<key>`` (dotted keys under cfg) out of its range:
-    a finite number > 0 (``positive``), >= 0 (``non_negative``) or in [0, 1] (``fractions``)."""
+    a finite number > 0 (``positive``), >= 0 (``non_negative``), in [0, 1] (``fractions``) or of
+    either sign (``finite``)."""
     for keys, check in ((positive, check_positive), (non_negative, check_non_negative),
-                        (fractions, check_fraction)):
+                        (fractions, check_fraction), (finite, check_number)):
         for key in keys:
             check(f"{prefix}.{key}", setting(cfg, key))
 

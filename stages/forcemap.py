@@ -39,7 +39,7 @@ import numpy as np
 from . import symmetry
 from .asset import GEOM_PRIM as GEOM_PATH   # the asset contract: the mesh prim of object.usda
 from .artifact_io import load_object_glb, save_npz_deterministic, usd_mesh_points_m
-from .errors import UserError, check_integer, check_number, check_positive, check_ranges
+from .errors import UserError, check_integer, check_positive, check_ranges
 from .workflow import Context, Stage
 from .zones import band_m
 
@@ -114,8 +114,8 @@ def check_config(cfg, material) -> None:
         raise UserError(f"material.poisson_ratio={material.poisson_ratio}: expected a number in (-1, 0.5]")
     check_ranges(cfg, "forcemap", positive=("ray_offset_rel", "reinforcement.ratio", "reinforcement.width_factor"),
                  non_negative=("reinforcement.gain", "occluder_radius_tol", "ray_margin_rel", "section.gap_max_m",
-                               "reinforcement.plateau_tol"))
-    check_number("forcemap.picture.view_elevation_deg", cfg.picture.view_elevation_deg)
+                               "reinforcement.plateau_tol"),
+                 finite=("picture.view_elevation_deg",))
     import matplotlib
 
     if str(cfg.colormap) not in matplotlib.colormaps:

@@ -568,9 +568,9 @@ def grabcut_mask(image: np.ndarray, point, cfg) -> np.ndarray:
     h, w = image.shape[:2]
     u, v = prompt_pixel(point, (h, w))
     blur, b = flood_kernels(cfg)
-    reach = b + int(cfg.prompt_radius_px)
-    if min(u, v, w - 1 - u, h - 1 - v) < reach:     # its foreground disc would cover the background seeds
-        raise UserError(f"object.prompt_point={list(point)}: {min(u, v, w - 1 - u, h - 1 - v)} px from the "
+    reach, inside = b + int(cfg.prompt_radius_px), min(u, v, w - 1 - u, h - 1 - v)
+    if inside < reach:     # its foreground disc would cover the background seeds
+        raise UserError(f"object.prompt_point={list(point)}: {inside} px from the "
                         f"{w}×{h} px image's edge (expected a pixel inside the object, at least "
                         f"border_px + prompt_radius_px = {reach} px inside the frame)")
     if not np.ptp(image.reshape(-1, image.shape[-1]), axis=0).any():   # GrabCut returns its seed disc

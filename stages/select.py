@@ -67,7 +67,7 @@ import numpy as np
 from .artifact_io import json_number
 from .candidates import SQUEEZE_CONTACT_KEYS, enveloping_rows
 from .errors import (UserError, check_bool, check_choice, check_fraction, check_integer, check_non_negative,
-                     check_number, check_positive)
+                     check_positive, check_ranges)
 from .shadow_hand import FINGERS, hand_model_files, rotation_from_r6d
 from .symmetry import plane_basis
 from .task import check_lambda
@@ -682,12 +682,9 @@ def check_utility_config(cfg) -> None:
                              ("reachability.root_height_scale_m", re.root_height_scale_m, "m"),
                              ("collision.scale_m", co.scale_m, "m")):
         check_positive(f"select.utility.{key}", value, unit)
-    for key, value in (("stability.offset", st.offset),
-                       ("reachability.max_approach_up", re.max_approach_up),
-                       ("reachability.min_root_height_m", re.min_root_height_m),
-                       ("collision.offset_m", co.offset_m)):
-        check_number(f"select.utility.{key}", value)
-    check_non_negative("select.utility.collision.fingertip_radius_m", co.fingertip_radius_m)
+    check_ranges(cfg, "select.utility", non_negative=("collision.fingertip_radius_m",),
+                 finite=("stability.offset", "reachability.max_approach_up",
+                         "reachability.min_root_height_m", "collision.offset_m"))
 
 
 def approach_axis_local(reachability_cfg) -> np.ndarray:
