@@ -80,7 +80,7 @@ from .task import check_lambda
 from .workflow import Context, Stage
 
 STAGE = Stage(name="grip", reads=("select", "candidates", "forcemap", "asset"),
-              config=("grip", "hand", "task.lambda"), code_version=24, writes=("grip.mcap", "grip.json", "grip.png"),
+              config=("grip", "hand", "task.lambda"), code_version=25, writes=("grip.mcap", "grip.json", "grip.png"),
               model_files=sh.hand_model_files)
 
 CONDITIONS = ("adaptive", "nominal", "under", "over")
@@ -95,7 +95,7 @@ APPROACH_PLANNERS = ("straight-line-with-retreat",)   # the one plan_approach ru
 # zero rate or duration would end in a ZeroDivisionError after the upstream stages have run
 POSITIVE_KEYS = ("control_rate_hz", "lift.height_m", "lift.duration_s", "violation_window_s",
                  "targets.nominal_force_n", "targets.under_factor", "targets.over_factor",
-                 "targets.adaptive_fraction", "targets.force_limit_fraction",
+                 "targets.adaptive_share_cap", "targets.force_limit_fraction",
                  "impedance.gamma", "impedance.delta_max_m", "impedance.integral_time_s",
                  "impedance.depth_limit_factor", "closing.speed_m_s", "closing.travel_m",
                  "closing.timeout_s", "held.slip_threshold_m", "held.safety_factor",
@@ -205,7 +205,7 @@ def check_config(cfg, task) -> float:
     check_choice("grip.grasp", cfg.grasp, GRASPS)
     check_planner_config(cfg)
     check_ranges(cfg, "grip", POSITIVE_KEYS, NON_NEGATIVE_KEYS,
-                 ("targets.adaptive_fraction", "targets.force_limit_fraction", "held.min_lift_fraction"))
+                 ("targets.adaptive_share_cap", "targets.force_limit_fraction", "held.min_lift_fraction"))
     return check_lambda(task.get("lambda") if task is not None else None)
 
 
@@ -954,9 +954,9 @@ def grip_targets(condition: str, lam: float, grasp: Grasp, f_max_n: float, limit
     scale K_base by ``under_factor`` / ``over_factor`` (the force follows k = gamma F_tar / delta_max);
     adaptive (K_base = gamma F_max / delta_max): F_tar,k = c w_k, w_k the balance weights of the
     free object (:func:`balance_weights`), c such that the most loaded contact relative to its F*
-    gets ``adaptive_fraction`` lambda F* (:func:`balanced_targets`; updated at run time from the
-    critical contact's F*): the paper's K_k = K_base lambda F*_k / F_max where the weights are
-    equal. No target exceeds ``force_limit_fraction`` of the finger's own limit: a blind target
+    gets :func:`adaptive_share` F* = min(lambda, ``adaptive_share_cap``) F* (:func:`balanced_targets`;
+    updated at run time from the critical contact's F*): the paper's K_k = K_base lambda F*_k / F_max
+    where the weights are equal, a little under it at lambda = 1. No target exceeds ``force_limit_fraction`` of the finger's own limit: a blind target
     above it is clipped, the adaptive ones are scaled down together so that they still balance;
     either way the finger is saturated.
     """
@@ -968,12 +968,13 @@ def grip_targets(condition: str, lam: float, grasp: Grasp, f_max_n: float, limit
         k_base = gamma * f_max_n / delta
         # the object is free: the grip fingers' normal forces balance (net force and torque 0), so a
         # finger opposing several others carries their sum -- targets follow the balance weights w_k,
-        # scaled so that the most loaded contact relative to its F* gets fraction * lambda * F*
+        # scaled so that the most loaded contact relative to its F* gets adaptive_share * F*
         weights = balance_weights(grasp.contact_m, grasp.normal_in, grasp.grip, t.balance_share)
-        wanted = balanced_targets(weights, bound, float(t.adaptive_fraction) * lam)
+        share = adaptive_share(lam, t)
+        wanted = balanced_targets(weights, bound, share)
         # the hand's limit scales every target alike: clipping one finger alone unbalances the
         # others (seen: a rim claw at 24/15/12/20 N pushed a finger off the 3 mm bead onto the wall)
-        target = balanced_targets(weights, bound, float(t.adaptive_fraction) * lam, cap_n=usable)
+        target = balanced_targets(weights, bound, share, cap_n=usable)
         saturated = grasp.grip & (target < wanted * (1.0 - 1e-9))
         # what the balanced fingers can press inside both bounds, lambda F* and the hand's
         reachable = np.where(grasp.grip, balanced_targets(weights, bound, lam, cap_n=usable), np.inf)
@@ -995,6 +996,13 @@ def grip_targets(condition: str, lam: float, grasp: Grasp, f_max_n: float, limit
         f"{f_hold['f_hold_n']:.4g} N: no grip inside the bound can hold")
     return Targets(condition, target, limit_n, saturated, factor, k_base, f_max_n, bool(feasible), reason,
                    condition == "adaptive", lam, bound, weights)
+
+
+def adaptive_share(lam: float, targets_cfg) -> float:
+    """F_tar / F* of the adaptive condition's most loaded contact: lambda (DESIGN §6's K_k = K_base
+    lambda F*_k / F_max, margin ~ 1/lambda), capped at ``adaptive_share_cap`` so that "firmly"
+    (lambda = 1) stays a little under the bound despite stick-slip peaks over the set force."""
+    return min(float(lam), float(targets_cfg.adaptive_share_cap))
 
 
 def usable_forces(limit_n: np.ndarray, targets_cfg) -> np.ndarray:
@@ -1086,7 +1094,7 @@ def adaptive_target(targets: Targets, k: int, bound_now_n: np.ndarray, cfg) -> f
         return float(targets.target_n[k])
     bound = np.fmin(seen, targets.planned_bound_n)
     usable = usable_forces(targets.limit_n, cfg.targets)
-    return float(balanced_targets(targets.weights, bound, float(cfg.targets.adaptive_fraction) * targets.lam,
+    return float(balanced_targets(targets.weights, bound, adaptive_share(targets.lam, cfg.targets),
                                   cap_n=usable)[k])
 
 
@@ -1614,7 +1622,7 @@ def summarize(trace: Trace, cfg) -> dict:
     min_k F*_k / f_peak,k for a finger that stays on one surface -- and finger_bound_n = F*_k at the
     tick of that peak. finger_peak_force_n is the largest force at any tick (the MCAP's peak), which
     may lie on a stronger surface, so min_k finger_bound_n / finger_peak_force_n can fall below the
-    margin (the default run: 1.41 against 1.49)."""
+    margin (the default run: 1.23 against 1.34)."""
     touching = trace.in_contact.any(axis=1)
     first = int(np.argmax(touching)) if touching.any() else len(trace.t_s)
     live = np.arange(len(trace.t_s)) >= first

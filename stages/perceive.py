@@ -35,7 +35,7 @@ from .workflow import Context, Stage
 
 log = logging.getLogger(__name__)
 
-STAGE = Stage(name="perceive", reads=(), config=("object", "perceive", "symmetry"), code_version=3,
+STAGE = Stage(name="perceive", reads=(), config=("object", "perceive", "symmetry"), code_version=4,
               writes=("object.glb", "object.json"),
               user_files=("object.path", "object.image", "object.mask"))
 
@@ -105,13 +105,16 @@ def check_config(cfg) -> None:
     for key, least in (("revolve.segments", 3), ("revolve.arc_segments", 1), ("image.median_rows", 1),
                        ("image.grabcut_iterations", 1), ("image.prompt_radius_px", 0)):
         check_integer(f"perceive.{key}", setting(cfg, key), least)
-    flood_kernels(cfg.image)
+    _, border = flood_kernels(cfg.image)
+    # the working image must have a pixel the prompt point's seeds leave background around
+    check_integer("perceive.image.grabcut_max_side_px", cfg.image.grabcut_max_side_px,
+                  2 * (border + int(cfg.image.prompt_radius_px)) + 1)
     check_ranges(cfg, "perceive",
                  positive=("min_size_m", "max_size_m", "revolve.meridian_step_m", "revolve.profile_step_m",
                            "mesh.typical_size_m", "mesh.min_thickness", "mesh.min_volume", "mesh.roundness_max"),
                  non_negative=("mesh.merge_tolerance", "mesh.min_component_area", "mesh.max_hole_size",
                                "image.smoothing_sigma_rows", "image.flood_tolerance"),
-                 fractions=("mesh.wall_volume_tolerance",))
+                 fractions=("mesh.wall_volume_tolerance", "image.rival_region_share"))
     if not float(cfg.min_size_m) < float(cfg.max_size_m):
         raise UserError(f"perceive.min_size_m={cfg.min_size_m}: expected less than perceive.max_size_m="
                         f"{cfg.max_size_m}")
@@ -455,7 +458,7 @@ def image_model(obj, params, image_path: Path, mask_path: Path | None) -> Object
         mask = read_mask(mask_path, image.shape[:2])
     else:
         mask = grabcut_mask(image, obj.prompt_point, params.image)
-    mask = main_region(mask, obj.get("prompt_point"))
+    mask = main_region(mask, obj.get("prompt_point"), float(params.image.rival_region_share))
     # GrabCut never labels its background-seeded border as object: a region that reaches it is the
     # background (a prompt point off the object, a uniform image)
     margin_px = 0 if mask_path is not None else flood_kernels(params.image)[1]
@@ -557,38 +560,63 @@ def read_mask(path: Path, shape: tuple[int, int]) -> np.ndarray:
 def grabcut_mask(image: np.ndarray, point, cfg) -> np.ndarray:
     """(H, W) bool: GrabCut segmentation seeded by a pixel inside the object (u = column, v = row).
 
-    Seeds: a disc of ``prompt_radius_px`` around the point is foreground; the region flood-filled
-    from it within ``flood_tolerance`` (per channel, of the image smoothed by a Gaussian of
-    ``flood_blur_px``) probable foreground, so that GrabCut's colour model of the object starts
-    from the object; an image border of ``border_px`` background; the rest probable background.
-    OpenCV's RNG is seeded (deterministic output).
+    GrabCut runs on the image scaled down (area-averaged) so that its longer side is at most
+    ``grabcut_max_side_px`` -- its cost grows with the pixel count (a 6000×6000 photo took 114 s
+    and 7.4 GB at full size) -- and its mask is scaled back to (H, W). The pixel settings below
+    are in the pixels GrabCut sees. Seeds: a disc of ``prompt_radius_px`` around the point is
+    foreground; the region flood-filled from it within ``flood_tolerance`` (per channel, of the
+    image smoothed by a Gaussian of ``flood_blur_px``) probable foreground, so that GrabCut's
+    colour model of the object starts from the object; an image border of ``border_px``
+    background; the rest probable background. OpenCV's RNG is seeded (deterministic output).
     """
     import cv2
 
     h, w = image.shape[:2]
     u, v = prompt_pixel(point, (h, w))
+    work, scale = working_image(image, int(cfg.grabcut_max_side_px))
+    hw, ww = work.shape[:2]
+    u, v = min(int(u * scale), ww - 1), min(int(v * scale), hw - 1)
     blur, b = flood_kernels(cfg)
-    reach, inside = b + int(cfg.prompt_radius_px), min(u, v, w - 1 - u, h - 1 - v)
+    reach, inside = b + int(cfg.prompt_radius_px), min(u, v, ww - 1 - u, hw - 1 - v)
     if inside < reach:     # its foreground disc would cover the background seeds
-        raise UserError(f"object.prompt_point={list(point)}: {inside} px from the "
-                        f"{w}×{h} px image's edge (expected a pixel inside the object, at least "
-                        f"border_px + prompt_radius_px = {reach} px inside the frame)")
-    if not np.ptp(image.reshape(-1, image.shape[-1]), axis=0).any():   # GrabCut returns its seed disc
+        seen = f"{w}×{h} px image's edge" if scale == 1.0 else (
+            f"edge of the {w}×{h} px image as GrabCut sees it ({ww}×{hw} px)")
+        raise UserError(f"object.prompt_point={list(point)}: {inside} px from the {seen} (expected a "
+                        f"pixel inside the object, at least border_px + prompt_radius_px = {reach} px "
+                        "inside the frame)")
+    if not np.ptp(work.reshape(-1, work.shape[-1]), axis=0).any():   # GrabCut returns its seed disc
         raise UserError(f"object.prompt_point={list(point)}: the image is one uniform colour (expected a "
                         "photo in which the object stands out from its background)")
-    seeds = np.full((h, w), cv2.GC_PR_BGD, np.uint8)
-    flood = np.zeros((h + 2, w + 2), np.uint8)
+    seeds = np.full((hw, ww), cv2.GC_PR_BGD, np.uint8)
+    flood = np.zeros((hw + 2, ww + 2), np.uint8)
     tolerance = (float(cfg.flood_tolerance),) * 3
-    cv2.floodFill(cv2.GaussianBlur(image, (blur, blur), 0), flood, (u, v), (0, 0, 0), tolerance,
+    cv2.floodFill(cv2.GaussianBlur(work, (blur, blur), 0), flood, (u, v), (0, 0, 0), tolerance,
                   tolerance, 4 | cv2.FLOODFILL_MASK_ONLY | cv2.FLOODFILL_FIXED_RANGE | (1 << 8))
     seeds[flood[1:-1, 1:-1] > 0] = cv2.GC_PR_FGD
-    seeds[:b, :], seeds[h - b:, :], seeds[:, :b], seeds[:, w - b:] = (cv2.GC_BGD,) * 4
+    seeds[:b, :], seeds[hw - b:, :], seeds[:, :b], seeds[:, ww - b:] = (cv2.GC_BGD,) * 4
     cv2.circle(seeds, (u, v), int(cfg.prompt_radius_px), int(cv2.GC_FGD), -1)
     cv2.setRNGSeed(int(cfg.seed))
     background, foreground = np.zeros((1, 65)), np.zeros((1, 65))
-    cv2.grabCut(image, seeds, None, background, foreground, int(cfg.grabcut_iterations),
+    cv2.grabCut(work, seeds, None, background, foreground, int(cfg.grabcut_iterations),
                 cv2.GC_INIT_WITH_MASK)
-    return (seeds == cv2.GC_FGD) | (seeds == cv2.GC_PR_FGD)
+    mask = (seeds == cv2.GC_FGD) | (seeds == cv2.GC_PR_FGD)
+    if scale == 1.0:
+        return mask
+    # bilinear on 0/1 then the half-way level: the full-size edge lies between the coarse pixels
+    return cv2.resize(mask.astype(np.float32), (w, h), interpolation=cv2.INTER_LINEAR) > 0.5
+
+
+def working_image(image: np.ndarray, max_side_px: int) -> tuple[np.ndarray, float]:
+    """(image scaled down by area averaging so that its longer side is at most ``max_side_px``,
+    the scale <= 1 applied); the image itself and 1.0 when it is already that small."""
+    import cv2
+
+    h, w = image.shape[:2]
+    if max(h, w) <= max_side_px:
+        return image, 1.0
+    scale = max_side_px / max(h, w)
+    size = (max(1, round(w * scale)), max(1, round(h * scale)))
+    return cv2.resize(image, size, interpolation=cv2.INTER_AREA), scale
 
 
 def prompt_pixel(point, shape) -> tuple[int, int]:
@@ -604,8 +632,9 @@ def prompt_pixel(point, shape) -> tuple[int, int]:
     return u, v
 
 
-def main_region(mask: np.ndarray, point=None) -> np.ndarray:
-    """The connected region holding the prompt point (else the largest), its holes filled."""
+def main_region(mask: np.ndarray, point=None, rival_share: float = 1.0) -> np.ndarray:
+    """The connected region holding the prompt point (else the largest, with a warning when
+    another has at least ``rival_share`` of its area), its holes filled."""
     import cv2
     from scipy import ndimage
 
@@ -616,7 +645,14 @@ def main_region(mask: np.ndarray, point=None) -> np.ndarray:
     if point is not None and labels[v, u] > 0:
         label = labels[v, u]
     else:
-        label = 1 + int(np.argmax(np.bincount(labels.ravel())[1:]))
+        areas = np.bincount(labels.ravel())[1:]
+        label = 1 + int(np.argmax(areas))
+        rivals = np.flatnonzero(areas >= float(rival_share) * areas.max())
+        if len(rivals) > 1:    # two objects in one mask: which is meant cannot be told from size
+            log.warning("object.mask: %d separate regions within %.0f%% of the largest one's area "
+                        "(%d px); keeping the largest, with its top-left pixel at row %d, column %d "
+                        "(give object.prompt_point to choose)", len(rivals), 100 * (1 - float(rival_share)),
+                        areas.max(), *np.argwhere(labels == label)[0])
     return ndimage.binary_fill_holes(labels == label)
 
 

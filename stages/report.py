@@ -569,8 +569,8 @@ def _notes_table_iv(r: dict, paper: dict, run=None) -> list[str]:
     if r.get("saturated"):
         notes.append(f"{name}: saturated — λ·F* ({fmt(r['f_star_min_n'])} N at the weakest contact) "
                      f"exceeds what a Shadow Hand fingertip can push, so the balanced targets are "
-                     f"scaled down until the first finger reaches the hand's limit, and the margin "
-                     f"({fmt(r['margin'])}) exceeds 1/λ.")
+                     f"scaled down until the first finger reaches the hand's limit"
+                     + _saturated_margin(r, run))
     elif r["margin"] is not None and r["one_over_lambda"] and \
             abs(r["margin"] * r["lambda"] - 1.0) > TRACK_REL:
         notes.append(f"{name}: margin {r['margin']:.3g} vs 1/λ = {r['one_over_lambda']:.3g} — the "
@@ -591,6 +591,23 @@ def _notes_table_iv(r: dict, paper: dict, run=None) -> list[str]:
                "see grip.json (held, violations, feasible) of this run")
         notes.append(f"{name}: success {fmt(bool(r['success']))} vs the paper's yes — {why}.")
     return notes
+
+
+def _saturated_margin(r: dict, run=None) -> str:
+    """The end of a saturated row's note: its margin beside 1/λ, and where it is below, the
+    weakest F* a finger pressed at its worst tick (grip.json's ``finger_bound_n``) -- a pad that
+    moved off its planned contact onto a weaker surface."""
+    margin, one_over = r.get("margin"), r.get("one_over_lambda")
+    if margin is None or not one_over or margin >= one_over:
+        return f", and the margin ({fmt(margin)}) exceeds 1/λ."
+    bounds = _value(run, "grip.finger_bound_n") if run is not None else None
+    if isinstance(bounds, str):                      # a summary row keeps lists as JSON text
+        bounds = json.loads(bounds)
+    seen = [float(b) for b in (bounds if isinstance(bounds, (list, tuple)) else []) if b is not None
+            and math.isfinite(float(b))]
+    where = (f": at its worst tick a finger pressed a spot of F* {fmt(min(seen))} N, not its planned "
+             f"contact's {fmt(r['f_star_min_n'])} N (its pad moved onto a weaker surface)") if seen else ""
+    return f"; yet the margin ({fmt(margin)}) is below 1/λ = {one_over:.3g}{where}."
 
 
 def print_table(frame, notes: list[str], title: str) -> None:

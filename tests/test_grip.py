@@ -95,7 +95,7 @@ def press(bound_n: float, target_n: float, seconds: float = 4.0):
 
 def test_impedance_reaches_the_desired_force_and_never_overshoots_the_bound():
     bound = 0.3                                        # a plastic-cup wall, N
-    target = float(CFG.targets.adaptive_fraction) * 0.7 * bound   # adaptive, lambda = 0.7
+    target = 0.7 * bound   # adaptive, lambda = 0.7 (under the cap)
     trace, ctl = press(bound, target)
     assert trace.in_contact[:, 0].any(), "the finger never reached the wall"
     assert ctl.touched_at < CFG.closing.timeout_s                                   # the guarded move closes quickly
@@ -183,7 +183,7 @@ def test_summary_margin_is_the_worst_tick_ratio_and_counts_each_violating_finger
 
 
 def test_targets_follow_the_conditions():
-    """DESIGN §6: nominal / under / over blind to the map, adaptive = fraction * lambda * F*_min
+    """DESIGN §6: nominal / under / over blind to the map, adaptive = lambda * F*_min under the cap
     (the free object balances the fingers' forces, so the weakest contact bounds them all)."""
     c, s_ = np.cos(2 * np.pi / 3), np.sin(2 * np.pi / 3)   # three inward normals that balance
     normals = np.array([[1.0, 0, 0], [c, s_, 0], [c, -s_, 0], [1.0, 0, 0], [1.0, 0, 0]])
@@ -199,7 +199,10 @@ def test_targets_follow_the_conditions():
     assert np.allclose(nominal.target_n[:3], CFG.targets.nominal_force_n)
     assert np.allclose(under.target_n[:3] / nominal.target_n[:3], CFG.targets.under_factor)
     assert np.allclose(over.target_n[:3] / nominal.target_n[:3], CFG.targets.over_factor)
-    assert np.allclose(adaptive.target_n[:3], CFG.targets.adaptive_fraction * 0.7 * 0.3)
+    assert np.allclose(adaptive.target_n[:3], 0.7 * 0.3)
+    firmly = grip.grip_targets("adaptive", 1.0, grasp, 8.0, limit, hold, CFG)  # "a little under" at 1
+    assert 0.5 * 0.3 < firmly.target_n[0] < 0.3
+    assert np.allclose(firmly.target_n[:3], CFG.targets.adaptive_share_cap * 0.3)
     assert np.isnan(adaptive.target_n[3:]).all()                      # no target off the grip
     assert adaptive.feasible and not adaptive.saturated.any()
     goblet_stem = grip.Grasp(**{**grasp.__dict__, "planned_bound_n": np.array([565.0] * 3 + [np.nan] * 2)})
@@ -316,7 +319,7 @@ def test_adaptive_target_at_run_time_keeps_the_cap_of_the_other_fingers():
     np.testing.assert_allclose(at_run, t.target_n[:3], rtol=1e-9)
     weak = np.array([1.0, np.nan, np.nan, np.nan, np.nan])          # the thumb on a 1 N spot
     at_run = np.array([grip.adaptive_target(t, k, weak, CFG) for k in range(3)])
-    assert at_run[0] == pytest.approx(CFG.targets.adaptive_fraction * 0.7 * 1.0)
+    assert at_run[0] == pytest.approx(0.7 * 1.0)
     np.testing.assert_allclose(at_run / at_run[0], t.weights[:3] / t.weights[0], rtol=1e-9)
 
 

@@ -471,6 +471,42 @@ def test_image_with_a_prompt_point_is_segmented_by_grabcut(tmp_path):
     assert errors[smooth].max() < 0.05
 
 
+def test_grabcut_on_a_large_image_runs_at_the_working_size_and_returns_the_full_size_mask():
+    """An image over ``grabcut_max_side_px`` is segmented scaled down and its mask scaled back: the
+    same silhouette as at full size, to about a coarse pixel along its edge."""
+    reference, _ = built_in_surface("plastic_cup", segments=96)
+    mask = render_side_view(reference, 0.0002)                   # ~ 430 × 380 px
+    image = photo(mask)
+    rows, cols = np.nonzero(mask)
+    point = [int(np.median(cols)), int(np.median(rows))]
+    full = perceive.grabcut_mask(image, point, perceive_conf().image)
+    small_cfg = perceive_conf(image={"grabcut_max_side_px": 160}).image
+    work, scale = perceive.working_image(image, 160)
+    assert max(work.shape[:2]) == 160 and scale < 0.5
+    coarse = perceive.grabcut_mask(image, point, small_cfg)
+    assert coarse.shape == mask.shape
+    assert (coarse & mask).sum() / (coarse | mask).sum() > 0.95
+    assert (coarse ^ full).sum() < 2 * mask.shape[0] / scale       # within a coarse px of each edge
+    # the prompt point's edge distance is judged where GrabCut runs
+    with pytest.raises(UserError, match=r"as GrabCut sees it \(\d+×160 px\)"):
+        perceive.grabcut_mask(image, [8, point[1]], small_cfg)
+
+
+def test_a_mask_of_two_equal_regions_keeps_one_and_warns(caplog):
+    mask = np.zeros((40, 60), bool)
+    mask[10:30, 5:20], mask[10:30, 35:51] = True, True           # 300 px and 320 px apart
+    with caplog.at_level("WARNING", logger="stages.perceive"):
+        kept = perceive.main_region(mask, None, 0.8)
+    assert kept.sum() == 320 and kept[20, 40]
+    assert "2 separate regions" in caplog.text and "object.prompt_point" in caplog.text
+    caplog.clear()
+    mask[10:30, 35:51] = False
+    mask[25:30, 40:45] = True                                    # a speck: no doubt which is meant
+    with caplog.at_level("WARNING", logger="stages.perceive"):
+        assert perceive.main_region(mask, None, 0.8).sum() == 300
+    assert caplog.text == ""
+
+
 @pytest.mark.parametrize("case, message", [
     ("size", "the mask is 10×12 px, the image 20×16 px"),
     ("no_mask", "object.mask=null"),

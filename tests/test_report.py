@@ -150,6 +150,23 @@ def test_table_iv_notes_tell_no_pick_from_a_grasp_that_cannot_be_held():
     assert any("not feasible" in n for n in weak)
 
 
+def test_table_iv_saturated_note_says_whether_the_margin_beats_one_over_lambda():
+    """A saturated grip presses less than lambda F*, so its margin is over 1/lambda unless a pad
+    moved onto a weaker surface: then the note names the weakest F* pressed (grip.json's
+    finger_bound_n, JSON text in a summary row), not "exceeds"."""
+    from stages import report
+
+    row = {"object": "paper_cup", "mode": "default", "lambda": 0.7, "one_over_lambda": 1 / 0.7,
+           "margin": 1.34, "f_max_n": 5.6, "success": False, "feasible": True, "saturated": True,
+           "f_star_min_n": 425.0}
+    paper = {"f_max_n": 0.21, "margin": 1.43, "success": True}
+    slid = report._notes_table_iv(row, paper, {"grip.finger_bound_n": "[427.3, 3.42, 3.31, null, null]"})
+    assert any("is below 1/λ = 1.43" in n and "F* 3.31 N" in n for n in slid)
+    assert not any("exceeds 1/λ" in n for n in slid)
+    kept = report._notes_table_iv(dict(row, margin=2.5), paper, {"grip.finger_bound_n": "[427.3, 430.0]"})
+    assert any("the margin (2.5) exceeds 1/λ" in n for n in kept)
+
+
 def test_table_ii_zone_note_says_how_far_the_paper_zone_ranks():
     """Where ours lands off the paper's zone, the note gives the best rank by U of a grasp whose
     weakest contact is in the paper's zone (select's best_rank_by_zone), or says there is none."""

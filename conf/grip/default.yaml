@@ -9,10 +9,10 @@ targets:
   nominal_force_n: 0.5     # nominal: the force-map-blind setpoint of every finger through K_base (DESIGN §6)
   under_factor: 0.3        # under-stiffness = 0.3 K_base, blind to the map (paper Exp. 2)
   over_factor: 2.0         # over-stiffness = 2.0 K_base, blind to the map (paper Exp. 2)
-  adaptive_fraction: 0.9   # adaptive target = fraction * lambda * F*_k: under the bound so that
-                           # "firmly" (lambda = 1) still never crosses it (DESIGN §6); stick-slip on
-                           # the ring colliders gives peaks ~8% over the set force (plastic cup,
-                           # lambda 1: 0.438 N against 0.403 N at 0.95, a violation of its 0.424 N wall)
+  adaptive_share_cap: 0.9  # adaptive target = min(lambda, cap) * F*_k (DESIGN §6: about lambda F*, a
+                           # little under it at lambda = 1, so that "firmly" never crosses the bound):
+                           # stick-slip on the ring colliders gives peaks ~8% over the set force (plastic
+                           # cup, lambda 1: 0.438 N against 0.403 N at 0.95, a violation of its 0.424 N wall)
   balance_share: [0.5, 2.0]  # adaptive: each grip finger's normal force within these multiples of the
                            # grip fingers' mean, chosen to balance force and torque on the free
                            # object (grip.balance_weights): the least loaded presses >= 1/4 of the most

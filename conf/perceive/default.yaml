@@ -34,8 +34,13 @@ image:                       # image + mask / prompt point (object=image)
                              # a silhouette fewer rows tall is refused
   smoothing_sigma_rows: 1.5  # then a Gaussian over rows (removes the 1-px staircase of a binary mask)
   grabcut_iterations: 5      # cv2.grabCut iterations with a prompt point
+  grabcut_max_side_px: 1024  # GrabCut runs on the image scaled down to this longer side (its cost grows with
+                             # the pixels: 6000×6000 took 114 s, 7.4 GB at full size); the mask is scaled back.
+                             # prompt_radius_px, flood_blur_px and border_px are in these pixels
   prompt_radius_px: 5        # foreground seed disc around the prompt point
   flood_tolerance: 40       # colour distance (per channel, 0-255) of the flood fill that seeds GrabCut's object model
   flood_blur_px: 5           # odd Gaussian kernel (px) smoothing the image before the flood fill (pixel noise)
   border_px: 2               # image border seeded as background
+  rival_region_share: 0.8    # a mask without a prompt point keeps its largest region; a warning when another
+                             # has at least this share of its area (two objects: pass object.prompt_point)
   seed: 0                    # OpenCV RNG seed: GrabCut's GMM initialisation is random

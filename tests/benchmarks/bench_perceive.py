@@ -4,8 +4,9 @@
 
 Prints the medians of the whole ``perceive.run`` for the three built-in models (revolve + GLB +
 object.json), for a user mesh (the paper cup at 192 segments, ~90k faces, in cm, y-up,
-off-centre, holed: clean-up, frame, units) and for an image + mask and an image + prompt point
-(GrabCut) of the goblet.
+off-centre, holed: clean-up, frame, units), for an image + mask and an image + prompt point
+(GrabCut) of the goblet, and for that view enlarged to a 4032 px photo with a prompt point (GrabCut
+runs scaled down to ``perceive.image.grabcut_max_side_px``).
 """
 
 from __future__ import annotations
@@ -60,6 +61,13 @@ def main() -> None:
         seconds = time_runs(lambda: fx.run_stage(tmp, "image", {"object.image": tmp / "view.png"},
                                                 prompt_point=point, height_m=0.175), args.repeats).median_s
         print(f"image+point (GrabCut)     {seconds * 1000:8.1f} ms")
+        scale = 4032 / max(mask.shape)
+        photo = cv2.resize(fx.photo(mask), None, fx=scale, fy=scale, interpolation=cv2.INTER_LINEAR)
+        cv2.imwrite(str(tmp / "photo.png"), photo)
+        big_point = [round(c * scale) for c in point]
+        seconds = time_runs(lambda: fx.run_stage(tmp, "image", {"object.image": tmp / "photo.png"},
+                                                prompt_point=big_point, height_m=0.175), args.repeats).median_s
+        print(f"image+point {photo.shape[1]}x{photo.shape[0]} px (GrabCut scaled down) {seconds * 1000:8.1f} ms")
 
 
 if __name__ == "__main__":
