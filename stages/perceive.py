@@ -461,7 +461,7 @@ def image_model(obj, params, image_path: Path, mask_path: Path | None) -> Object
     mask = main_region(mask, obj.get("prompt_point"), float(params.image.rival_region_share))
     # GrabCut never labels its background-seeded border as object: a region that reaches it is the
     # background (a prompt point off the object, a uniform image)
-    margin_px = 0 if mask_path is not None else flood_kernels(params.image)[1]
+    margin_px = 0 if mask_path is not None else grabcut_border_px(image.shape[:2], params.image)
     check_silhouette(mask, silhouette_source(obj, mask_path), params.image, margin_px)
     height_m = positive_m(obj, "height_m")
     pixel_m = pixel_size_m(mask, height_m)
@@ -612,11 +612,27 @@ def working_image(image: np.ndarray, max_side_px: int) -> tuple[np.ndarray, floa
     import cv2
 
     h, w = image.shape[:2]
-    if max(h, w) <= max_side_px:
+    scale = working_scale((h, w), max_side_px)
+    if scale == 1.0:
         return image, 1.0
-    scale = max_side_px / max(h, w)
     size = (max(1, round(w * scale)), max(1, round(h * scale)))
     return cv2.resize(image, size, interpolation=cv2.INTER_AREA), scale
+
+
+def working_scale(shape, max_side_px: int) -> float:
+    """The scale <= 1 that brings an image of ``shape`` (h, w) to a longer side of at most
+    ``max_side_px``."""
+    return min(1.0, max_side_px / max(shape[:2]))
+
+
+def grabcut_border_px(shape, cfg) -> int:
+    """GrabCut's background-seeded border (``border_px`` of the pixels it sees) in the pixels of a
+    full-size image of ``shape`` (h, w): a silhouette that comes this close to the edge reaches it.
+    Half a working pixel beyond the border itself, where the scaled-back mask's edge falls when
+    the border is reached."""
+    border = flood_kernels(cfg)[1]
+    scale = working_scale(shape, int(cfg.grabcut_max_side_px))
+    return border if scale == 1.0 else int(math.floor((border + 0.5) / scale - 0.5))
 
 
 def prompt_pixel(point, shape) -> tuple[int, int]:

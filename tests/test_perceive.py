@@ -560,13 +560,18 @@ def test_bad_images_raise_one_line_errors(tmp_path, case, message):
 @pytest.mark.parametrize("picture, point, message", [
     ("uniform", [200, 200], r"the image is one uniform colour"),
     ("cup", [10, 10], r"the object touches the image's left edge"),   # a point on the background
+    ("large_cup", [100, 100], r"the object touches the image's left edge"),   # segmented scaled down
 ])
 def test_a_prompt_point_that_finds_no_object_is_refused(tmp_path, picture, point, message):
     """A uniform picture, or a point on the background, once reconstructed a cylinder from
-    GrabCut's seed disc or from the whole frame less its border."""
+    GrabCut's seed disc or from the whole frame less its border -- also where GrabCut runs on the
+    image scaled down and its border, scaled back, is wider than ``border_px``."""
     image = np.full((400, 400, 3), 230, np.uint8)                      # a red trapezoid on grey
-    if picture == "cup":
+    if picture != "uniform":
         cv2.fillPoly(image, [np.array([[140, 80], [260, 80], [240, 340], [160, 340]], np.int32)], (40, 60, 200))
+    if picture == "large_cup":                                         # 2400 px: GrabCut at 1024
+        image = cv2.resize(image, (2400, 2400), interpolation=cv2.INTER_LINEAR)
+        assert perceive.grabcut_border_px(image.shape, perceive_conf().image) > perceive_conf().image.border_px
     cv2.imwrite(str(tmp_path / "view.png"), image)
     with pytest.raises(UserError, match=r"^object.prompt_point=\[.*\]: .*" + message) as error:
         run_stage(tmp_path, "image", {"object.image": tmp_path / "view.png"}, prompt_point=point,
