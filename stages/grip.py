@@ -956,9 +956,10 @@ def grip_targets(condition: str, lam: float, grasp: Grasp, f_max_n: float, limit
     free object (:func:`balance_weights`), c such that the most loaded contact relative to its F*
     gets :func:`adaptive_share` F* = min(lambda, ``adaptive_share_cap``) F* (:func:`balanced_targets`;
     updated at run time from the critical contact's F*): the paper's K_k = K_base lambda F*_k / F_max
-    where the weights are equal, a little under it at lambda = 1. No target exceeds ``force_limit_fraction`` of the finger's own limit: a blind target
-    above it is clipped, the adaptive ones are scaled down together so that they still balance;
-    either way the finger is saturated.
+    where the weights are equal, a little under it at lambda = 1. No target exceeds
+    ``force_limit_fraction`` of the finger's own limit: a blind target above it is clipped, the
+    adaptive ones are scaled down together so that they still balance; either way the finger is
+    saturated.
     """
     t = cfg.targets
     gamma, delta = float(cfg.impedance.gamma), float(cfg.impedance.delta_max_m)
