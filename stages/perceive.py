@@ -269,11 +269,33 @@ def clean_mesh(mesh, cfg, path: Path):
     parts = mesh.split(only_watertight=False)
     areas = np.array([p.area for p in parts])
     keep = [p for p, a in zip(parts, areas) if a >= float(cfg.min_component_area) * areas.max()]
+    apart = separate_groups([p.bounds for p in keep])
+    if apart > 1:   # a rigid body of bodies that do not touch: a scene, or parts shifted in export
+        log.warning("object.path=%s: %d bodies that lie apart (their bounding boxes do not meet) are kept "
+                    "as one rigid object; pass a mesh of one object (perceive.mesh.min_component_area drops "
+                    "bodies under that share of the largest one's area)", path, apart)
     mesh = trimesh.util.concatenate(keep) if len(keep) > 1 else keep[0]
     filled = fill_holes(mesh, float(cfg.max_hole_size) * diagonal)
     trimesh.repair.fix_normals(mesh, multibody=True)
     return mesh, {"components_dropped": len(parts) - len(keep), "holes_filled": filled,
                   "open_edges": len(boundary_edges(mesh))}
+
+
+def separate_groups(bounds: list) -> int:
+    """How many groups the parts with axis-aligned ``bounds`` (each (2, 3) m) form when parts whose
+    boxes meet (transitively) are one group: 1 for one body or parts that may touch."""
+    group = list(range(len(bounds)))
+
+    def root(i):
+        while group[i] != i:
+            i = group[i]
+        return i
+
+    for i in range(len(bounds)):
+        for j in range(i + 1, len(bounds)):
+            if np.all(bounds[i][0] <= bounds[j][1]) and np.all(bounds[j][0] <= bounds[i][1]):
+                group[root(j)] = root(i)
+    return len({root(i) for i in range(len(bounds))})
 
 
 def boundary_edges(mesh) -> np.ndarray:

@@ -174,7 +174,22 @@ def assert_same_cup(mesh: trimesh.Trimesh, reference: trimesh.Trimesh, tol_m: fl
     assert widest.min() > 0.8 * z.max()                                    # the rim bead is up
 
 
-def test_rescaled_offcentre_y_up_holed_mesh_comes_back_in_the_object_frame(tmp_path):
+@pytest.mark.parametrize("gap_m, warned", [(0.10, True), (-0.01, False)])
+def test_bodies_that_lie_apart_are_kept_with_a_warning(tmp_path, caplog, gap_m, warned):
+    """Two equal 5 cm cubes: apart, they are one rigid object only by the file's say-so (a scene, or
+    parts shifted in export), so perceive warns; overlapping, they may be one object's parts."""
+    a, b = trimesh.creation.box([0.05] * 3), trimesh.creation.box([0.05] * 3)
+    b.apply_translation([0.05 + gap_m, 0.0, 0.0])
+    path = tmp_path / "two.stl"
+    trimesh.util.concatenate([a, b]).export(path)
+    with caplog.at_level("WARNING", logger="stages.perceive"):
+        _, info = mesh_run(tmp_path, path, scale=1.0)
+    assert info["cleanup"]["components_dropped"] == 0
+    assert ("2 bodies that lie apart" in caplog.text) is warned
+    assert perceive.separate_groups([a.bounds, b.bounds]) == (2 if warned else 1)
+
+
+def test_rescaled_offcentre_y_up_holed_mesh_comes_back_in_the_object_frame(tmp_path, caplog):
     reference, _ = built_in_surface("paper_cup")
     vertices = reference.vertices[:, [0, 2, 1]] * [1, 1, -1]               # y up
     vertices = vertices * 100 + [3.0, 5.0, -2.0]                           # centimetres, off-centre
@@ -189,6 +204,7 @@ def test_rescaled_offcentre_y_up_holed_mesh_comes_back_in_the_object_frame(tmp_p
     scan.export(path)
     result, info = mesh_run(tmp_path, path)
     mesh = read_glb(tmp_path)
+    assert "lie apart" not in caplog.text                                   # the debris was dropped
     assert info["units"] == "cm" and info["scale"] == 0.01
     assert info["cleanup"]["holes_filled"] == 2 and info["cleanup"]["components_dropped"] == 1
     assert result["watertight"] and mesh.is_watertight
