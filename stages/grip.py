@@ -1002,7 +1002,8 @@ def grip_targets(condition: str, lam: float, grasp: Grasp, f_max_n: float, limit
 def adaptive_share(lam: float, targets_cfg) -> float:
     """F_tar / F* of the adaptive condition's most loaded contact: lambda (DESIGN §6's K_k = K_base
     lambda F*_k / F_max, margin ~ 1/lambda), capped at ``adaptive_share_cap`` so that "firmly"
-    (lambda = 1) stays a little under the bound despite stick-slip peaks over the set force."""
+    (lambda = 1) stays a little under the bound despite stick-slip peaks over the set force: every
+    lambda >= the cap grips at cap x F*."""
     return min(float(lam), float(targets_cfg.adaptive_share_cap))
 
 
@@ -1549,12 +1550,13 @@ def wrap_gain_factor(targets: Targets, n_fingers: int, cfg) -> np.ndarray:
     candidates.seat_wraps), gripped as it was seated and validated: every finger's joint servos
     close toward the closing targets at the condition's stiffness -- the MJCF's own gain for
     nominal, ``under_factor`` / ``over_factor`` times it for under / over, and for adaptive
-    lambda F*_min / (force_limit_fraction x the grip fingers' limit) of it (the planned contacts'
-    weakest F*), at most 1: saturated, the servos push what their force ranges give."""
+    :func:`adaptive_share` F*_min / (force_limit_fraction x the grip fingers' limit) of it (the
+    planned contacts' weakest F*), at most 1: saturated, the servos push what their force ranges give."""
     if targets.condition != "adaptive":
         return np.full(n_fingers, blind_factor(targets.condition, cfg))
     usable = usable_forces(targets.limit_n, cfg.targets)
-    share = np.where(np.isfinite(targets.planned_bound_n), targets.lam * targets.planned_bound_n / usable, np.nan)
+    share = np.where(np.isfinite(targets.planned_bound_n),
+                     adaptive_share(targets.lam, cfg.targets) * targets.planned_bound_n / usable, np.nan)
     return np.full(n_fingers, min(1.0, float(np.nanmin(share))))
 
 

@@ -271,9 +271,10 @@ def clean_mesh(mesh, cfg, path: Path):
     keep = [p for p, a in zip(parts, areas) if a >= float(cfg.min_component_area) * areas.max()]
     apart = separate_groups([p.bounds for p in keep])
     if apart > 1:   # a rigid body of bodies that do not touch: a scene, or parts shifted in export
-        log.warning("object.path=%s: %d bodies that lie apart (their bounding boxes do not meet) are kept "
-                    "as one rigid object; pass a mesh of one object (perceive.mesh.min_component_area drops "
-                    "bodies under that share of the largest one's area)", path, apart)
+        log.warning("object.path=%s: %d bodies kept, in %d groups that lie apart (their bounding boxes "
+                    "do not meet), as one rigid object; pass a mesh of one object "
+                    "(perceive.mesh.min_component_area drops bodies under that share of the largest "
+                    "one's area)", path, len(keep), apart)
     mesh = trimesh.util.concatenate(keep) if len(keep) > 1 else keep[0]
     filled = fill_holes(mesh, float(cfg.max_hole_size) * diagonal)
     trimesh.repair.fix_normals(mesh, multibody=True)
@@ -477,10 +478,10 @@ def image_model(obj, params, image_path: Path, mask_path: Path | None) -> Object
     settings are :func:`check`'s (a mask file, else the prompt point segmented)."""
     image = read_image(image_path)
     if mask_path is not None:
-        mask = read_mask(mask_path, image.shape[:2])
+        mask = main_region(read_mask(mask_path, image.shape[:2]), obj.get("prompt_point"),
+                           float(params.image.rival_region_share))
     else:
         mask = grabcut_mask(image, obj.prompt_point, params.image)
-    mask = main_region(mask, obj.get("prompt_point"), float(params.image.rival_region_share))
     # GrabCut never labels its background-seeded border as object: a region that reaches it is the
     # background (a prompt point off the object, a uniform image)
     margin_px = 0 if mask_path is not None else grabcut_border_px(image.shape[:2], params.image)
@@ -580,7 +581,8 @@ def read_mask(path: Path, shape: tuple[int, int]) -> np.ndarray:
 
 
 def grabcut_mask(image: np.ndarray, point, cfg) -> np.ndarray:
-    """(H, W) bool: GrabCut segmentation seeded by a pixel inside the object (u = column, v = row).
+    """(H, W) bool: GrabCut segmentation seeded by a pixel inside the object (u = column, v = row):
+    the region holding the point (:func:`main_region`), its holes filled.
 
     GrabCut runs on the image scaled down (area-averaged) so that its longer side is at most
     ``grabcut_max_side_px`` -- its cost grows with the pixel count (a 6000×6000 photo took 114 s
@@ -592,12 +594,14 @@ def grabcut_mask(image: np.ndarray, point, cfg) -> np.ndarray:
     background; the rest probable background. OpenCV's RNG is seeded (deterministic output).
     """
     import cv2
+    from scipy import ndimage
 
     h, w = image.shape[:2]
     u, v = prompt_pixel(point, (h, w))
     work, scale = working_image(image, int(cfg.grabcut_max_side_px))
     hw, ww = work.shape[:2]
-    u, v = min(int(u * scale), ww - 1), min(int(v * scale), hw - 1)
+    # the working pixel whose area holds the full-size pixel's centre (each axis its own scale)
+    u, v = min(int((u + 0.5) * ww / w), ww - 1), min(int((v + 0.5) * hw / h), hw - 1)
     blur, b = flood_kernels(cfg)
     reach, inside = b + int(cfg.prompt_radius_px), min(u, v, ww - 1 - u, hw - 1 - v)
     if inside < reach:     # its foreground disc would cover the background seeds
@@ -621,11 +625,14 @@ def grabcut_mask(image: np.ndarray, point, cfg) -> np.ndarray:
     background, foreground = np.zeros((1, 65)), np.zeros((1, 65))
     cv2.grabCut(work, seeds, None, background, foreground, int(cfg.grabcut_iterations),
                 cv2.GC_INIT_WITH_MASK)
-    mask = (seeds == cv2.GC_FGD) | (seeds == cv2.GC_PR_FGD)
+    # the region is chosen where GrabCut ran: scaled back, working pixels that touch only at a
+    # corner come apart, and a choice at full size would drop the pieces
+    region = main_region((seeds == cv2.GC_FGD) | (seeds == cv2.GC_PR_FGD), (u, v))
     if scale == 1.0:
-        return mask
+        return region
     # bilinear on 0/1 then the half-way level: the full-size edge lies between the coarse pixels
-    return cv2.resize(mask.astype(np.float32), (w, h), interpolation=cv2.INTER_LINEAR) > 0.5
+    back = cv2.resize(region.astype(np.float32), (w, h), interpolation=cv2.INTER_LINEAR) > 0.5
+    return ndimage.binary_fill_holes(back)
 
 
 def working_image(image: np.ndarray, max_side_px: int) -> tuple[np.ndarray, float]:
@@ -650,8 +657,9 @@ def working_scale(shape, max_side_px: int) -> float:
 def grabcut_border_px(shape, cfg) -> int:
     """GrabCut's background-seeded border (``border_px`` of the pixels it sees) in the pixels of a
     full-size image of ``shape`` (h, w): a silhouette that comes this close to the edge reaches it.
-    Half a working pixel beyond the border itself, where the scaled-back mask's edge falls when
-    the border is reached."""
+    A region that reaches working pixel b scales back to an edge near b / scale - 0.5 full-size
+    pixels from the image's edge, one that starts at b + 1 near (b + 1) / scale - 0.5: the
+    threshold is half-way, at the centre of working pixel b."""
     border = flood_kernels(cfg)[1]
     scale = working_scale(shape, int(cfg.grabcut_max_side_px))
     return border if scale == 1.0 else int(math.floor((border + 0.5) / scale - 0.5))
@@ -671,8 +679,9 @@ def prompt_pixel(point, shape) -> tuple[int, int]:
 
 
 def main_region(mask: np.ndarray, point=None, rival_share: float = 1.0) -> np.ndarray:
-    """The connected region holding the prompt point (else the largest, with a warning when
-    another has at least ``rival_share`` of its area), its holes filled."""
+    """The connected region holding the prompt point (else the largest, with a warning when the
+    point lies in none or another region has at least ``rival_share`` of its area), its holes
+    filled."""
     import cv2
     from scipy import ndimage
 
@@ -681,16 +690,18 @@ def main_region(mask: np.ndarray, point=None, rival_share: float = 1.0) -> np.nd
         raise UserError("object.mask: no object pixels found (expected a white object region)")
     u, v = prompt_pixel(point, mask.shape[:2]) if point is not None else (0, 0)
     if point is not None and labels[v, u] > 0:
-        label = labels[v, u]
-    else:
-        areas = np.bincount(labels.ravel())[1:]
-        label = 1 + int(np.argmax(areas))
-        rivals = np.flatnonzero(areas >= float(rival_share) * areas.max())
-        if len(rivals) > 1:    # two objects in one mask: which is meant cannot be told from size
-            log.warning("object.mask: %d separate regions within %.0f%% of the largest one's area "
-                        "(%d px); keeping the largest, with its top-left pixel at row %d, column %d "
-                        "(give object.prompt_point to choose)", len(rivals), 100 * (1 - float(rival_share)),
-                        areas.max(), *np.argwhere(labels == label)[0])
+        return ndimage.binary_fill_holes(labels == labels[v, u])
+    areas = np.bincount(labels.ravel())[1:]
+    label = 1 + int(np.argmax(areas))
+    rivals = np.flatnonzero(areas >= float(rival_share) * areas.max())
+    if point is not None:
+        log.warning("object.prompt_point=%s lies in no region of object.mask; keeping the largest "
+                    "(%d px)", list(point), areas.max())
+    elif len(rivals) > 1:    # two objects in one mask: which is meant cannot be told from size
+        log.warning("object.mask: %d separate regions within %.0f%% of the largest one's area "
+                    "(%d px); keeping the largest, whose topmost pixel is at row %d, column %d "
+                    "(give object.prompt_point to choose)", len(rivals), 100 * (1 - float(rival_share)),
+                    areas.max(), *np.argwhere(labels == label)[0])
     return ndimage.binary_fill_holes(labels == label)
 
 

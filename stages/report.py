@@ -595,8 +595,8 @@ def _notes_table_iv(r: dict, paper: dict, run=None) -> list[str]:
 
 def _saturated_margin(r: dict, run=None) -> str:
     """The end of a saturated row's note: its margin beside 1/λ, and where it is below, the
-    weakest F* a finger pressed at its worst tick (grip.json's ``finger_bound_n``) -- a pad that
-    moved off its planned contact onto a weaker surface."""
+    weakest F* a finger pressed at its worst tick (grip.json's ``finger_bound_n``) if that is under
+    the weakest planned contact's -- a pad that moved onto a weaker surface."""
     margin, one_over = r.get("margin"), r.get("one_over_lambda")
     if margin is None or not one_over or margin >= one_over:
         return f", and the margin ({fmt(margin)}) exceeds 1/λ."
@@ -605,8 +605,12 @@ def _saturated_margin(r: dict, run=None) -> str:
         bounds = json.loads(bounds)
     seen = [float(b) for b in (bounds if isinstance(bounds, (list, tuple)) else []) if b is not None
             and math.isfinite(float(b))]
-    where = (f": at its worst tick a finger pressed a spot of F* {fmt(min(seen))} N, not its planned "
-             f"contact's {fmt(r['f_star_min_n'])} N (its pad moved onto a weaker surface)") if seen else ""
+    planned = r.get("f_star_min_n")
+    if seen and planned is not None and min(seen) < float(planned):
+        where = (f": at its worst tick a finger pressed a spot of F* {fmt(min(seen))} N, under the "
+                 f"weakest planned contact's {fmt(planned)} N (its pad moved onto a weaker surface)")
+    else:
+        where = " (contact dynamics: a force peak over the balanced target)"
     return f"; yet the margin ({fmt(margin)}) is below 1/λ = {one_over:.3g}{where}."
 
 

@@ -325,7 +325,7 @@ def test_adaptive_target_at_run_time_keeps_the_cap_of_the_other_fingers():
 
 def test_balance_weights_load_the_opposing_finger():
     """A thumb opposing two fingers carries their sum: it gets the largest adaptive target, sized
-    by its own F* (the most loaded contact sits at fraction * lambda * F*)."""
+    by its own F* (the most loaded contact sits at adaptive_share * F*)."""
     c, s_ = np.cos(np.pi / 6), np.sin(np.pi / 6)
     n = np.array([[1.0, 0, 0], [-c, s_, 0], [-c, -s_, 0], [0, 0, 1.0], [0, 0, 1.0]])
     points = -0.03 * n   # on a circle, normals through its centre: no torque

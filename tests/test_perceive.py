@@ -185,7 +185,7 @@ def test_bodies_that_lie_apart_are_kept_with_a_warning(tmp_path, caplog, gap_m, 
     with caplog.at_level("WARNING", logger="stages.perceive"):
         _, info = mesh_run(tmp_path, path, scale=1.0)
     assert info["cleanup"]["components_dropped"] == 0
-    assert ("2 bodies that lie apart" in caplog.text) is warned
+    assert ("2 bodies kept, in 2 groups that lie apart" in caplog.text) is warned
     assert perceive.separate_groups([a.bounds, b.bounds]) == (2 if warned else 1)
 
 
@@ -506,6 +506,29 @@ def test_grabcut_on_a_large_image_runs_at_the_working_size_and_returns_the_full_
     # the prompt point's edge distance is judged where GrabCut runs
     with pytest.raises(UserError, match=r"as GrabCut sees it \(\d+×160 px\)"):
         perceive.grabcut_mask(image, [8, point[1]], small_cfg)
+
+
+def test_a_scaled_down_segmentation_joined_at_a_corner_keeps_both_pieces(tmp_path, monkeypatch):
+    """Working pixels that touch only at a corner come apart when the mask is scaled back; the
+    region is chosen where GrabCut ran, so the full-size mask keeps both pieces."""
+    import cv2 as cv
+
+    def fake_grabcut(image, seeds, *args):          # a body and a handle joined by a diagonal
+        seeds[:] = cv.GC_BGD
+        seeds[300:400, 300:420] = cv.GC_PR_FGD
+        seeds[400:420, 420:440] = cv.GC_PR_FGD
+        for i in range(20):
+            seeds[420 + i, 440 + i] = cv.GC_PR_FGD
+        seeds[440:560, 460:560] = cv.GC_PR_FGD
+
+    monkeypatch.setattr(cv, "grabCut", fake_grabcut)
+    image = np.random.default_rng(0).integers(0, 255, (2400, 2400, 3), dtype=np.uint8)
+    cv2.imwrite(str(tmp_path / "view.png"), image)
+    run_stage(tmp_path, "image", {"object.image": tmp_path / "view.png"}, prompt_point=[850, 830],
+              height_m=0.080, hollow=False, wall_thickness_m=None, bottom_thickness_m=None)
+    found = cv2.imread(str(tmp_path / "out" / "mask.png"), cv2.IMREAD_GRAYSCALE) > 127
+    scale = 2400 / 1024
+    assert found[int(350 * scale), int(360 * scale)] and found[int(500 * scale), int(510 * scale)]
 
 
 def test_a_mask_of_two_equal_regions_keeps_one_and_warns(caplog):

@@ -165,6 +165,10 @@ def test_table_iv_saturated_note_says_whether_the_margin_beats_one_over_lambda()
     assert not any("exceeds 1/λ" in n for n in slid)
     kept = report._notes_table_iv(dict(row, margin=2.5), paper, {"grip.finger_bound_n": "[427.3, 430.0]"})
     assert any("the margin (2.5) exceeds 1/λ" in n for n in kept)
+    peak = report._notes_table_iv(dict(row, margin=0.97, mode="firmly", one_over_lambda=1.0), paper,
+                                  {"grip.finger_bound_n": "[431.0, 427.3, 440.0, null, null]"})
+    assert any("is below 1/λ = 1 (contact dynamics" in n for n in peak)   # no pad on a weaker spot
+    assert not any("weaker surface" in n for n in peak)
 
 
 def test_table_ii_zone_note_says_how_far_the_paper_zone_ranks():

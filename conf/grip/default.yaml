@@ -10,7 +10,8 @@ targets:
   under_factor: 0.3        # under-stiffness = 0.3 K_base, blind to the map (paper Exp. 2)
   over_factor: 2.0         # over-stiffness = 2.0 K_base, blind to the map (paper Exp. 2)
   adaptive_share_cap: 0.9  # adaptive target = min(lambda, cap) * F*_k (DESIGN §6: about lambda F*, a
-                           # little under it at lambda = 1, so that "firmly" never crosses the bound):
+                           # little under it at lambda = 1, so that "firmly" never crosses the bound;
+                           # every lambda >= cap grips at cap * F*, wraps' servo factor too):
                            # stick-slip on the ring colliders gives peaks ~8% over the set force (plastic
                            # cup, lambda 1: 0.438 N against 0.403 N at 0.95, a violation of its 0.424 N wall)
   balance_share: [0.5, 2.0]  # adaptive: each grip finger's normal force within these multiples of the

@@ -67,7 +67,7 @@ def main() -> None:
         big_point = [round(c * scale) for c in point]
         seconds = time_runs(lambda: fx.run_stage(tmp, "image", {"object.image": tmp / "photo.png"},
                                                 prompt_point=big_point, height_m=0.175), args.repeats).median_s
-        print(f"image+point {photo.shape[1]}x{photo.shape[0]} px (GrabCut scaled down) {seconds * 1000:8.1f} ms")
+        print(f"image+point {photo.shape[1]}x{photo.shape[0]} px {seconds * 1000:8.1f} ms  (GrabCut scaled down)")
 
 
 if __name__ == "__main__":
