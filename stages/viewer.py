@@ -211,10 +211,13 @@ def write_pages(folder: Path, skipped: list | None = None) -> list[Path]:
 
 def main(argv: list[str] | None = None) -> int:
     """Pages for the runs under each folder; exit 2 when a folder is missing or yields none."""
-    args = sys.argv[1:] if argv is None else argv
-    if not args:
-        print("usage: python -m stages.viewer RUN_OR_SWEEP_DIR [...]", file=sys.stderr)
-        return 2
+    import argparse
+
+    parser = argparse.ArgumentParser(prog="python -m stages.viewer",
+                                     description="Write view.html, a 3D view of the force map and the "
+                                                 "picks, beside each run.json under the folders.")
+    parser.add_argument("folders", nargs="+", metavar="RUN_OR_SWEEP_DIR")
+    args = parser.parse_args(sys.argv[1:] if argv is None else argv).folders
     status = 0
     for arg in args:
         folder = Path(arg)

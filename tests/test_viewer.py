@@ -139,3 +139,14 @@ def test_runs_the_viewer_cannot_show_are_named_and_a_folder_without_one_exits_2(
     assert "cleaned/run.json: its artifacts cannot be read" in err
     assert "no run with a force map to view" in err and "Traceback" not in err
     assert viewer.main([str(run_dir)]) == 0
+
+
+def test_viewer_command_line_gives_usage_and_refuses_a_missing_folder(tmp_path, capsys):
+    with pytest.raises(SystemExit) as shown:
+        viewer.main(["--help"])
+    assert shown.value.code == 0 and "RUN_OR_SWEEP_DIR" in capsys.readouterr().out
+    with pytest.raises(SystemExit) as none:
+        viewer.main([])
+    assert none.value.code == 2
+    assert viewer.main([str(tmp_path / "missing")]) == 2
+    assert capsys.readouterr().err.strip().endswith("no such folder (expected a run or sweep folder)")
