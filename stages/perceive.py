@@ -285,18 +285,11 @@ def clean_mesh(mesh, cfg, path: Path):
 def separate_groups(bounds: list) -> int:
     """How many groups the parts with axis-aligned ``bounds`` (each (2, 3) m) form when parts whose
     boxes meet (transitively) are one group: 1 for one body or parts that may touch."""
-    group = list(range(len(bounds)))
+    from scipy.sparse.csgraph import connected_components
 
-    def root(i):
-        while group[i] != i:
-            i = group[i]
-        return i
-
-    for i in range(len(bounds)):
-        for j in range(i + 1, len(bounds)):
-            if np.all(bounds[i][0] <= bounds[j][1]) and np.all(bounds[j][0] <= bounds[i][1]):
-                group[root(j)] = root(i)
-    return len({root(i) for i in range(len(bounds))})
+    lo, hi = (np.array([b[i] for b in bounds]) for i in (0, 1))
+    meet = np.all((lo[:, None] <= hi[None]) & (lo[None] <= hi[:, None]), axis=2)
+    return int(connected_components(meet, directed=False)[0])
 
 
 def boundary_edges(mesh) -> np.ndarray:
@@ -693,14 +686,14 @@ def main_region(mask: np.ndarray, point=None, rival_share: float = 1.0) -> np.nd
         return ndimage.binary_fill_holes(labels == labels[v, u])
     areas = np.bincount(labels.ravel())[1:]
     label = 1 + int(np.argmax(areas))
-    rivals = np.flatnonzero(areas >= float(rival_share) * areas.max())
+    rivals = int((areas >= float(rival_share) * areas.max()).sum())
     if point is not None:
         log.warning("object.prompt_point=%s lies in no region of object.mask; keeping the largest "
                     "(%d px)", list(point), areas.max())
-    elif len(rivals) > 1:    # two objects in one mask: which is meant cannot be told from size
+    elif rivals > 1:    # two objects in one mask: which is meant cannot be told from size
         log.warning("object.mask: %d separate regions within %.0f%% of the largest one's area "
                     "(%d px); keeping the largest, whose topmost pixel is at row %d, column %d "
-                    "(give object.prompt_point to choose)", len(rivals), 100 * (1 - float(rival_share)),
+                    "(give object.prompt_point to choose)", rivals, 100 * (1 - float(rival_share)),
                     areas.max(), *np.argwhere(labels == label)[0])
     return ndimage.binary_fill_holes(labels == label)
 
